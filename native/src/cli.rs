@@ -1,0 +1,83 @@
+//! Command-line definitions and dispatch.
+
+use crate::cloud_report;
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// Saner teaches a Hello Robot Stretch kitchen skills from two keyframe demonstrations each,
+/// one after another and without a task id, and keeps every earlier skill (SANER: an ensemble
+/// of ABIP point-cloud policies, each scored by its own critic).
+#[derive(Debug, Parser)]
+#[command(name = "saner", version, propagate_version = true)]
+pub struct Cli {
+    /// Log filter (tracing's env-filter syntax); RUST_LOG overrides it.
+    #[arg(long, global = true, default_value = "info")]
+    pub log: String,
+
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the RGB-D to point-cloud pipeline on a scene and report what each stage kept:
+    /// crop, grid pooling, the end-effector prism of both ABIP streams, and A-PointNet's
+    /// sampling.
+    Cloud(CloudArgs),
+}
+
+/// Where the frames come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Scene {
+    /// An analytically ray-cast kitchen counter (sink, bottle, toaster oven, distractors, the
+    /// gripper) seen by the Stretch head camera with its real intrinsics.
+    SyntheticKitchen,
+}
+
+/// How the stored images are laid out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Orientation {
+    /// As the sensor delivers them (640 x 480 landscape).
+    Sensor,
+    /// Rotated 90 degrees clockwise to upright (480 x 640), as the original system stores
+    /// them; the intrinsics stay those of the sensor.
+    Portrait,
+}
+
+#[derive(Debug, Args)]
+pub struct CloudArgs {
+    #[arg(long, value_enum, default_value_t = Scene::SyntheticKitchen)]
+    pub scene: Scene,
+
+    /// Seed for depth dropout, grid pooling, sampling and augmentation.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+
+    #[arg(long, value_enum, default_value_t = Orientation::Portrait)]
+    pub orientation: Orientation,
+
+    /// Keep points up to this depth along the optical axis, in metres (the paper: 1).
+    #[arg(long, default_value_t = 1.0)]
+    pub max_depth: f32,
+
+    /// Grid pooling voxel of the current frame, in metres (the paper: 0.01).
+    #[arg(long, default_value_t = 0.01)]
+    pub current_voxel: f32,
+
+    /// Grid pooling voxel of the context frame, in metres (the paper: 0.025).
+    #[arg(long, default_value_t = 0.025)]
+    pub context_voxel: f32,
+
+    /// Apply the training augmentation: smooth additive noise and point dropout.
+    #[arg(long)]
+    pub augment: bool,
+
+    /// Point dropout probability used with --augment.
+    #[arg(long, default_value_t = 0.1, requires = "augment")]
+    pub dropout: f32,
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Cloud(args) => cloud_report::run(&args),
+    }
+}

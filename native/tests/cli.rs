@@ -1,0 +1,110 @@
+//! The `saner` binary as a user runs it.
+
+use std::process::{Command, Output};
+
+fn saner(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_saner"))
+        .args(args)
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("the saner binary runs")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The number right after `label` in `text`.
+fn number_after(text: &str, label: &str) -> usize {
+    let rest = &text[text
+        .find(label)
+        .unwrap_or_else(|| panic!("{label:?} not in:\n{text}"))
+        + label.len()..];
+    let digits: String = rest
+        .trim_start()
+        .chars()
+        .take_while(char::is_ascii_digit)
+        .collect();
+    digits
+        .parse()
+        .unwrap_or_else(|_| panic!("no number after {label:?} in:\n{text}"))
+}
+
+#[test]
+fn help_lists_the_subcommands() {
+    let out = saner(&["--help"]);
+    assert!(out.status.success());
+    let text = stdout(&out);
+    assert!(text.contains("cloud"), "{text}");
+    assert!(text.contains("Stretch"), "{text}");
+    let out = saner(&["cloud", "--help"]);
+    assert!(stdout(&out).contains("--max-depth"));
+}
+
+#[test]
+fn cloud_reports_every_stage_of_the_synthetic_kitchen() {
+    let out = saner(&["cloud", "--seed", "3"]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let text = stdout(&out);
+    let context = number_after(&text, "): context ");
+    let current = number_after(&text, "+ current ");
+    let removed = number_after(&text, "MRP stream: ");
+    let mrp = number_after(&text, "inside the end-effector prism, ");
+    let lattice = number_after(&text, "action stream: ");
+    let action = number_after(&text, "put first, ");
+    assert!(context > 0 && current > context, "{text}");
+    assert!(
+        removed > 0,
+        "the gripper is in view, so the prism removes points:\n{text}"
+    );
+    assert_eq!(mrp, number_after(&text, " = ") - removed);
+    assert_eq!(number_after(&text, " = "), context + current);
+    assert_eq!(lattice, 120);
+    assert_eq!(action, mrp + lattice);
+    assert!(text.contains("SA1") && text.contains("SA2"), "{text}");
+    // Same seed, same report apart from the timings.
+    let again = stdout(&saner(&["cloud", "--seed", "3"]));
+    assert_eq!(strip_timings(&text), strip_timings(&again));
+}
+
+/// The report without its timings, which vary from run to run.
+fn strip_timings(text: &str) -> String {
+    text.lines()
+        .map(|line| {
+            let words: Vec<&str> = line.split_whitespace().collect();
+            words
+                .iter()
+                .enumerate()
+                .filter(|(i, w)| {
+                    !w.starts_with("ms") && !words.get(i + 1).is_some_and(|n| n.starts_with("ms"))
+                })
+                .map(|(_, w)| *w)
+                .collect::<Vec<_>>()
+                .join(" ")
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn bad_settings_and_empty_crops_are_clear_errors() {
+    let out = saner(&["cloud", "--max-depth", "0"]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("--max-depth must be a positive"),
+        "{}",
+        stderr(&out)
+    );
+
+    let out = saner(&["cloud", "--max-depth", "0.05"]);
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(
+        err.contains("context frame") && err.contains("empty after the depth crop"),
+        "{err}"
+    );
+}

@@ -1,0 +1,17 @@
+//! Saner's platform-independent core.
+//!
+//! Everything here is computation on values the caller hands in: no files, no sockets, no
+//! clocks. The native agent and the browser client both build on it; with default features
+//! off (no burn) it compiles for `wasm32-unknown-unknown`.
+
+pub mod camera;
+pub mod cloud;
+pub mod features;
+pub mod geometry;
+#[cfg(feature = "model")]
+pub mod model;
+pub mod pipeline;
+pub mod rng;
+pub mod sampling;
+pub mod synthetic;
+mod voxel;

@@ -1,0 +1,322 @@
+//! From RGB-D frames to the two ABIP streams' input clouds.
+//!
+//! ```text
+//! frame --unproject + crop--> camera points --smooth noise?--> base frame --grid pool-->
+//!       --dropout?--> frame cloud
+//! context cloud ++ current cloud --remove EE prism--> MRP stream
+//!                                --+ EE lattice first--> action stream
+//! ```
+
+use crate::camera::{CameraError, DepthRange, Intrinsics, RgbdImage, to_base_frame, unproject};
+use crate::cloud::{
+    CloudError, EndEffectorPrism, PointCloud, PointKind, SmoothNoise, drop_points, grid_pool,
+};
+use crate::geometry::Pose;
+use crate::rng::Rng;
+
+/// Which frame of the episode a cloud comes from; each has its own voxel size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameRole {
+    /// The first frame of the episode (the paper's context `c`).
+    Context,
+    /// The frame the policy acts on now.
+    Current,
+}
+
+impl FrameRole {
+    pub fn kind(self) -> PointKind {
+        match self {
+            Self::Context => PointKind::Context,
+            Self::Current => PointKind::Current,
+        }
+    }
+}
+
+/// Training-time perturbations of a frame's cloud. Both are off by default, as at evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Augmentation {
+    pub smooth_noise: Option<SmoothNoise>,
+    /// Probability of dropping each pooled point.
+    pub point_dropout: Option<f32>,
+}
+
+impl Augmentation {
+    /// The training default: the original system's smooth noise and 10 % point dropout. The
+    /// paper states no dropout rate; 10 % removes no structure at 1 cm pooling yet keeps a
+    /// policy from leaning on any single point.
+    pub fn training() -> Self {
+        Self {
+            smooth_noise: Some(SmoothNoise::default()),
+            point_dropout: Some(0.1),
+        }
+    }
+}
+
+/// The cloud pipeline's settings, defaulting to the paper's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CloudPipeline {
+    /// Depth crop: the paper's 1 m working area.
+    pub depth_range: DepthRange,
+    /// Grid pooling voxel for the current frame (the paper: 1 cm).
+    pub current_voxel: f32,
+    /// Grid pooling voxel for the context frame (the paper: 2.5 cm).
+    pub context_voxel: f32,
+    pub prism: EndEffectorPrism,
+    pub augmentation: Augmentation,
+}
+
+impl Default for CloudPipeline {
+    fn default() -> Self {
+        Self {
+            depth_range: DepthRange::default(),
+            current_voxel: 0.01,
+            context_voxel: 0.025,
+            prism: EndEffectorPrism::default(),
+            augmentation: Augmentation::default(),
+        }
+    }
+}
+
+/// Why the pipeline could not make a cloud.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Camera(#[from] CameraError),
+    #[error(transparent)]
+    Cloud(#[from] CloudError),
+    #[error("the camera pose contains a NaN or infinite value")]
+    CameraPoseNotFinite,
+}
+
+/// What each stage of [`CloudPipeline::frame_cloud`] kept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FrameReport {
+    pub pixels: usize,
+    pub with_depth: usize,
+    pub in_range: usize,
+    pub pooled: usize,
+    pub after_dropout: usize,
+}
+
+/// The two streams' inputs for one step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StreamClouds {
+    /// Context and current points, end-effector prism removed.
+    pub mrp: PointCloud,
+    /// The end-effector lattice, then the MRP stream's points.
+    pub action: PointCloud,
+    /// Points the prism removed.
+    pub removed: usize,
+}
+
+impl CloudPipeline {
+    /// One frame to a cropped, pooled (and, if set, augmented) cloud in the base frame.
+    pub fn frame_cloud(
+        &self,
+        image: &RgbdImage<'_>,
+        k: &Intrinsics,
+        base_from_camera: &Pose,
+        role: FrameRole,
+        rng: &mut Rng,
+    ) -> Result<(PointCloud, FrameReport), PipelineError> {
+        k.validated()?;
+        let q = base_from_camera.rotation.quaternion();
+        if !base_from_camera
+            .translation
+            .vector
+            .iter()
+            .chain(q.coords.iter())
+            .all(|v| v.is_finite())
+        {
+            return Err(PipelineError::CameraPoseNotFinite);
+        }
+        // Separate streams, so switching one augmentation does not change the others' draws.
+        let mut noise_rng = rng.fork(1);
+        let mut pool_rng = rng.fork(2);
+        let mut dropout_rng = rng.fork(3);
+
+        let mut report = FrameReport {
+            pixels: image.pixel_count(),
+            with_depth: image.depth().iter().filter(|&&d| d != 0).count(),
+            ..FrameReport::default()
+        };
+        let mut pixels = unproject(image, k, self.depth_range);
+        report.in_range = pixels.camera_points.len();
+        if pixels.camera_points.is_empty() {
+            return Err(CloudError::Empty {
+                stage: "the depth crop",
+            }
+            .into());
+        }
+        if let Some(noise) = &self.augmentation.smooth_noise {
+            let field = noise.field(image.width(), image.height(), &mut noise_rng);
+            for (p, &pixel) in pixels.camera_points.iter_mut().zip(&pixels.pixels) {
+                let o = field.offset(pixel as usize);
+                *p = [p[0] + o[0], p[1] + o[1], p[2] + o[2]];
+            }
+        }
+        to_base_frame(&mut pixels.camera_points, base_from_camera);
+        let cloud = PointCloud::of_kind(pixels.camera_points, pixels.colors, role.kind())?;
+        let voxel = match role {
+            FrameRole::Context => self.context_voxel,
+            FrameRole::Current => self.current_voxel,
+        };
+        let mut cloud = grid_pool(&cloud, voxel, &mut pool_rng)?;
+        report.pooled = cloud.len();
+        if let Some(p) = self.augmentation.point_dropout {
+            cloud = drop_points(&cloud, p, &mut dropout_rng)?;
+            if cloud.is_empty() {
+                return Err(CloudError::Empty {
+                    stage: "point dropout",
+                }
+                .into());
+            }
+        }
+        report.after_dropout = cloud.len();
+        Ok((cloud, report))
+    }
+
+    /// The MRP and action streams' clouds from the context and current clouds and the
+    /// end-effector pose (`link_grasp_center` in the base frame) and gripper state.
+    pub fn stream_clouds(
+        &self,
+        context: &PointCloud,
+        current: &PointCloud,
+        base_from_ee: &Pose,
+        gripper: f32,
+    ) -> Result<StreamClouds, CloudError> {
+        // Context first, as the original system concatenated its channels.
+        let mut mrp = PointCloud::with_capacity(context.len() + current.len());
+        mrp.extend_from(context);
+        mrp.extend_from(current);
+        let removed = self.prism.remove(&mut mrp, base_from_ee)?;
+        if mrp.is_empty() {
+            return Err(CloudError::Empty {
+                stage: "end-effector removal",
+            });
+        }
+        let mut action = self.prism.lattice(base_from_ee, gripper)?;
+        action.extend_from(&mrp);
+        Ok(StreamClouds { mrp, action, removed })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::ImageOrientation;
+
+    fn flat_wall(depth_units: u16) -> (Vec<u8>, Vec<u16>) {
+        (vec![100u8; 40 * 30 * 3], vec![depth_units; 40 * 30])
+    }
+
+    #[test]
+    fn a_wall_beyond_the_crop_is_a_clear_error() {
+        let k = Intrinsics::new(40.0, 40.0, 20.0, 15.0).unwrap();
+        let (rgb, depth) = flat_wall(15_000);
+        let image = RgbdImage::new(40, 30, &rgb, &depth, ImageOrientation::Sensor).unwrap();
+        let err = CloudPipeline::default()
+            .frame_cloud(
+                &image,
+                &k,
+                &Pose::identity(),
+                FrameRole::Current,
+                &mut Rng::seed_from_u64(0),
+            )
+            .unwrap_err();
+        assert_eq!(
+            err,
+            PipelineError::Cloud(CloudError::Empty {
+                stage: "the depth crop"
+            })
+        );
+        assert!(err.to_string().contains("working area"));
+    }
+
+    #[test]
+    fn report_counts_each_stage_and_context_pools_coarser() {
+        let k = Intrinsics::new(40.0, 40.0, 20.0, 15.0).unwrap();
+        let (rgb, mut depth) = flat_wall(5_000);
+        depth[..40].fill(0);
+        depth[40..80].fill(20_000);
+        let image = RgbdImage::new(40, 30, &rgb, &depth, ImageOrientation::Sensor).unwrap();
+        let pipeline = CloudPipeline::default();
+        let run = |role| {
+            pipeline
+                .frame_cloud(&image, &k, &Pose::identity(), role, &mut Rng::seed_from_u64(1))
+                .unwrap()
+        };
+        let (current, report) = run(FrameRole::Current);
+        assert_eq!(report.pixels, 1200);
+        assert_eq!(report.with_depth, 1160);
+        assert_eq!(report.in_range, 1120);
+        assert_eq!(report.pooled, current.len());
+        assert_eq!(report.after_dropout, current.len());
+        assert!(current.kinds().iter().all(|k| *k == PointKind::Current));
+        let (context, _) = run(FrameRole::Context);
+        assert!(context.len() < current.len());
+        assert!(context.kinds().iter().all(|k| *k == PointKind::Context));
+    }
+
+    #[test]
+    fn augmentation_changes_points_but_not_the_pooling_stream() {
+        let k = Intrinsics::new(40.0, 40.0, 20.0, 15.0).unwrap();
+        let (rgb, depth) = flat_wall(5_000);
+        let image = RgbdImage::new(40, 30, &rgb, &depth, ImageOrientation::Sensor).unwrap();
+        let plain = CloudPipeline::default();
+        let noisy = CloudPipeline {
+            augmentation: Augmentation {
+                smooth_noise: Some(SmoothNoise {
+                    sigma_max: 0.002,
+                    factor_range: (4.0, 5.0),
+                }),
+                point_dropout: Some(0.5),
+            },
+            ..plain
+        };
+        let run = |p: &CloudPipeline, seed| {
+            p.frame_cloud(
+                &image,
+                &k,
+                &Pose::identity(),
+                FrameRole::Current,
+                &mut Rng::seed_from_u64(seed),
+            )
+            .unwrap()
+        };
+        let (a, _) = run(&plain, 3);
+        let (b, report) = run(&noisy, 3);
+        assert_eq!(run(&noisy, 3).0, b, "same seed, same cloud");
+        assert!(report.after_dropout < report.pooled);
+        assert_ne!(a.positions(), b.positions());
+        // Noise of a few millimetres keeps every point near the 0.5 m wall.
+        assert!(b.positions().iter().all(|p| (p[2] - 0.5).abs() < 0.02));
+    }
+
+    #[test]
+    fn streams_remove_and_insert_around_the_end_effector() {
+        let pipeline = CloudPipeline::default();
+        let context = PointCloud::of_kind(vec![[1.0, 0.0, 0.0]], vec![[0; 3]], PointKind::Context).unwrap();
+        let current = PointCloud::of_kind(
+            vec![[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]],
+            vec![[0; 3]; 2],
+            PointKind::Current,
+        )
+        .unwrap();
+        let streams = pipeline
+            .stream_clouds(&context, &current, &Pose::identity(), 0.0)
+            .unwrap();
+        assert_eq!(streams.removed, 1);
+        assert_eq!(streams.mrp.positions(), &[[1.0, 0.0, 0.0], [0.5, 0.0, 0.0]]);
+        assert_eq!(streams.action.count_by_kind(), [1, 1, 120]);
+        assert_eq!(streams.action.kinds()[0], PointKind::EndEffector);
+
+        let only_gripper = PointCloud::of_kind(vec![[0.0; 3]], vec![[0; 3]], PointKind::Current).unwrap();
+        assert_eq!(
+            pipeline.stream_clouds(&PointCloud::new(), &only_gripper, &Pose::identity(), 0.0),
+            Err(CloudError::Empty {
+                stage: "end-effector removal"
+            })
+        );
+    }
+}

@@ -1,0 +1,343 @@
+//! A synthetic kitchen seen by the Stretch's head camera, ray-cast analytically.
+//!
+//! It stands in for real frames where no robot and no simulator are at hand: the main job's
+//! pipeline run, the benchmarks at the real frame size, and tests. The camera has the real
+//! intrinsics and sideways mount, depth is quantised to 0.1 mm and dropped out at random like
+//! the D435i's, and the scene is laid out in the robot's base frame (x forward, y left, z up;
+//! the arm reaches toward -y) as a kitchen counter beside the robot: a sink, a bottle, a
+//! toaster oven with a handle, a mug and a box, and the gripper itself.
+
+use crate::camera::{
+    DEPTH_UNITS_PER_METRE, ImageOrientation, Intrinsics, STRETCH_HEAD_INTRINSICS, rotate_clockwise,
+};
+use crate::geometry::{Pose, look_along, pose_from_translation_quaternion};
+use crate::rng::Rng;
+use nalgebra::{Point3, Vector3};
+
+/// Sensor image size of the head camera (landscape).
+pub const SENSOR_WIDTH: usize = 640;
+pub const SENSOR_HEIGHT: usize = 480;
+
+#[derive(Debug, Clone, Copy)]
+enum Shape {
+    /// The floor, `z = 0`.
+    Floor,
+    /// A box with half extents in its own frame.
+    Box { pose: Pose, half: [f32; 3] },
+    /// An upright cylinder standing on `base`.
+    Cylinder {
+        base: [f32; 3],
+        radius: f32,
+        height: f32,
+    },
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Primitive {
+    shape: Shape,
+    color: [u8; 3],
+}
+
+/// One rendered frame, with everything a robot would report beside it.
+#[derive(Debug, Clone)]
+pub struct SyntheticFrame {
+    /// Stored image size (portrait when rotated).
+    pub width: usize,
+    pub height: usize,
+    pub rgb: Vec<u8>,
+    pub depth: Vec<u16>,
+    pub orientation: ImageOrientation,
+    pub intrinsics: Intrinsics,
+    /// `base <- camera_color_optical_frame`.
+    pub base_from_camera: Pose,
+    /// `base <- link_grasp_center`.
+    pub base_from_ee: Pose,
+    pub gripper: f32,
+}
+
+/// The scene and the episode's two end-effector poses: where the gripper starts (context
+/// frame) and where it is now, next to the bottle (current frame).
+#[derive(Debug, Clone)]
+pub struct SyntheticKitchen {
+    primitives: Vec<Primitive>,
+    base_from_camera: Pose,
+    /// Fraction of valid depth pixels read as zero, as a real sensor drops some.
+    pub depth_dropout: f32,
+    pub seed: u64,
+}
+
+/// Which moment of the episode to render.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Moment {
+    /// The episode's first frame: gripper raised and back.
+    Start,
+    /// Now: gripper open just before the bottle.
+    Now,
+}
+
+fn ee_pose(moment: Moment) -> Pose {
+    // The grasp frame's x (approach) points along -y, away from the robot; z is up.
+    // Quaternion of the rotation with columns x = (0,-1,0), y = (1,0,0), z = (0,0,1).
+    let q = [
+        0.0,
+        0.0,
+        -std::f32::consts::FRAC_1_SQRT_2,
+        std::f32::consts::FRAC_1_SQRT_2,
+    ];
+    let t = match moment {
+        Moment::Start => [0.05, -0.30, 1.12],
+        Moment::Now => [0.12, -0.40, 1.00],
+    };
+    pose_from_translation_quaternion(t, q).unwrap_or_else(|_| Pose::identity())
+}
+
+fn boxed(center: [f32; 3], half: [f32; 3], color: [u8; 3]) -> Primitive {
+    Primitive {
+        shape: Shape::Box {
+            pose: Pose::translation(center[0], center[1], center[2]),
+            half,
+        },
+        color,
+    }
+}
+
+impl SyntheticKitchen {
+    /// The default kitchen; `seed` drives depth dropout and colour noise.
+    pub fn new(seed: u64) -> Self {
+        let counter = [182, 170, 150];
+        let steel = [150, 155, 160];
+        let mut primitives = vec![
+            Primitive {
+                shape: Shape::Floor,
+                color: [120, 110, 100],
+            },
+            // Counter, 0.9 m high and 0.6 m deep, from y = -0.35 to -0.95, with a sink gap
+            // between x = -0.4 and 0.
+            boxed([-0.725, -0.65, 0.45], [0.325, 0.3, 0.45], counter),
+            boxed([0.575, -0.65, 0.45], [0.575, 0.3, 0.45], counter),
+            // Sink basin 0.2 m deep: bottom and four walls.
+            boxed([-0.2, -0.65, 0.69], [0.2, 0.3, 0.01], steel),
+            boxed([-0.2, -0.36, 0.8], [0.2, 0.01, 0.1], steel),
+            boxed([-0.2, -0.94, 0.8], [0.2, 0.01, 0.1], steel),
+            boxed([-0.39, -0.65, 0.8], [0.01, 0.3, 0.1], steel),
+            boxed([-0.01, -0.65, 0.8], [0.01, 0.3, 0.1], steel),
+            // Back wall.
+            boxed([0.0, -1.0, 1.3], [2.0, 0.05, 1.3], [225, 225, 215]),
+            // Toaster oven on the counter, door facing the robot, with a handle.
+            boxed([0.42, -0.62, 1.035], [0.22, 0.18, 0.135], [40, 40, 45]),
+            boxed([0.42, -0.435, 1.11], [0.15, 0.006, 0.008], [200, 200, 205]),
+        ];
+        // Bottle: a partly filled 0.5 l bottle, 7 cm across and 22 cm tall, on the counter in
+        // front of the gripper.
+        primitives.push(Primitive {
+            shape: Shape::Cylinder {
+                base: [0.12, -0.53, 0.9],
+                radius: 0.035,
+                height: 0.22,
+            },
+            color: [40, 160, 70],
+        });
+        // Distractors: a mug and a box.
+        primitives.push(Primitive {
+            shape: Shape::Cylinder {
+                base: [0.05, -0.82, 0.9],
+                radius: 0.04,
+                height: 0.1,
+            },
+            color: [190, 40, 40],
+        });
+        primitives.push(boxed([-0.5, -0.55, 0.96], [0.06, 0.04, 0.06], [40, 70, 190]));
+        // Head camera: about 1.3 m up, panned to the arm side and tilted down, as the original
+        // system looked at its workspace (pan -pi/2, tilt -0.8: optical axis (0, -0.70, -0.72)).
+        // Sideways mount: the sensor's x axis points down.
+        let base_from_camera = look_along([0.02, -0.05, 1.30], [0.0, -0.70, -0.72], [0.0, 0.0, -1.0])
+            .unwrap_or_else(Pose::identity);
+        Self {
+            primitives,
+            base_from_camera,
+            depth_dropout: 0.02,
+            seed,
+        }
+    }
+
+    /// The end-effector pose at a moment of the episode.
+    pub fn base_from_ee(&self, moment: Moment) -> Pose {
+        ee_pose(moment)
+    }
+
+    fn gripper_primitives(moment: Moment) -> [Primitive; 3] {
+        let ee = ee_pose(moment);
+        let part = |center: [f32; 3], half: [f32; 3], color| Primitive {
+            shape: Shape::Box {
+                pose: ee * Pose::translation(center[0], center[1], center[2]),
+                half,
+            },
+            color,
+        };
+        [
+            // Two fingers, open, and the body behind them, in the grasp frame.
+            part([-0.06, 0.045, 0.0], [0.06, 0.008, 0.012], [30, 30, 30]),
+            part([-0.06, -0.045, 0.0], [0.06, 0.008, 0.012], [30, 30, 30]),
+            part([-0.17, 0.0, 0.0], [0.05, 0.055, 0.025], [60, 60, 65]),
+        ]
+    }
+
+    /// Render the head camera at `moment`, stored in `orientation`.
+    pub fn render(&self, moment: Moment, orientation: ImageOrientation) -> SyntheticFrame {
+        let k = STRETCH_HEAD_INTRINSICS;
+        let mut rng = Rng::seed_from_u64(self.seed ^ (moment as u64).wrapping_mul(0x9E37_79B9));
+        let mut scene = self.primitives.clone();
+        scene.extend(Self::gripper_primitives(moment));
+        let r = self.base_from_camera.rotation.to_rotation_matrix();
+        let eye = self.base_from_camera.translation.vector;
+        let mut rgb = vec![0u8; SENSOR_WIDTH * SENSOR_HEIGHT * 3];
+        let mut depth = vec![0u16; SENSOR_WIDTH * SENSOR_HEIGHT];
+        for v in 0..SENSOR_HEIGHT {
+            for u in 0..SENSOR_WIDTH {
+                // Unnormalised ray with optical z = 1, so the hit parameter is the z-depth.
+                let local = Vector3::new((u as f32 - k.cx) / k.fx, (v as f32 - k.cy) / k.fy, 1.0);
+                let dir = r * local;
+                let Some((t, normal, color)) = nearest_hit(&scene, &eye, &dir) else {
+                    continue;
+                };
+                let i = v * SENSOR_WIDTH + u;
+                let shade = 0.55 + 0.45 * normal.dot(&dir.normalize()).abs();
+                let jitter = rng.uniform_f32(-4.0, 4.0);
+                for a in 0..3 {
+                    rgb[i * 3 + a] = (f32::from(color[a]) * shade + jitter).clamp(0.0, 255.0) as u8;
+                }
+                let units = (t * DEPTH_UNITS_PER_METRE).round();
+                if units < f32::from(u16::MAX) && !rng.bernoulli(self.depth_dropout) {
+                    depth[i] = units as u16;
+                }
+            }
+        }
+        let (width, height, rgb, depth) = match orientation {
+            ImageOrientation::Sensor => (SENSOR_WIDTH, SENSOR_HEIGHT, rgb, depth),
+            ImageOrientation::RotatedClockwise => (
+                SENSOR_HEIGHT,
+                SENSOR_WIDTH,
+                rotate_clockwise(&rgb, SENSOR_WIDTH, SENSOR_HEIGHT, 3),
+                rotate_clockwise(&depth, SENSOR_WIDTH, SENSOR_HEIGHT, 1),
+            ),
+        };
+        SyntheticFrame {
+            width,
+            height,
+            rgb,
+            depth,
+            orientation,
+            intrinsics: k,
+            base_from_camera: self.base_from_camera,
+            base_from_ee: ee_pose(moment),
+            gripper: match moment {
+                Moment::Start => 0.0,
+                Moment::Now => 0.15,
+            },
+        }
+    }
+}
+
+fn nearest_hit(
+    scene: &[Primitive],
+    eye: &Vector3<f32>,
+    dir: &Vector3<f32>,
+) -> Option<(f32, Vector3<f32>, [u8; 3])> {
+    let mut best: Option<(f32, Vector3<f32>, [u8; 3])> = None;
+    for p in scene {
+        if let Some((t, n)) = intersect(&p.shape, eye, dir)
+            && t > 1e-4
+            && best.is_none_or(|b| t < b.0)
+        {
+            best = Some((t, n, p.color));
+        }
+    }
+    best
+}
+
+fn intersect(shape: &Shape, eye: &Vector3<f32>, dir: &Vector3<f32>) -> Option<(f32, Vector3<f32>)> {
+    match *shape {
+        Shape::Floor => (dir.z < 0.0).then(|| (-eye.z / dir.z, Vector3::z())),
+        Shape::Box { pose, half } => {
+            let inv = pose.inverse();
+            let o = inv.transform_point(&Point3::from(*eye)).coords;
+            let d = inv.rotation * dir;
+            let (mut t_near, mut t_far) = (f32::NEG_INFINITY, f32::INFINITY);
+            let mut axis = 0;
+            for a in 0..3 {
+                if d[a].abs() < 1e-12 {
+                    if o[a].abs() > half[a] {
+                        return None;
+                    }
+                    continue;
+                }
+                let t1 = (-half[a] - o[a]) / d[a];
+                let t2 = (half[a] - o[a]) / d[a];
+                let (lo, hi) = if t1 < t2 { (t1, t2) } else { (t2, t1) };
+                if lo > t_near {
+                    t_near = lo;
+                    axis = a;
+                }
+                t_far = t_far.min(hi);
+            }
+            if t_near > t_far || t_far < 0.0 {
+                return None;
+            }
+            let mut n = Vector3::zeros();
+            n[axis] = 1.0;
+            Some((t_near, pose.rotation * n))
+        }
+        Shape::Cylinder { base, radius, height } => {
+            let (ox, oy) = (eye.x - base[0], eye.y - base[1]);
+            let a = dir.x * dir.x + dir.y * dir.y;
+            let mut best: Option<(f32, Vector3<f32>)> = None;
+            if a > 1e-12 {
+                let b = 2.0 * (ox * dir.x + oy * dir.y);
+                let c = ox * ox + oy * oy - radius * radius;
+                let disc = b * b - 4.0 * a * c;
+                if disc >= 0.0 {
+                    let t = (-b - disc.sqrt()) / (2.0 * a);
+                    let z = eye.z + t * dir.z;
+                    if t > 0.0 && z >= base[2] && z <= base[2] + height {
+                        let n = Vector3::new(ox + t * dir.x, oy + t * dir.y, 0.0) / radius;
+                        best = Some((t, n));
+                    }
+                }
+            }
+            if dir.z.abs() > 1e-12 {
+                let t = (base[2] + height - eye.z) / dir.z;
+                let (x, y) = (ox + t * dir.x, oy + t * dir.y);
+                if t > 0.0 && x * x + y * y <= radius * radius && best.is_none_or(|b| t < b.0) {
+                    best = Some((t, Vector3::z()));
+                }
+            }
+            best
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn renders_a_kitchen_mostly_within_reach() {
+        let kitchen = SyntheticKitchen::new(1);
+        let frame = kitchen.render(Moment::Now, ImageOrientation::Sensor);
+        let valid = frame.depth.iter().filter(|&&d| d > 0).count();
+        let near = frame.depth.iter().filter(|&&d| d > 0 && d <= 10_000).count();
+        assert!(valid > frame.depth.len() * 9 / 10, "valid {valid}");
+        assert!(near > frame.depth.len() / 3, "within 1 m {near}");
+        let again = kitchen.render(Moment::Now, ImageOrientation::Sensor);
+        assert_eq!(frame.depth, again.depth, "rendering is deterministic");
+    }
+
+    #[test]
+    fn portrait_is_the_rotated_sensor_image() {
+        let kitchen = SyntheticKitchen::new(2);
+        let sensor = kitchen.render(Moment::Start, ImageOrientation::Sensor);
+        let portrait = kitchen.render(Moment::Start, ImageOrientation::RotatedClockwise);
+        assert_eq!((portrait.width, portrait.height), (480, 640));
+        assert_eq!(portrait.depth, rotate_clockwise(&sensor.depth, 640, 480, 1));
+    }
+}

@@ -19,8 +19,9 @@ fn kitchen_frame() -> SyntheticFrame {
     SyntheticKitchen::new(7).render(Moment::Now, ImageOrientation::RotatedClockwise)
 }
 
-/// `n` points drawn without replacement from the kitchen's current cloud: real scene geometry
-/// at the sizes A-PointNet sees (6,000 into SA1, 3,000 into SA2).
+/// `n` points drawn without replacement from the kitchen's current cloud, kept in the cloud's
+/// order (the pipeline's pixel order, as A-PointNet's first layer receives it): real scene
+/// geometry at the sizes A-PointNet sees (6,000 into SA1, 3,000 into SA2).
 fn kitchen_points(n: usize) -> Vec<[f32; 3]> {
     let f = kitchen_frame();
     let image = RgbdImage::new(f.width, f.height, &f.rgb, &f.depth, f.orientation).expect("valid frame");
@@ -33,15 +34,17 @@ fn kitchen_points(n: usize) -> Vec<[f32; 3]> {
             &mut Rng::seed_from_u64(1),
         )
         .expect("the kitchen is in view");
-    let mut all = cloud.positions().to_vec();
+    let all = cloud.positions();
     assert!(all.len() >= n, "the kitchen cloud has only {} points", all.len());
+    let mut order: Vec<usize> = (0..all.len()).collect();
     let mut rng = Rng::seed_from_u64(2);
     for i in 0..n {
         let j = i + rng.below((all.len() - i) as u64) as usize;
-        all.swap(i, j);
+        order.swap(i, j);
     }
-    all.truncate(n);
-    all
+    let mut chosen = order[..n].to_vec();
+    chosen.sort_unstable();
+    chosen.iter().map(|&i| all[i]).collect()
 }
 
 fn frame_to_cloud(c: &mut Criterion) {
@@ -157,7 +160,17 @@ fn radius(c: &mut Criterion) {
     let picks = furthest_point_sampling(&points, 3000, FpsStart::Fixed(0)).expect("fps");
     let centres: Vec<[f32; 3]> = picks.iter().map(|&i| points[i as usize]).collect();
     let fast = radius_query(&points, &centres, 0.05, 32).expect("query");
-    assert_eq!(fast.indices, naive_radius_query(&points, &centres, 0.05, 32));
+    let naive = naive_radius_query(&points, &centres, 0.05, 32);
+    for c in 0..centres.len() {
+        let mut a = fast.row(c).to_vec();
+        let mut b = naive[c * 32..(c + 1) * 32].to_vec();
+        a.sort_unstable();
+        b.sort_unstable();
+        assert_eq!(
+            a, b,
+            "centre {c}: the voxel hash must find the naive scan's neighbours"
+        );
+    }
     let mut group = c.benchmark_group("radius_query");
     group.bench_function("voxel hash: 3000 centres, 6000 points, r 0.05, k 32", |b| {
         b.iter(|| radius_query(black_box(&points), black_box(&centres), 0.05, 32).expect("query"))

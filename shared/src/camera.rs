@@ -232,52 +232,89 @@ pub struct UnprojectedPixels {
     pub pixels: Vec<u32>,
 }
 
-/// Unproject every pixel whose depth lies in `range` to the camera optical frame.
+/// Call `visit(pixel, camera_point)` for every stored pixel whose depth lies in `range`, in
+/// row-major order of the stored image, with the point in the camera optical frame. Stops at
+/// the first error `visit` returns.
 ///
-/// Cost is one multiply-add per coordinate: the ray factors `(u - cx) / fx` and
-/// `(v - cy) / fy` are tabulated once per sensor column and row.
-pub fn unproject(image: &RgbdImage<'_>, k: &Intrinsics, range: DepthRange) -> UnprojectedPixels {
+/// Cost is one multiply per coordinate: the ray factors `(u - cx) / fx` and `(v - cy) / fy`
+/// are tabulated once per sensor column and row.
+pub fn try_for_each_in_range<E>(
+    image: &RgbdImage<'_>,
+    k: &Intrinsics,
+    range: DepthRange,
+    mut visit: impl FnMut(usize, [f32; 3]) -> Result<(), E>,
+) -> Result<(), E> {
     let Some((first, last)) = range.as_units() else {
-        return UnprojectedPixels::default();
+        return Ok(());
     };
     let (sensor_w, sensor_h) = match image.orientation {
         ImageOrientation::Sensor => (image.width, image.height),
         ImageOrientation::RotatedClockwise => (image.height, image.width),
     };
-    let ray_x: Vec<f32> = (0..sensor_w).map(|u| (u as f32 - k.cx) / k.fx).collect();
-    let ray_y: Vec<f32> = (0..sensor_h).map(|v| (v as f32 - k.cy) / k.fy).collect();
-    let mut out = UnprojectedPixels::default();
     let scale = 1.0 / DEPTH_UNITS_PER_METRE;
-    for row in 0..image.height {
-        let depth_row = &image.depth[row * image.width..(row + 1) * image.width];
+    let ray_x: Vec<f32> = (0..sensor_w).map(|u| (u as f32 - k.cx) / k.fx * scale).collect();
+    let ray_y: Vec<f32> = (0..sensor_h).map(|v| (v as f32 - k.cy) / k.fy * scale).collect();
+    for (row, depth_row) in image.depth.chunks_exact(image.width).enumerate() {
         for (col, &d) in depth_row.iter().enumerate() {
             if d < first || d > last {
                 continue;
             }
-            let z = f32::from(d) * scale;
+            let units = f32::from(d);
             let (u, v) = image.sensor_pixel(row, col);
-            let index = row * image.width + col;
-            out.camera_points.push([ray_x[u] * z, ray_y[v] * z, z]);
-            let c = &image.rgb[index * 3..index * 3 + 3];
-            out.colors.push([c[0], c[1], c[2]]);
-            out.pixels.push(index as u32);
+            visit(
+                row * image.width + col,
+                [ray_x[u] * units, ray_y[v] * units, units * scale],
+            )?;
         }
     }
+    Ok(())
+}
+
+/// Unproject every pixel whose depth lies in `range` to the camera optical frame (see
+/// [`try_for_each_in_range`]), keeping each point's colour and pixel.
+pub fn unproject(image: &RgbdImage<'_>, k: &Intrinsics, range: DepthRange) -> UnprojectedPixels {
+    let mut out = UnprojectedPixels::default();
+    let visited: Result<(), std::convert::Infallible> = try_for_each_in_range(image, k, range, |index, p| {
+        out.camera_points.push(p);
+        let c = &image.rgb[index * 3..index * 3 + 3];
+        out.colors.push([c[0], c[1], c[2]]);
+        out.pixels.push(index as u32);
+        Ok(())
+    });
+    let Ok(()) = visited;
     out
+}
+
+/// `base <- camera` applied to one point, with the rotation as a plain matrix for speed.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct RigidTransform {
+    m: [[f32; 3]; 3],
+    t: [f32; 3],
+}
+
+impl RigidTransform {
+    pub(crate) fn new(pose: &Pose) -> Self {
+        let r = pose.rotation.to_rotation_matrix();
+        let m = r.matrix();
+        let t = pose.translation.vector;
+        Self {
+            m: std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)])),
+            t: [t.x, t.y, t.z],
+        }
+    }
+
+    #[inline]
+    pub(crate) fn apply(&self, [x, y, z]: [f32; 3]) -> [f32; 3] {
+        let m = &self.m;
+        std::array::from_fn(|i| m[i][0] * x + m[i][1] * y + m[i][2] * z + self.t[i])
+    }
 }
 
 /// Move camera-frame points into the robot base frame with `base <- camera_color_optical_frame`.
 pub fn to_base_frame(points: &mut [[f32; 3]], base_from_camera: &Pose) {
-    let r = base_from_camera.rotation.to_rotation_matrix();
-    let m = r.matrix();
-    let t = base_from_camera.translation.vector;
+    let transform = RigidTransform::new(base_from_camera);
     for p in points {
-        let [x, y, z] = *p;
-        *p = [
-            m[(0, 0)] * x + m[(0, 1)] * y + m[(0, 2)] * z + t.x,
-            m[(1, 0)] * x + m[(1, 1)] * y + m[(1, 2)] * z + t.y,
-            m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)] * z + t.z,
-        ];
+        *p = transform.apply(*p);
     }
 }
 

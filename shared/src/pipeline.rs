@@ -7,12 +7,13 @@
 //!                                --+ EE lattice first--> action stream
 //! ```
 
-use crate::camera::{CameraError, DepthRange, Intrinsics, RgbdImage, to_base_frame, unproject};
+use crate::camera::{CameraError, DepthRange, Intrinsics, RgbdImage, RigidTransform, try_for_each_in_range};
 use crate::cloud::{
-    CloudError, EndEffectorPrism, PointCloud, PointKind, SmoothNoise, drop_points, grid_pool,
+    CloudError, EndEffectorPrism, PointCloud, PointKind, SmoothNoise, checked_inverse, drop_points, voxel_key,
 };
 use crate::geometry::Pose;
 use crate::rng::Rng;
+use crate::voxel::VoxelReservoir;
 
 /// Which frame of the episode a cloud comes from; each has its own voxel size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -140,28 +141,52 @@ impl CloudPipeline {
             with_depth: image.depth().iter().filter(|&&d| d != 0).count(),
             ..FrameReport::default()
         };
-        let mut pixels = unproject(image, k, self.depth_range);
-        report.in_range = pixels.camera_points.len();
-        if pixels.camera_points.is_empty() {
+        let voxel = match role {
+            FrameRole::Context => self.context_voxel,
+            FrameRole::Current => self.current_voxel,
+        };
+        let inverse = checked_inverse(voxel)?;
+        let noise = self
+            .augmentation
+            .smooth_noise
+            .map(|n| n.field(image.width(), image.height(), &mut noise_rng));
+        let transform = RigidTransform::new(base_from_camera);
+        // Unproject, perturb, transform and pool in one pass, so the full-resolution cloud is
+        // never stored: only one point per voxel is. The result equals unproject, then
+        // to_base_frame, then grid_pool, draw for draw.
+        let mut reservoir = VoxelReservoir::with_capacity(16 * 1024);
+        let mut kept: Vec<([f32; 3], u32)> = Vec::with_capacity(16 * 1024);
+        try_for_each_in_range(image, k, self.depth_range, |pixel, mut p| {
+            if let Some(field) = &noise {
+                let o = field.offset(pixel);
+                p = [p[0] + o[0], p[1] + o[1], p[2] + o[2]];
+            }
+            let p = transform.apply(p);
+            let key = voxel_key(&p, inverse, voxel, report.in_range)?;
+            report.in_range += 1;
+            match reservoir.offer(key, pixel as u32, &mut pool_rng) {
+                Some(slot) if slot == kept.len() => kept.push((p, pixel as u32)),
+                Some(slot) => kept[slot] = (p, pixel as u32),
+                None => {}
+            }
+            Ok::<(), CloudError>(())
+        })?;
+        if report.in_range == 0 {
             return Err(CloudError::Empty {
                 stage: "the depth crop",
             }
             .into());
         }
-        if let Some(noise) = &self.augmentation.smooth_noise {
-            let field = noise.field(image.width(), image.height(), &mut noise_rng);
-            for (p, &pixel) in pixels.camera_points.iter_mut().zip(&pixels.pixels) {
-                let o = field.offset(pixel as usize);
-                *p = [p[0] + o[0], p[1] + o[1], p[2] + o[2]];
-            }
-        }
-        to_base_frame(&mut pixels.camera_points, base_from_camera);
-        let cloud = PointCloud::of_kind(pixels.camera_points, pixels.colors, role.kind())?;
-        let voxel = match role {
-            FrameRole::Context => self.context_voxel,
-            FrameRole::Current => self.current_voxel,
-        };
-        let mut cloud = grid_pool(&cloud, voxel, &mut pool_rng)?;
+        let rgb = image.rgb();
+        let colors = kept
+            .iter()
+            .map(|&(_, pixel)| {
+                let i = pixel as usize * 3;
+                [rgb[i], rgb[i + 1], rgb[i + 2]]
+            })
+            .collect();
+        let positions = kept.into_iter().map(|(p, _)| p).collect();
+        let mut cloud = PointCloud::of_kind(positions, colors, role.kind())?;
         report.pooled = cloud.len();
         if let Some(p) = self.augmentation.point_dropout {
             cloud = drop_points(&cloud, p, &mut dropout_rng)?;
@@ -291,6 +316,36 @@ mod tests {
         assert_ne!(a.positions(), b.positions());
         // Noise of a few millimetres keeps every point near the 0.5 m wall.
         assert!(b.positions().iter().all(|p| (p[2] - 0.5).abs() < 0.02));
+    }
+
+    /// The fused pass must equal the stages run one by one: unproject, transform, pool.
+    #[test]
+    fn fused_pass_equals_the_separate_stages() {
+        use crate::camera::{to_base_frame, unproject};
+        use crate::cloud::grid_pool;
+        let k = Intrinsics::new(40.0, 41.0, 19.5, 15.2).unwrap();
+        let mut rng = Rng::seed_from_u64(9);
+        let depth: Vec<u16> = (0..40 * 30).map(|_| 2_000 + rng.below(12_000) as u16).collect();
+        let rgb: Vec<u8> = (0..40 * 30 * 3).map(|_| rng.below(256) as u8).collect();
+        let image = RgbdImage::new(40, 30, &rgb, &depth, ImageOrientation::Sensor).unwrap();
+        let pose = crate::geometry::pose_from_translation_quaternion([0.1, -0.2, 1.3], [0.3, -0.5, 0.1, 0.8])
+            .unwrap();
+        let pipeline = CloudPipeline::default();
+        let (fused, report) = pipeline
+            .frame_cloud(&image, &k, &pose, FrameRole::Current, &mut Rng::seed_from_u64(4))
+            .unwrap();
+
+        let mut seed = Rng::seed_from_u64(4);
+        let mut pool_rng = {
+            seed.fork(1);
+            seed.fork(2)
+        };
+        let mut pixels = unproject(&image, &k, pipeline.depth_range);
+        assert_eq!(report.in_range, pixels.camera_points.len());
+        to_base_frame(&mut pixels.camera_points, &pose);
+        let all = PointCloud::of_kind(pixels.camera_points, pixels.colors, PointKind::Current).unwrap();
+        let staged = grid_pool(&all, pipeline.current_voxel, &mut pool_rng).unwrap();
+        assert_eq!(fused, staged);
     }
 
     #[test]

@@ -63,16 +63,20 @@ impl Rng {
 
     /// Uniform integer in `[0, n)`; `n` must be positive.
     ///
-    /// Lemire's multiply-and-reject, so there is no modulo bias.
+    /// Lemire's nearly divisionless method: the modulo that removes the bias is needed only
+    /// when the low half of the product falls below `n`, which is rare for small `n`. Grid
+    /// pooling draws once per pixel, so the division it avoids is most of the draw's cost.
+    #[inline]
     pub fn below(&mut self, n: u64) -> u64 {
         debug_assert!(n > 0, "Rng::below needs a positive bound");
-        let threshold = n.wrapping_neg() % n;
-        loop {
-            let m = u128::from(self.next_u64()) * u128::from(n);
-            if (m as u64) >= threshold {
-                return (m >> 64) as u64;
+        let mut m = u128::from(self.next_u64()) * u128::from(n);
+        if (m as u64) < n {
+            let threshold = n.wrapping_neg() % n;
+            while (m as u64) < threshold {
+                m = u128::from(self.next_u64()) * u128::from(n);
             }
         }
+        (m >> 64) as u64
     }
 
     /// A standard normal draw (Box-Muller; one of the pair is discarded for simplicity).

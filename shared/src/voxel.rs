@@ -5,6 +5,8 @@
 //! rebuilt for every frame and probed millions of times, so the difference is most of a
 //! frame's budget.
 
+use crate::rng::Rng;
+
 /// Voxel indices are packed 21 bits per axis, so a point may lie at most this many voxels from
 /// the origin on any axis (10 km at 1 cm).
 pub(crate) const VOXEL_INDEX_LIMIT: i64 = 1 << 20;
@@ -16,13 +18,21 @@ const EMPTY: u64 = u64::MAX;
 pub(crate) fn voxel_of(p: &[f32; 3], inverse: f32) -> Option<[i64; 3]> {
     let mut cell = [0i64; 3];
     for a in 0..3 {
-        let c = (p[a] * inverse).floor();
-        if !c.is_finite() || c.abs() >= VOXEL_INDEX_LIMIT as f32 {
+        let scaled = p[a] * inverse;
+        if scaled.is_nan() || scaled.abs() >= VOXEL_INDEX_LIMIT as f32 {
             return None;
         }
-        cell[a] = c as i64;
+        cell[a] = floor_to_i64(scaled);
     }
     Some(cell)
+}
+
+/// `v.floor() as i64` for finite `v` well inside the i64 range. x86-64's baseline has no
+/// rounding instruction, so `f32::floor` is a library call; this is two instructions.
+#[inline]
+fn floor_to_i64(v: f32) -> i64 {
+    let truncated = v as i64;
+    truncated - i64::from((truncated as f32) > v)
 }
 
 /// A voxel's packed key; `None` off the grid. Never equal to the table's empty marker, since
@@ -39,22 +49,25 @@ pub(crate) fn pack(cell: [i64; 3]) -> Option<u64> {
     Some(key)
 }
 
-/// Open addressing with linear probing, sized for at most half full.
+/// Open addressing with linear probing, kept at most half full; it grows when needed, so a
+/// caller may size it for the common case.
 #[derive(Debug)]
 pub(crate) struct VoxelTable {
     keys: Vec<u64>,
     values: Vec<u32>,
+    len: usize,
     shift: u32,
     mask: usize,
 }
 
 impl VoxelTable {
-    /// A table for up to `n` distinct keys.
+    /// A table for about `n` distinct keys before it first grows.
     pub(crate) fn with_capacity(n: usize) -> Self {
         let capacity = (n * 2).next_power_of_two().max(16);
         Self {
             keys: vec![EMPTY; capacity],
             values: vec![0; capacity],
+            len: 0,
             shift: 64 - capacity.trailing_zeros(),
             mask: capacity - 1,
         }
@@ -66,14 +79,19 @@ impl VoxelTable {
     }
 
     /// The value stored for `key`, inserting `new_value` first if the key is absent.
-    /// Returns `(value, inserted)`. Inserting more keys than the capacity asked for is a bug.
+    /// Returns `(value, inserted)`.
     #[inline]
     pub(crate) fn get_or_insert(&mut self, key: u64, new_value: u32) -> (u32, bool) {
         let mut h = self.home(key);
         loop {
             if self.keys[h] == EMPTY {
+                if (self.len + 1) * 2 > self.keys.len() {
+                    self.grow();
+                    return self.get_or_insert(key, new_value);
+                }
                 self.keys[h] = key;
                 self.values[h] = new_value;
+                self.len += 1;
                 return (new_value, true);
             }
             if self.keys[h] == key {
@@ -81,6 +99,17 @@ impl VoxelTable {
             }
             h = (h + 1) & self.mask;
         }
+    }
+
+    #[cold]
+    fn grow(&mut self) {
+        let mut bigger = Self::with_capacity(self.keys.len());
+        for (&k, &v) in self.keys.iter().zip(&self.values) {
+            if k != EMPTY {
+                bigger.get_or_insert(k, v);
+            }
+        }
+        *self = bigger;
     }
 
     #[inline]
@@ -92,6 +121,57 @@ impl VoxelTable {
                 k if k == key => return Some(self.values[h]),
                 _ => h = (h + 1) & self.mask,
             }
+        }
+    }
+}
+
+/// One uniformly random item per voxel, chosen in a single pass: each voxel keeps a one-item
+/// reservoir, and its `k`-th offer replaces the kept item with probability `1/k`, which leaves
+/// every offer to that voxel equally likely. Voxels keep the order of their first offer.
+#[derive(Debug)]
+pub(crate) struct VoxelReservoir {
+    table: VoxelTable,
+    /// Per voxel: the chosen item and the number of offers so far.
+    pub(crate) chosen: Vec<u32>,
+    seen: Vec<u32>,
+    /// The last voxel offered to and its slot: consecutive pixels of an image mostly share a
+    /// voxel, so this skips most table probes.
+    last: Option<(u64, usize)>,
+}
+
+impl VoxelReservoir {
+    pub(crate) fn with_capacity(voxels: usize) -> Self {
+        Self {
+            table: VoxelTable::with_capacity(voxels),
+            chosen: Vec::with_capacity(voxels),
+            seen: Vec::with_capacity(voxels),
+            last: None,
+        }
+    }
+
+    /// Offer `item` to voxel `key`. Returns the voxel's slot if `item` is now its choice (a
+    /// new voxel, or a replacement), so the caller can store what goes with it.
+    #[inline]
+    pub(crate) fn offer(&mut self, key: u64, item: u32, rng: &mut Rng) -> Option<usize> {
+        let (slot, inserted) = match self.last {
+            Some((last_key, slot)) if last_key == key => (slot, false),
+            _ => {
+                let (slot, inserted) = self.table.get_or_insert(key, self.chosen.len() as u32);
+                self.last = Some((key, slot as usize));
+                (slot as usize, inserted)
+            }
+        };
+        if inserted {
+            self.chosen.push(item);
+            self.seen.push(1);
+            return Some(slot);
+        }
+        self.seen[slot] += 1;
+        if rng.below(u64::from(self.seen[slot])) == 0 {
+            self.chosen[slot] = item;
+            Some(slot)
+        } else {
+            None
         }
     }
 }
@@ -113,6 +193,34 @@ mod tests {
             assert_eq!(table.get_or_insert(key, 0), (i as u32, false));
         }
         assert_eq!(table.get(pack([9999, 0, 0]).unwrap()), None);
+    }
+
+    #[test]
+    fn table_grows_past_its_first_capacity() {
+        let mut table = VoxelTable::with_capacity(1);
+        for i in 0..10_000u32 {
+            table.get_or_insert(pack([i64::from(i), 0, 0]).unwrap(), i);
+        }
+        assert!((0..10_000u32).all(|i| table.get(pack([i64::from(i), 0, 0]).unwrap()) == Some(i)));
+    }
+
+    #[test]
+    fn fast_floor_is_floor() {
+        for v in [
+            -2.5f32,
+            -2.0,
+            -1e-7,
+            -0.0,
+            0.0,
+            1e-7,
+            0.999_999_9,
+            1.0,
+            3.5,
+            -1_000_000.5,
+            123_456.7,
+        ] {
+            assert_eq!(floor_to_i64(v), v.floor() as i64, "{v}");
+        }
     }
 
     #[test]

@@ -1,47 +1,44 @@
 use super::{CloudError, PointCloud};
 use crate::rng::Rng;
-use crate::voxel::{VOXEL_INDEX_LIMIT, VoxelTable, pack, voxel_of};
+use crate::voxel::{VOXEL_INDEX_LIMIT, VoxelReservoir, pack, voxel_of};
 
 /// Indices of one uniformly random point per occupied voxel, in order of each voxel's first
 /// point.
 ///
-/// A voxel is `floor(p * (1 / voxel))` per axis. Each voxel keeps a one-item reservoir: its
-/// `k`-th point replaces the kept one with probability `1/k`, which leaves every point of the
-/// voxel equally likely, in one pass over the points with one table probe each, so the cost
-/// is linear in the number of points.
+/// A voxel is `floor(p * (1 / voxel))` per axis. One pass over the points with one table
+/// probe each (a one-item reservoir per voxel), so the cost is linear in the number of points.
 pub fn grid_pool_indices(positions: &[[f32; 3]], voxel: f32, rng: &mut Rng) -> Result<Vec<u32>, CloudError> {
-    if !(voxel.is_finite() && voxel > 0.0) {
-        return Err(CloudError::BadVoxel(voxel));
-    }
-    let mut table = VoxelTable::with_capacity(positions.len());
-    let mut chosen: Vec<u32> = Vec::new();
-    let mut seen: Vec<u32> = Vec::new();
-    let inverse = 1.0 / voxel;
+    let inverse = checked_inverse(voxel)?;
+    let mut reservoir = VoxelReservoir::with_capacity(positions.len() / 4);
     for (i, p) in positions.iter().enumerate() {
-        let key = voxel_of(p, inverse).and_then(pack).ok_or_else(|| {
-            if p.iter().all(|v| v.is_finite()) {
-                CloudError::OutOfGrid {
-                    index: i,
-                    voxel,
-                    limit_m: VOXEL_INDEX_LIMIT as f32 * voxel,
-                }
-            } else {
-                CloudError::NotFinite { index: i }
-            }
-        })?;
-        let (slot, inserted) = table.get_or_insert(key, chosen.len() as u32);
-        if inserted {
-            chosen.push(i as u32);
-            seen.push(1);
-        } else {
-            let slot = slot as usize;
-            seen[slot] += 1;
-            if rng.below(u64::from(seen[slot])) == 0 {
-                chosen[slot] = i as u32;
-            }
-        }
+        reservoir.offer(voxel_key(p, inverse, voxel, i)?, i as u32, rng);
     }
-    Ok(chosen)
+    Ok(reservoir.chosen)
+}
+
+/// `1 / voxel`, if the voxel size is usable.
+pub(crate) fn checked_inverse(voxel: f32) -> Result<f32, CloudError> {
+    if voxel.is_finite() && voxel > 0.0 {
+        Ok(1.0 / voxel)
+    } else {
+        Err(CloudError::BadVoxel(voxel))
+    }
+}
+
+/// The packed voxel of point `index`, or why it has none.
+#[inline]
+pub(crate) fn voxel_key(p: &[f32; 3], inverse: f32, voxel: f32, index: usize) -> Result<u64, CloudError> {
+    voxel_of(p, inverse).and_then(pack).ok_or_else(|| {
+        if p.iter().all(|v| v.is_finite()) {
+            CloudError::OutOfGrid {
+                index,
+                voxel,
+                limit_m: VOXEL_INDEX_LIMIT as f32 * voxel,
+            }
+        } else {
+            CloudError::NotFinite { index }
+        }
+    })
 }
 
 /// The cloud pooled to one random point per voxel (see [`grid_pool_indices`]).

@@ -7,6 +7,7 @@ mod point_cloud;
 mod prism;
 
 pub use augment::{SmoothNoise, SmoothNoiseField, drop_points};
+pub(crate) use grid_pool::{checked_inverse, voxel_key};
 pub use grid_pool::{grid_pool, grid_pool_indices};
 pub use point_cloud::{PointCloud, PointKind};
 pub use prism::{EndEffectorPrism, LocalBox};

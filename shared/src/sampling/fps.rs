@@ -191,7 +191,11 @@ impl KdTree {
             end: (offset + order.len()) as u32,
         });
         let extent = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
-        if order.len() > LEAF_SIZE && extent.iter().any(|&e| e > 0.0) {
+        if order.len() <= LEAF_SIZE || extent.iter().all(|&e| e == 0.0) {
+            // Within a leaf, tree order is original order, so the first maximum in a scan is
+            // also the lowest original index among ties.
+            order.sort_unstable();
+        } else {
             let axis = (0..3).fold(0, |best, a| if extent[a] > extent[best] { a } else { best });
             let mid = order.len() / 2;
             order.select_nth_unstable_by(mid, |&a, &b| {
@@ -237,13 +241,16 @@ impl KdTree {
     }
 
     fn rescan_leaf(&mut self, n: usize) {
-        let (start, end) = (self.nodes[n].start, self.nodes[n].end);
-        let mut best = (f32::NEG_INFINITY, start);
-        for pos in start..end {
-            best = self.better(best, (self.distance[pos as usize], pos));
+        let (start, end) = (self.nodes[n].start as usize, self.nodes[n].end as usize);
+        let (mut best, mut at) = (f32::NEG_INFINITY, start);
+        for (pos, &d) in self.distance[start..end].iter().enumerate() {
+            if d > best {
+                best = d;
+                at = start + pos;
+            }
         }
-        self.nodes[n].max_distance = best.0;
-        self.nodes[n].argmax = best.1;
+        self.nodes[n].max_distance = best;
+        self.nodes[n].argmax = at as u32;
     }
 
     /// Lower bound of the squared distance from `q` to any point in the node's box, built so
@@ -281,13 +288,20 @@ impl KdTree {
             }
             None => {
                 let (start, end) = (self.nodes[n].start as usize, self.nodes[n].end as usize);
-                for pos in start..end {
-                    let d = squared_distance(self.points[pos], q);
-                    if d < self.distance[pos] {
-                        self.distance[pos] = d;
+                let (mut best, mut at) = (f32::NEG_INFINITY, start);
+                let leaf = self.points[start..end].iter().zip(&mut self.distance[start..end]);
+                for (pos, (p, d)) in leaf.enumerate() {
+                    let new = squared_distance(*p, q);
+                    if new < *d {
+                        *d = new;
+                    }
+                    if *d > best {
+                        best = *d;
+                        at = start + pos;
                     }
                 }
-                self.rescan_leaf(n);
+                self.nodes[n].max_distance = best;
+                self.nodes[n].argmax = at as u32;
             }
         }
     }

@@ -40,10 +40,11 @@ def main():
         print(f"\n{count} of {n} points (Saner's picks from index 0 as the reference)")
         for label, run in methods(int(count)):
             picks = np.asarray(run(points)).astype(np.int64)
-            same = np.array_equal(picks, ours)
+            mismatch = np.nonzero(picks[: len(ours)] != ours)[0]
+            agreement = "identical" if len(mismatch) == 0 else f"same for the first {mismatch[0]}"
             repeats = 20
             best = min(timeit.repeat(lambda: run(points), number=repeats, repeat=5)) / repeats
-            print(f"  {label:<42} {best * 1e3:8.3f} ms   picks {'identical' if same else 'differ'}")
+            print(f"  {label:<42} {best * 1e3:8.3f} ms   picks {agreement}")
 
 
 if __name__ == "__main__":

@@ -39,8 +39,18 @@ pub fn run(args: &CloudArgs) -> anyhow::Result<()> {
     let k = current_frame.intrinsics;
     writeln!(
         out,
-        "Saner cloud pipeline: synthetic kitchen, seed {}\ncamera: stored {}x{} ({:?}), K fx {:.2} fy {:.2} cx {:.2} cy {:.2} (sensor frame)",
-        args.seed, current_frame.width, current_frame.height, orientation, k.fx, k.fy, k.cx, k.cy
+        "Saner cloud pipeline: synthetic kitchen, seed {}\ncamera: stored {}x{} ({}), K fx {:.2} fy {:.2} cx {:.2} cy {:.2} (sensor frame)",
+        args.seed,
+        current_frame.width,
+        current_frame.height,
+        match orientation {
+            ImageOrientation::Sensor => "as the sensor delivers it",
+            ImageOrientation::RotatedClockwise => "portrait, rotated clockwise from the sensor",
+        },
+        k.fx,
+        k.fy,
+        k.cx,
+        k.cy
     )?;
     writeln!(
         out,

@@ -254,17 +254,30 @@ pub fn try_for_each_in_range<E>(
     let scale = 1.0 / DEPTH_UNITS_PER_METRE;
     let ray_x: Vec<f32> = (0..sensor_w).map(|u| (u as f32 - k.cx) / k.fx * scale).collect();
     let ray_y: Vec<f32> = (0..sensor_h).map(|v| (v as f32 - k.cy) / k.fy * scale).collect();
+    // Along a stored row one sensor coordinate is fixed and the other steps by one, so each
+    // layout walks its ray table in step with the row instead of indexing per pixel.
     for (row, depth_row) in image.depth.chunks_exact(image.width).enumerate() {
-        for (col, &d) in depth_row.iter().enumerate() {
-            if d < first || d > last {
-                continue;
+        let row_start = row * image.width;
+        match image.orientation {
+            ImageOrientation::Sensor => {
+                let ry = ray_y[row];
+                for (col, (&d, &rx)) in depth_row.iter().zip(&ray_x).enumerate() {
+                    if d >= first && d <= last {
+                        let units = f32::from(d);
+                        visit(row_start + col, [rx * units, ry * units, units * scale])?;
+                    }
+                }
             }
-            let units = f32::from(d);
-            let (u, v) = image.sensor_pixel(row, col);
-            visit(
-                row * image.width + col,
-                [ray_x[u] * units, ray_y[v] * units, units * scale],
-            )?;
+            ImageOrientation::RotatedClockwise => {
+                // Stored (row, col) is sensor (u = row, v = sensor height - 1 - col).
+                let rx = ray_x[row];
+                for (col, (&d, &ry)) in depth_row.iter().zip(ray_y.iter().rev()).enumerate() {
+                    if d >= first && d <= last {
+                        let units = f32::from(d);
+                        visit(row_start + col, [rx * units, ry * units, units * scale])?;
+                    }
+                }
+            }
         }
     }
     Ok(())

@@ -18,21 +18,31 @@ const EMPTY: u64 = u64::MAX;
 pub(crate) fn voxel_of(p: &[f32; 3], inverse: f32) -> Option<[i64; 3]> {
     let mut cell = [0i64; 3];
     for a in 0..3 {
-        let scaled = p[a] * inverse;
-        if scaled.is_nan() || scaled.abs() >= VOXEL_INDEX_LIMIT as f32 {
-            return None;
-        }
-        cell[a] = floor_to_i64(scaled);
+        cell[a] = offset_cell(p[a], inverse)? as i64 - VOXEL_INDEX_LIMIT;
     }
     Some(cell)
 }
 
-/// `v.floor() as i64` for finite `v` well inside the i64 range. x86-64's baseline has no
-/// rounding instruction, so `f32::floor` is a library call; this is two instructions.
+/// The packed voxel key of a point (as `pack(voxel_of(p))`, in fewer instructions: grid
+/// pooling computes one per pixel).
 #[inline]
-fn floor_to_i64(v: f32) -> i64 {
-    let truncated = v as i64;
-    truncated - i64::from((truncated as f32) > v)
+pub(crate) fn key_of(p: &[f32; 3], inverse: f32) -> Option<u64> {
+    let x = offset_cell(p[0], inverse)?;
+    let y = offset_cell(p[1], inverse)?;
+    let z = offset_cell(p[2], inverse)?;
+    Some((x << 42) | (y << 21) | z)
+}
+
+/// `floor(v * inverse) + VOXEL_INDEX_LIMIT`, if that lies in `[0, 2 * VOXEL_INDEX_LIMIT)`.
+///
+/// Shifted to be non-negative, the floor is a plain truncation; in f64 the shift is exact
+/// (f32 would round values just below a cell border up into the next cell). x86-64's
+/// baseline has no rounding instruction, so `f32::floor` would be a library call.
+#[inline]
+fn offset_cell(v: f32, inverse: f32) -> Option<u64> {
+    const LIMIT: f64 = VOXEL_INDEX_LIMIT as f64;
+    let shifted = f64::from(v * inverse) + LIMIT;
+    (0.0..2.0 * LIMIT).contains(&shifted).then_some(shifted as u64)
 }
 
 /// A voxel's packed key; `None` off the grid. Never equal to the table's empty marker, since
@@ -126,14 +136,20 @@ impl VoxelTable {
 }
 
 /// One uniformly random item per voxel, chosen in a single pass: each voxel keeps a one-item
-/// reservoir, and its `k`-th offer replaces the kept item with probability `1/k`, which leaves
-/// every offer to that voxel equally likely. Voxels keep the order of their first offer.
+/// reservoir, in which the `k`-th offer must replace the kept item with probability `1/k`
+/// (leaving every offer equally likely). Rather than drawing for every offer, each voxel
+/// draws when its next replacement happens: after a replacement at offer `c`, no replacement
+/// happens through offer `x` with probability `c / x`, so the next one is at
+/// `floor(c / u) + 1` for `u` uniform in `(0, 1]`. A voxel of `n` points then costs about
+/// `ln n` draws instead of `n`. Voxels keep the order of their first offer.
 #[derive(Debug)]
 pub(crate) struct VoxelReservoir {
     table: VoxelTable,
-    /// Per voxel: the chosen item and the number of offers so far.
+    /// Per voxel: the chosen item, the number of offers so far, and the offer that will
+    /// replace the choice next.
     pub(crate) chosen: Vec<u32>,
     seen: Vec<u32>,
+    next_replacement: Vec<u32>,
     /// The last voxel offered to and its slot: consecutive pixels of an image mostly share a
     /// voxel, so this skips most table probes.
     last: Option<(u64, usize)>,
@@ -145,6 +161,7 @@ impl VoxelReservoir {
             table: VoxelTable::with_capacity(voxels),
             chosen: Vec::with_capacity(voxels),
             seen: Vec::with_capacity(voxels),
+            next_replacement: Vec::with_capacity(voxels),
             last: None,
         }
     }
@@ -164,15 +181,30 @@ impl VoxelReservoir {
         if inserted {
             self.chosen.push(item);
             self.seen.push(1);
+            self.next_replacement.push(next_replacement(1, rng));
             return Some(slot);
         }
         self.seen[slot] += 1;
-        if rng.below(u64::from(self.seen[slot])) == 0 {
+        if self.seen[slot] == self.next_replacement[slot] {
             self.chosen[slot] = item;
+            self.next_replacement[slot] = next_replacement(self.seen[slot], rng);
             Some(slot)
         } else {
             None
         }
+    }
+}
+
+/// The offer after `current` that replaces a one-item reservoir's choice.
+#[inline]
+fn next_replacement(current: u32, rng: &mut Rng) -> u32 {
+    // u in (0, 1]; the quotient is at least `current`, so the result is later.
+    let u = 1.0 - rng.next_f64();
+    let next = (f64::from(current) / u).floor() + 1.0;
+    if next >= f64::from(u32::MAX) {
+        u32::MAX
+    } else {
+        next as u32
     }
 }
 
@@ -205,7 +237,7 @@ mod tests {
     }
 
     #[test]
-    fn fast_floor_is_floor() {
+    fn cells_are_floors_and_keys_pack_them() {
         for v in [
             -2.5f32,
             -2.0,
@@ -219,8 +251,17 @@ mod tests {
             -1_000_000.5,
             123_456.7,
         ] {
-            assert_eq!(floor_to_i64(v), v.floor() as i64, "{v}");
+            let cell = voxel_of(&[v, -v, v * 0.5], 1.0).unwrap();
+            assert_eq!(
+                cell,
+                [v.floor() as i64, (-v).floor() as i64, (v * 0.5).floor() as i64],
+                "{v}"
+            );
+            assert_eq!(key_of(&[v, -v, v * 0.5], 1.0), pack(cell));
         }
+        assert_eq!(voxel_of(&[-1.1e6, 0.0, 0.0], 1.0), None);
+        assert_eq!(key_of(&[0.0, f32::INFINITY, 0.0], 1.0), None);
+        assert_eq!(key_of(&[0.0, 0.0, f32::NAN], 1.0), None);
     }
 
     #[test]

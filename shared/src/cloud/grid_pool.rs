@@ -1,6 +1,6 @@
 use super::{CloudError, PointCloud};
 use crate::rng::Rng;
-use crate::voxel::{VOXEL_INDEX_LIMIT, VoxelReservoir, pack, voxel_of};
+use crate::voxel::{VOXEL_INDEX_LIMIT, VoxelReservoir, key_of};
 
 /// Indices of one uniformly random point per occupied voxel, in order of each voxel's first
 /// point.
@@ -28,7 +28,7 @@ pub(crate) fn checked_inverse(voxel: f32) -> Result<f32, CloudError> {
 /// The packed voxel of point `index`, or why it has none.
 #[inline]
 pub(crate) fn voxel_key(p: &[f32; 3], inverse: f32, voxel: f32, index: usize) -> Result<u64, CloudError> {
-    voxel_of(p, inverse).and_then(pack).ok_or_else(|| {
+    key_of(p, inverse).ok_or_else(|| {
         if p.iter().all(|v| v.is_finite()) {
             CloudError::OutOfGrid {
                 index,

@@ -83,8 +83,9 @@ pub fn furthest_point_sampling_reference(
     Ok(picked)
 }
 
-/// Leaves of the kd-tree hold at most this many points.
-const LEAF_SIZE: usize = 16;
+/// Leaves of the kd-tree hold at most this many points. Larger leaves prune less but scan in
+/// tight, vectorised loops; 64 was fastest of 8 to 128 on the benchmark clouds.
+const LEAF_SIZE: usize = 64;
 
 /// A node of the kd-tree over the reordered points.
 #[derive(Debug, Clone)]

@@ -1,6 +1,18 @@
 //! The networks, in burn: one model code for every backend (flex on a CPU, wgpu on a GPU).
-//! A-PointNet, ABIP and the critic build on the tensors made here.
+//!
+//! Index work (furthest point sampling, radius queries) runs on the host in
+//! [`crate::sampling`]; [`batch::CloudBatch`] turns its results into index tensors, and the
+//! layers gather with them, so gradients flow through the gathers but not the sampling.
 
+mod a_pointnet;
+pub mod batch;
 mod input;
+mod masked_instance_norm;
+mod set_abstraction;
+mod shared_mlp;
 
+pub use a_pointnet::{APointNet, APointNetConfig, APointNetIndices, APointNetOutput};
 pub use input::CloudTensors;
+pub use masked_instance_norm::masked_instance_norm;
+pub use set_abstraction::{SetAbstraction, SetAbstractionConfig, SetAbstractionIndices};
+pub use shared_mlp::{SharedMlp, SharedMlpConfig};

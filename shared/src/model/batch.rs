@@ -1,0 +1,161 @@
+//! Batches of clouds of different sizes, padded, with the set-abstraction indices computed on
+//! the host.
+//!
+//! Each sample keeps its own points, centres and neighbours; shorter samples are padded to the
+//! longest. Padded points are never any real centre's neighbour, padded centres point at the
+//! sample's first point and are masked out of every norm, sum and softmax, so a sample's output
+//! does not depend on what it is batched with.
+
+use super::a_pointnet::APointNetIndices;
+use super::set_abstraction::SetAbstractionIndices;
+use crate::cloud::PointCloud;
+use crate::features::{POINT_FEATURES, point_features};
+use crate::sampling::{FpsStart, SamplingError, furthest_point_sampling, radius_query, sample_count};
+use burn::prelude::*;
+
+/// One set abstraction's sampling: the paper's SA1 is `(0.5, 0.05, 32)`, SA2 `(0.25, 0.2, 32)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LayerSampling {
+    pub ratio: f32,
+    pub radius: f32,
+    pub neighbours: usize,
+}
+
+/// The host-side sampling of both set abstractions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SamplingPlan {
+    pub layers: [LayerSampling; 2],
+}
+
+impl Default for SamplingPlan {
+    fn default() -> Self {
+        Self {
+            layers: [
+                LayerSampling {
+                    ratio: 0.5,
+                    radius: 0.05,
+                    neighbours: 32,
+                },
+                LayerSampling {
+                    ratio: 0.25,
+                    radius: 0.2,
+                    neighbours: 32,
+                },
+            ],
+        }
+    }
+}
+
+/// One layer's indices for one sample: centres (indices into the layer's input points) and
+/// `centres x k` neighbours.
+#[derive(Debug, Clone)]
+struct SampleLayer {
+    centres: Vec<u32>,
+    neighbours: Vec<u32>,
+}
+
+/// A batch ready for A-PointNet.
+///
+/// # Shapes
+/// - `positions`: `[batch, max points, 3]`
+/// - `features`: `[batch, max points, POINT_FEATURES]`
+#[derive(Debug, Clone)]
+pub struct CloudBatch {
+    pub positions: Tensor<3>,
+    pub features: Tensor<3>,
+    pub indices: APointNetIndices,
+    /// Real points and final (SA2) centres of each sample.
+    pub points: Vec<usize>,
+    pub centres: Vec<usize>,
+}
+
+impl CloudBatch {
+    /// Sample and pad `clouds`. FPS starts at a point drawn from `seed` per sample and layer
+    /// (`FpsStart::Seeded`), so the same seed gives the same batch.
+    pub fn new(
+        clouds: &[&PointCloud],
+        plan: &SamplingPlan,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Self, SamplingError> {
+        if clouds.is_empty() || clouds.iter().any(|c| c.is_empty()) {
+            return Err(SamplingError::Empty);
+        }
+        let batch = clouds.len();
+        let mut per_sample: Vec<[SampleLayer; 2]> = Vec::with_capacity(batch);
+        for (b, cloud) in clouds.iter().enumerate() {
+            let mut points: Vec<[f32; 3]> = cloud.positions().to_vec();
+            let layers: [SampleLayer; 2] = {
+                let mut out = Vec::with_capacity(2);
+                for (l, layer) in plan.layers.iter().enumerate() {
+                    let count = sample_count(points.len(), layer.ratio)?;
+                    let start = FpsStart::Seeded(seed ^ ((b as u64) << 8) ^ l as u64);
+                    let centres = furthest_point_sampling(&points, count, start)?;
+                    let centre_points: Vec<[f32; 3]> = centres.iter().map(|&i| points[i as usize]).collect();
+                    let neighbours =
+                        radius_query(&points, &centre_points, layer.radius, layer.neighbours)?.indices;
+                    out.push(SampleLayer { centres, neighbours });
+                    points = centre_points;
+                }
+                let second = out.pop().ok_or(SamplingError::Empty)?;
+                let first = out.pop().ok_or(SamplingError::Empty)?;
+                [first, second]
+            };
+            per_sample.push(layers);
+        }
+
+        let max_points = clouds.iter().map(|c| c.len()).max().unwrap_or(0);
+        let mut positions = vec![0.0f32; batch * max_points * 3];
+        let mut features = vec![0.0f32; batch * max_points * POINT_FEATURES];
+        for (b, cloud) in clouds.iter().enumerate() {
+            let base = b * max_points;
+            for (i, p) in cloud.positions().iter().enumerate() {
+                positions[(base + i) * 3..(base + i) * 3 + 3].copy_from_slice(p);
+            }
+            let f = point_features(cloud);
+            features[base * POINT_FEATURES..base * POINT_FEATURES + f.len()].copy_from_slice(&f);
+        }
+
+        // Each layer indexes the rows of its input: the points for SA1, SA1's centres for SA2.
+        let mut input_rows = max_points;
+        let mut layers = Vec::with_capacity(2);
+        for (l, layer) in plan.layers.iter().enumerate() {
+            let s = per_sample.iter().map(|p| p[l].centres.len()).max().unwrap_or(0);
+            let k = layer.neighbours;
+            let mut centres = Vec::with_capacity(batch * s);
+            let mut neighbours = Vec::with_capacity(batch * s * k);
+            let mut mask = Vec::with_capacity(batch * s);
+            for (b, sample) in per_sample.iter().enumerate() {
+                let base = (b * input_rows) as i64;
+                let own = &sample[l];
+                centres.extend(own.centres.iter().map(|&i| base + i64::from(i)));
+                neighbours.extend(own.neighbours.iter().map(|&i| base + i64::from(i)));
+                let pad = s - own.centres.len();
+                centres.extend(std::iter::repeat_n(base, pad));
+                neighbours.extend(std::iter::repeat_n(base, pad * k));
+                mask.extend(std::iter::repeat_n(1.0f32, own.centres.len()));
+                mask.extend(std::iter::repeat_n(0.0f32, pad));
+            }
+            layers.push(SetAbstractionIndices {
+                centres: Tensor::<1, Int>::from_data(TensorData::new(centres, [batch * s]), device),
+                neighbours: Tensor::<1, Int>::from_data(TensorData::new(neighbours, [batch * s * k]), device),
+                centre_mask: Tensor::<3>::from_data(TensorData::new(mask, [batch, s, 1]), device),
+                centres_per_sample: s,
+                neighbours_per_centre: k,
+            });
+            input_rows = s;
+        }
+        let sa2 = layers.pop().ok_or(SamplingError::Empty)?;
+        let sa1 = layers.pop().ok_or(SamplingError::Empty)?;
+        Ok(Self {
+            positions: Tensor::<3>::from_data(TensorData::new(positions, [batch, max_points, 3]), device),
+            features: Tensor::<3>::from_data(
+                TensorData::new(features, [batch, max_points, POINT_FEATURES]),
+                device,
+            ),
+            indices: APointNetIndices { sa1, sa2 },
+            points: clouds.iter().map(|c| c.len()).collect(),
+            centres: per_sample.iter().map(|p| p[1].centres.len()).collect(),
+        })
+    }
+}

@@ -86,11 +86,11 @@ impl APointNet {
         let (p1, f1) = self.sa1.forward(positions, features, &indices.sa1);
         let (p2, f2) = self.sa2.forward(p1, f1, &indices.sa2);
         let mask = indices.sa2.centre_mask.clone();
-        let embedding = self.point_mlp.forward(f2, &mask);
+        let embedding = self.point_mlp.forward(f2, Some(&mask));
         let [batch, centres, width] = embedding.dims();
         let logits = self
             .attention
-            .forward(Tensor::cat(vec![embedding.clone(), p2.clone()], 2), &mask)
+            .forward(Tensor::cat(vec![embedding.clone(), p2.clone()], 2), None)
             .reshape([batch, centres]);
         let padding = mask.clone().reshape([batch, centres]).lower_elem(0.5);
         let attention = softmax(logits.mask_fill(padding, -1e9), 1);

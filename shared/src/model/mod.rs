@@ -5,6 +5,7 @@
 //! layers gather with them, so gradients flow through the gathers but not the sampling.
 
 mod a_pointnet;
+mod abip;
 pub mod batch;
 mod input;
 mod masked_instance_norm;
@@ -12,6 +13,10 @@ mod set_abstraction;
 mod shared_mlp;
 
 pub use a_pointnet::{APointNet, APointNetConfig, APointNetIndices, APointNetOutput};
+pub use abip::{
+    Abip, AbipConfig, AbipInput, AbipLoss, AbipLossWeights, AbipOutput, AbipTarget, AbipVariant,
+    locality_loss,
+};
 pub use input::CloudTensors;
 pub use masked_instance_norm::masked_instance_norm;
 pub use set_abstraction::{SetAbstraction, SetAbstractionConfig, SetAbstractionIndices};

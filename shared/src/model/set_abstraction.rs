@@ -80,7 +80,7 @@ impl SetAbstraction {
             .unsqueeze_dim::<4>(2)
             .repeat_dim(2, k)
             .reshape([batch, s * k, 1]);
-        let encoded = self.mlp.forward(messages, &message_mask);
+        let encoded = self.mlp.forward(messages, Some(&message_mask));
         let out = encoded.dims()[2];
         let summed = encoded
             .reshape([batch, s, k, out])

@@ -39,16 +39,24 @@ pub struct SharedMlp {
 impl SharedMlp {
     /// # Shapes
     /// - `x`: `[batch, entries, channels[0]]`
-    /// - `mask`: `[batch, entries, 1]` (1 real, 0 padding), used by the norm
+    /// - `mask`: `[batch, entries, 1]` (1 real, 0 padding), used by the norm; `None` when
+    ///   every entry is real
     /// - output: `[batch, entries, channels[last]]`
-    pub fn forward(&self, x: Tensor<3>, mask: &Tensor<3>) -> Tensor<3> {
+    pub fn forward(&self, x: Tensor<3>, mask: Option<&Tensor<3>>) -> Tensor<3> {
         let last = self.layers.len().saturating_sub(1);
         let mut x = x;
         for (i, layer) in self.layers.iter().enumerate() {
             x = layer.forward(x);
             if i < last {
                 if self.normalise {
-                    x = masked_instance_norm(x, mask.clone());
+                    let mask = match mask {
+                        Some(m) => m.clone(),
+                        None => {
+                            let [b, n, _] = x.dims();
+                            Tensor::ones([b, n, 1], &x.device())
+                        }
+                    };
+                    x = masked_instance_norm(x, mask);
                 }
                 x = relu(x);
             }

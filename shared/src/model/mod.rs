@@ -7,6 +7,7 @@
 mod a_pointnet;
 mod abip;
 pub mod batch;
+mod critic;
 mod input;
 mod masked_instance_norm;
 mod set_abstraction;
@@ -16,6 +17,10 @@ pub use a_pointnet::{APointNet, APointNetConfig, APointNetIndices, APointNetOutp
 pub use abip::{
     Abip, AbipConfig, AbipInput, AbipLoss, AbipLossWeights, AbipOutput, AbipTarget, AbipVariant,
     locality_loss,
+};
+pub use critic::{
+    Critic, CriticConfig, CriticLoss, CriticLossWeights, CriticOutput, SCORE_A, SCORE_B, SCORE_BETA,
+    error_score, target_score,
 };
 pub use input::CloudTensors;
 pub use masked_instance_norm::masked_instance_norm;

@@ -6,6 +6,7 @@
 
 pub mod camera;
 pub mod cloud;
+pub mod demo;
 pub mod features;
 pub mod geometry;
 #[cfg(feature = "model")]

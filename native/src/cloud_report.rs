@@ -2,12 +2,13 @@
 
 use crate::cli::{CloudArgs, Orientation, Scene};
 use anyhow::{Context, bail};
-use saner_shared::camera::{DepthRange, ImageOrientation, RgbdImage};
+use saner_shared::camera::{DepthRange, ImageOrientation};
 use saner_shared::cloud::PointCloud;
+use saner_shared::demo::Observation;
 use saner_shared::pipeline::{Augmentation, CloudPipeline, FrameReport, FrameRole, StreamClouds};
 use saner_shared::rng::Rng;
 use saner_shared::sampling::{FpsStart, Neighbourhoods, furthest_point_sampling, radius_query, sample_count};
-use saner_shared::synthetic::{Moment, SyntheticFrame, SyntheticKitchen};
+use saner_shared::synthetic::{Moment, SyntheticKitchen};
 use std::fmt::Write as _;
 use std::time::Instant;
 
@@ -142,11 +143,11 @@ fn pipeline_from(args: &CloudArgs) -> anyhow::Result<CloudPipeline> {
 
 fn frame(
     pipeline: &CloudPipeline,
-    f: &SyntheticFrame,
+    f: &Observation,
     role: FrameRole,
     rng: &mut Rng,
 ) -> anyhow::Result<(PointCloud, FrameReport, f64)> {
-    let image = RgbdImage::new(f.width, f.height, &f.rgb, &f.depth, f.orientation)?;
+    let image = f.image()?;
     let started = Instant::now();
     let (cloud, report) = pipeline.frame_cloud(&image, &f.intrinsics, &f.base_from_camera, role, rng)?;
     Ok((cloud, report, ms(started)))

@@ -5,17 +5,18 @@
 //! the Python package `fpsample` on exactly the same points and check it picks the same ones.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use saner_shared::camera::{ImageOrientation, RgbdImage};
-use saner_shared::pipeline::{CloudPipeline, FrameRole};
+use saner_shared::camera::ImageOrientation;
+use saner_shared::demo::Observation;
+use saner_shared::pipeline::{Augmentation, CloudPipeline, FrameRole};
 use saner_shared::rng::Rng;
 use saner_shared::sampling::{
     FpsStart, furthest_point_sampling, furthest_point_sampling_reference, radius_query, sample_count,
 };
-use saner_shared::synthetic::{Moment, SyntheticFrame, SyntheticKitchen};
+use saner_shared::synthetic::{Moment, SyntheticKitchen};
 use std::hint::black_box;
 use std::path::PathBuf;
 
-fn kitchen_frame() -> SyntheticFrame {
+fn kitchen_frame() -> Observation {
     SyntheticKitchen::new(7).render(Moment::Now, ImageOrientation::RotatedClockwise)
 }
 
@@ -24,7 +25,7 @@ fn kitchen_frame() -> SyntheticFrame {
 /// geometry at the sizes A-PointNet sees (6,000 into SA1, 3,000 into SA2).
 fn kitchen_points(n: usize) -> Vec<[f32; 3]> {
     let f = kitchen_frame();
-    let image = RgbdImage::new(f.width, f.height, &f.rgb, &f.depth, f.orientation).expect("valid frame");
+    let image = f.image().expect("valid frame");
     let (cloud, _) = CloudPipeline::default()
         .frame_cloud(
             &image,
@@ -49,41 +50,32 @@ fn kitchen_points(n: usize) -> Vec<[f32; 3]> {
 
 fn frame_to_cloud(c: &mut Criterion) {
     let f = kitchen_frame();
-    let image = RgbdImage::new(f.width, f.height, &f.rgb, &f.depth, f.orientation).expect("valid frame");
-    let pipeline = CloudPipeline::default();
-    let mut group = c.benchmark_group("frame_to_cloud");
-    group.bench_function("640x480 portrait, 1 m crop, 1 cm pooling", |b| {
-        let mut rng = Rng::seed_from_u64(3);
-        b.iter(|| {
-            pipeline
-                .frame_cloud(
-                    &image,
-                    &f.intrinsics,
-                    &f.base_from_camera,
-                    FrameRole::Current,
-                    &mut rng,
-                )
-                .expect("cloud")
-        })
-    });
+    let image = f.image().expect("valid frame");
+    let plain = CloudPipeline::default();
     let augmented = CloudPipeline {
-        augmentation: saner_shared::pipeline::Augmentation::training(),
-        ..pipeline
+        augmentation: Augmentation::training(),
+        ..plain
     };
-    group.bench_function("640x480 portrait, with training augmentation", |b| {
-        let mut rng = Rng::seed_from_u64(3);
-        b.iter(|| {
-            augmented
-                .frame_cloud(
-                    &image,
-                    &f.intrinsics,
-                    &f.base_from_camera,
-                    FrameRole::Current,
-                    &mut rng,
-                )
-                .expect("cloud")
-        })
-    });
+    let mut group = c.benchmark_group("frame_to_cloud");
+    for (label, pipeline) in [
+        ("640x480 portrait, 1 m crop, 1 cm pooling", plain),
+        ("640x480 portrait, with training augmentation", augmented),
+    ] {
+        group.bench_function(label, |b| {
+            let mut rng = Rng::seed_from_u64(3);
+            b.iter(|| {
+                pipeline
+                    .frame_cloud(
+                        &image,
+                        &f.intrinsics,
+                        &f.base_from_camera,
+                        FrameRole::Current,
+                        &mut rng,
+                    )
+                    .expect("cloud")
+            })
+        });
+    }
     group.finish();
 }
 

@@ -189,16 +189,10 @@ mod tests {
         let kitchen = SyntheticKitchen::new(1);
         let frame = kitchen.render(Moment::Start, ImageOrientation::RotatedClockwise);
         let observation = |i: usize| Observation {
-            width: frame.width,
-            height: frame.height,
-            orientation: frame.orientation,
-            rgb: frame.rgb.clone(),
-            depth: frame.depth.clone(),
-            intrinsics: frame.intrinsics,
-            base_from_camera: frame.base_from_camera,
             joints: vec![("joint_lift".to_owned(), 0.5 + i as f32 * 0.01)],
             base_from_ee: Pose::translation(i as f32 / 10.0, -0.4, 1.0),
             gripper: i as f32,
+            ..frame.clone()
         };
         Demonstration {
             task: task.to_owned(),

@@ -7,9 +7,8 @@
 //! the arm reaches toward -y) as a kitchen counter beside the robot: a sink, a bottle, a
 //! toaster oven with a handle, a mug and a box, and the gripper itself.
 
-use crate::camera::{
-    DEPTH_UNITS_PER_METRE, ImageOrientation, Intrinsics, STRETCH_HEAD_INTRINSICS, rotate_clockwise,
-};
+use crate::camera::{DEPTH_UNITS_PER_METRE, ImageOrientation, STRETCH_HEAD_INTRINSICS, rotate_clockwise};
+use crate::demo::Observation;
 use crate::geometry::{Pose, look_along, pose_from_translation_quaternion};
 use crate::rng::Rng;
 use nalgebra::{Point3, Vector3};
@@ -36,23 +35,6 @@ enum Shape {
 struct Primitive {
     shape: Shape,
     color: [u8; 3],
-}
-
-/// One rendered frame, with everything a robot would report beside it.
-#[derive(Debug, Clone)]
-pub struct SyntheticFrame {
-    /// Stored image size (portrait when rotated).
-    pub width: usize,
-    pub height: usize,
-    pub rgb: Vec<u8>,
-    pub depth: Vec<u16>,
-    pub orientation: ImageOrientation,
-    pub intrinsics: Intrinsics,
-    /// `base <- camera_color_optical_frame`.
-    pub base_from_camera: Pose,
-    /// `base <- link_grasp_center`.
-    pub base_from_ee: Pose,
-    pub gripper: f32,
 }
 
 /// The scene and the episode's two end-effector poses: where the gripper starts (context
@@ -183,7 +165,8 @@ impl SyntheticKitchen {
     }
 
     /// Render the head camera at `moment`, stored in `orientation`.
-    pub fn render(&self, moment: Moment, orientation: ImageOrientation) -> SyntheticFrame {
+    /// The scene has no joints to report, so the observation's joint list is empty.
+    pub fn render(&self, moment: Moment, orientation: ImageOrientation) -> Observation {
         let k = STRETCH_HEAD_INTRINSICS;
         let mut rng = Rng::seed_from_u64(self.seed ^ (moment as u64).wrapping_mul(0x9E37_79B9));
         let mut scene = self.primitives.clone();
@@ -221,7 +204,7 @@ impl SyntheticKitchen {
                 rotate_clockwise(&depth, SENSOR_WIDTH, SENSOR_HEIGHT, 1),
             ),
         };
-        SyntheticFrame {
+        Observation {
             width,
             height,
             rgb,
@@ -229,6 +212,7 @@ impl SyntheticKitchen {
             orientation,
             intrinsics: k,
             base_from_camera: self.base_from_camera,
+            joints: Vec::new(),
             base_from_ee: ee_pose(moment),
             gripper: match moment {
                 Moment::Start => 0.0,

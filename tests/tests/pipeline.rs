@@ -1,7 +1,7 @@
 //! The cloud pipeline end to end on full-size synthetic Stretch frames: rendering, both image
 //! layouts, cropping, pooling, both streams, and A-PointNet's sampling on the result.
 
-use saner_shared::camera::{DepthRange, ImageOrientation, RgbdImage, to_base_frame, unproject};
+use saner_shared::camera::{DepthRange, ImageOrientation, to_base_frame, unproject};
 use saner_shared::cloud::PointKind;
 use saner_shared::pipeline::{CloudPipeline, FrameRole};
 use saner_shared::rng::Rng;
@@ -14,7 +14,7 @@ fn portrait_and_sensor_layouts_give_the_same_base_frame_cloud() {
     let mut clouds = Vec::new();
     for orientation in [ImageOrientation::Sensor, ImageOrientation::RotatedClockwise] {
         let f = kitchen.render(Moment::Now, orientation);
-        let image = RgbdImage::new(f.width, f.height, &f.rgb, &f.depth, f.orientation).unwrap();
+        let image = f.image().unwrap();
         let mut points = unproject(&image, &f.intrinsics, DepthRange::default());
         to_base_frame(&mut points.camera_points, &f.base_from_camera);
         let mut keyed: Vec<([u32; 3], [u8; 3])> = points
@@ -37,7 +37,7 @@ fn a_step_of_the_kitchen_through_both_streams_and_sampling() {
     let mut rng = Rng::seed_from_u64(5);
     let mut frame_cloud = |moment, role| {
         let f = kitchen.render(moment, ImageOrientation::RotatedClockwise);
-        let image = RgbdImage::new(f.width, f.height, &f.rgb, &f.depth, f.orientation).unwrap();
+        let image = f.image().unwrap();
         let (cloud, report) = pipeline
             .frame_cloud(&image, &f.intrinsics, &f.base_from_camera, role, &mut rng)
             .unwrap();

@@ -27,6 +27,15 @@ fn start_index(n: usize, start: FpsStart) -> Result<usize, SamplingError> {
     }
 }
 
+/// Validate a request; `None` when nothing is to be picked, else the start index.
+fn prepare(points: &[[f32; 3]], count: usize, start: FpsStart) -> Result<Option<usize>, SamplingError> {
+    check_request(points, count)?;
+    if count == 0 {
+        return Ok(None);
+    }
+    start_index(points.len(), start).map(Some)
+}
+
 fn check_request(points: &[[f32; 3]], count: usize) -> Result<(), SamplingError> {
     if points.is_empty() {
         return Err(SamplingError::Empty);
@@ -55,13 +64,11 @@ pub fn furthest_point_sampling_reference(
     count: usize,
     start: FpsStart,
 ) -> Result<Vec<u32>, SamplingError> {
-    check_request(points, count)?;
     let mut picked = Vec::with_capacity(count);
-    if count == 0 {
+    let Some(mut last) = prepare(points, count, start)? else {
         return Ok(picked);
-    }
+    };
     let mut distance = vec![f32::INFINITY; points.len()];
-    let mut last = start_index(points.len(), start)?;
     picked.push(last as u32);
     distance[last] = f32::NEG_INFINITY;
     while picked.len() < count {
@@ -118,12 +125,10 @@ pub fn furthest_point_sampling(
     count: usize,
     start: FpsStart,
 ) -> Result<Vec<u32>, SamplingError> {
-    check_request(points, count)?;
     let mut picked = Vec::with_capacity(count);
-    if count == 0 {
+    let Some(first) = prepare(points, count, start)? else {
         return Ok(picked);
-    }
-    let first = start_index(points.len(), start)?;
+    };
     let mut tree = KdTree::build(points);
     let mut last = tree.position_of[first] as usize;
     loop {

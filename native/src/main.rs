@@ -2,6 +2,8 @@
 
 mod cli;
 mod cloud_report;
+#[allow(dead_code)] // Used by `saner train` and the learners; tested here until then.
+mod store;
 
 use clap::Parser;
 

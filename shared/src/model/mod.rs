@@ -12,6 +12,7 @@ mod input;
 mod masked_instance_norm;
 mod set_abstraction;
 mod shared_mlp;
+mod training;
 
 pub use a_pointnet::{APointNet, APointNetConfig, APointNetIndices, APointNetOutput};
 pub use abip::{
@@ -26,3 +27,4 @@ pub use input::CloudTensors;
 pub use masked_instance_norm::masked_instance_norm;
 pub use set_abstraction::{SetAbstraction, SetAbstractionConfig, SetAbstractionIndices};
 pub use shared_mlp::{SharedMlp, SharedMlpConfig};
+pub use training::{BatchError, PolicyTrainer, StepLosses, TrainingBatch};

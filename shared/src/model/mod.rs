@@ -6,6 +6,7 @@
 
 mod a_pointnet;
 mod abip;
+mod act;
 pub mod batch;
 mod critic;
 mod input;
@@ -19,6 +20,7 @@ pub use abip::{
     Abip, AbipConfig, AbipInput, AbipLoss, AbipLossWeights, AbipOutput, AbipTarget, AbipVariant,
     locality_loss,
 };
+pub use act::{Decision, act};
 pub use critic::{
     Critic, CriticConfig, CriticLoss, CriticLossWeights, CriticOutput, SCORE_A, SCORE_B, SCORE_BETA,
     error_score, target_score,

@@ -18,6 +18,8 @@ pub enum BatchError {
     Pipeline(#[from] PipelineError),
     #[error(transparent)]
     Sampling(#[from] SamplingError),
+    #[error("could not read the policy's output back from the device: {0}")]
+    Readback(String),
 }
 
 /// A batch of transitions as the policy reads them and the loss compares them.

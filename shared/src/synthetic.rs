@@ -70,13 +70,24 @@ fn ee_pose(moment: Moment) -> Pose {
         Moment::Start => [0.05, -0.30, 1.12],
         Moment::Now => [0.12, -0.40, 1.00],
     };
-    pose_from_translation_quaternion(t, q).unwrap_or_else(|_| Pose::identity())
+    pose_from_translation_quaternion(shifted(t), q).unwrap_or_else(|_| Pose::identity())
+}
+
+/// Shifts every fixed object of the scene off the round numbers it is laid out in. A surface
+/// exactly on a voxel border (a counter top at 0.900 m with 1 cm voxels) splits its points
+/// between two voxel layers by rounding alone and doubles its pooled points, which no real
+/// kitchen does; the pooled cloud then shrinks by a fifth under the slightest noise.
+const LAYOUT_OFFSET: [f32; 3] = [0.0031, -0.0047, 0.0063];
+
+fn shifted(p: [f32; 3]) -> [f32; 3] {
+    std::array::from_fn(|a| p[a] + LAYOUT_OFFSET[a])
 }
 
 fn boxed(center: [f32; 3], half: [f32; 3], color: [u8; 3]) -> Primitive {
+    let [x, y, z] = shifted(center);
     Primitive {
         shape: Shape::Box {
-            pose: Pose::translation(center[0], center[1], center[2]),
+            pose: Pose::translation(x, y, z),
             half,
         },
         color,
@@ -113,7 +124,7 @@ impl SyntheticKitchen {
         // front of the gripper.
         primitives.push(Primitive {
             shape: Shape::Cylinder {
-                base: [0.12, -0.53, 0.9],
+                base: shifted([0.12, -0.53, 0.9]),
                 radius: 0.035,
                 height: 0.22,
             },
@@ -122,7 +133,7 @@ impl SyntheticKitchen {
         // Distractors: a mug and a box.
         primitives.push(Primitive {
             shape: Shape::Cylinder {
-                base: [0.05, -0.82, 0.9],
+                base: shifted([0.05, -0.82, 0.9]),
                 radius: 0.04,
                 height: 0.1,
             },
@@ -314,6 +325,43 @@ mod tests {
         assert!(near > frame.depth.len() / 3, "within 1 m {near}");
         let again = kitchen.render(Moment::Now, ImageOrientation::Sensor);
         assert_eq!(frame.depth, again.depth, "rendering is deterministic");
+    }
+
+    /// No surface sits on a voxel border: small noise must not change how many voxels the
+    /// current frame occupies by more than a few per cent.
+    #[test]
+    fn pooling_is_stable_under_small_noise() {
+        use crate::cloud::SmoothNoise;
+        use crate::pipeline::{Augmentation, CloudPipeline, FrameRole};
+        let f = SyntheticKitchen::new(11).render(Moment::Now, ImageOrientation::RotatedClockwise);
+        let image = f.image().unwrap();
+        let pooled = |sigma_max: f32| {
+            let pipeline = CloudPipeline {
+                augmentation: Augmentation {
+                    smooth_noise: Some(SmoothNoise {
+                        sigma_max,
+                        factor_range: (12.0, 20.0),
+                    }),
+                    point_dropout: None,
+                },
+                ..CloudPipeline::default()
+            };
+            let (_, report) = pipeline
+                .frame_cloud(
+                    &image,
+                    &f.intrinsics,
+                    &f.base_from_camera,
+                    FrameRole::Current,
+                    &mut Rng::seed_from_u64(11),
+                )
+                .unwrap();
+            report.pooled as f32
+        };
+        let (plain, noisy) = (pooled(0.0), pooled(0.0005));
+        assert!(
+            (noisy / plain - 1.0).abs() < 0.05,
+            "{plain} voxels plain, {noisy} with 0.5 mm noise"
+        );
     }
 
     #[test]

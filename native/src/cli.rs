@@ -1,6 +1,6 @@
 //! Command-line definitions and dispatch.
 
-use crate::cloud_report;
+use crate::{act_report, cloud_report};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 /// Saner teaches a Hello Robot Stretch kitchen skills from two keyframe demonstrations each,
@@ -23,6 +23,11 @@ pub enum Command {
     /// crop, grid pooling, the end-effector prism of both ABIP streams, and A-PointNet's
     /// sampling.
     Cloud(CloudArgs),
+    /// Run an ABIP policy on one step of a scene: print the action it takes, its Most
+    /// Relevant Point, and where each stream's attention goes. The policy is the one in
+    /// --policy, or freshly initialised from --seed (untrained: its action is meaningless,
+    /// but the run shows the whole path from frames to action).
+    Act(ActArgs),
 }
 
 /// Where the frames come from.
@@ -76,8 +81,47 @@ pub struct CloudArgs {
     pub dropout: f32,
 }
 
+/// The ABIP variants of the paper's Table 2.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Variant {
+    Full,
+    NoMrpLocality,
+    NoOffsetLocality,
+    SingleStream,
+    NoMrp,
+}
+
+#[derive(Debug, Args)]
+pub struct ActArgs {
+    #[arg(long, value_enum, default_value_t = Scene::SyntheticKitchen)]
+    pub scene: Scene,
+
+    /// Seed for the scene, the sampling and a fresh policy's weights.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+
+    /// Load the policy's weights from this burnpack file (as `saner act --save-policy` or
+    /// training writes them).
+    #[arg(long, value_name = "FILE")]
+    pub policy: Option<std::path::PathBuf>,
+
+    /// Write the policy's weights to this file after acting (atomically: the old file stays
+    /// whole until the new one is complete).
+    #[arg(long, value_name = "FILE")]
+    pub save_policy: Option<std::path::PathBuf>,
+
+    /// Which ABIP variant the policy is; it must match the one --policy was saved from.
+    #[arg(long, value_enum, default_value_t = Variant::Full)]
+    pub variant: Variant,
+
+    /// How many of each stream's most attended points to list.
+    #[arg(long, default_value_t = 5)]
+    pub top: usize,
+}
+
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Cloud(args) => cloud_report::run(&args),
+        Command::Act(args) => act_report::run(&args),
     }
 }

@@ -1,11 +1,7 @@
 //! `saner`: the Saner agent's command line.
 
-mod cli;
-mod cloud_report;
-#[allow(dead_code)] // Used by `saner train` and the learners; tested here until then.
-mod store;
-
 use clap::Parser;
+use saner_native::cli;
 
 fn main() -> anyhow::Result<()> {
     let args = cli::Cli::parse();
@@ -16,8 +12,11 @@ fn main() -> anyhow::Result<()> {
 fn init_logging(filter: &str) {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(filter));
+    // Colour codes only for a person at a terminal, not in logs that CI or a file keeps.
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(ansi)
         .with_writer(std::io::stderr)
         .init();
 }

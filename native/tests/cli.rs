@@ -108,3 +108,43 @@ fn bad_settings_and_empty_crops_are_clear_errors() {
         "{err}"
     );
 }
+
+#[test]
+fn act_runs_a_policy_and_its_checkpoint_round_trips() {
+    let dir = std::env::temp_dir().join(format!("saner-cli-act-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temporary folder");
+    let path = dir.join("policy.bpk");
+    let path_arg = path.to_str().expect("utf-8 path");
+
+    let out = saner(&["act", "--seed", "5", "--save-policy", path_arg]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let first = stdout(&out);
+    let action_line = first
+        .lines()
+        .find(|l| l.starts_with("action:"))
+        .expect("an action line");
+    let numbers: Vec<f32> = action_line
+        .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-'))
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    assert_eq!(numbers.len(), 9, "{action_line}");
+    let q_norm: f32 = numbers[3..7].iter().map(|v| v * v).sum();
+    assert!((q_norm - 1.0).abs() < 0.01, "{action_line}");
+    assert!(first.contains("MRP stream attention over") && first.contains("action stream attention over"));
+
+    // A different seed initialises a different policy, but loading the saved one restores
+    // the same action.
+    let loaded = stdout(&saner(&["act", "--seed", "5", "--policy", path_arg]));
+    let other = stdout(&saner(&["act", "--seed", "6"]));
+    let action = |text: &str| text.lines().find(|l| l.starts_with("action:")).map(str::to_owned);
+    assert_eq!(action(&loaded), action(&first));
+    assert_ne!(action(&other), action(&first));
+
+    let out = saner(&["act", "--variant", "no-mrp", "--policy", path_arg]);
+    assert!(!out.status.success(), "a policy of another shape must be refused");
+    assert!(stderr(&out).contains("policy.bpk"), "{}", stderr(&out));
+    let out = saner(&["act", "--policy", dir.join("absent.bpk").to_str().expect("utf-8")]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("cannot read"), "{}", stderr(&out));
+    std::fs::remove_dir_all(&dir).expect("clean up");
+}

@@ -1,0 +1,9 @@
+//! The Saner agent: the command line and everything it runs on the robot's computer.
+//!
+//! The binary `saner` is a thin shell over [`cli`]; the rest is a library so that later
+//! subcommands, the end-to-end tests and the benchmarks reach the same code.
+
+pub mod act_report;
+pub mod cli;
+pub mod cloud_report;
+pub mod store;

@@ -82,25 +82,21 @@ impl CloudBatch {
             return Err(SamplingError::Empty);
         }
         let batch = clouds.len();
-        let mut per_sample: Vec<[SampleLayer; 2]> = Vec::with_capacity(batch);
+        let mut per_sample: Vec<Vec<SampleLayer>> = Vec::with_capacity(batch);
         for (b, cloud) in clouds.iter().enumerate() {
+            // Each layer samples the previous layer's centres.
             let mut points: Vec<[f32; 3]> = cloud.positions().to_vec();
-            let layers: [SampleLayer; 2] = {
-                let mut out = Vec::with_capacity(2);
-                for (l, layer) in plan.layers.iter().enumerate() {
-                    let count = sample_count(points.len(), layer.ratio)?;
-                    let start = FpsStart::Seeded(seed ^ ((b as u64) << 8) ^ l as u64);
-                    let centres = furthest_point_sampling(&points, count, start)?;
-                    let centre_points: Vec<[f32; 3]> = centres.iter().map(|&i| points[i as usize]).collect();
-                    let neighbours =
-                        radius_query(&points, &centre_points, layer.radius, layer.neighbours)?.indices;
-                    out.push(SampleLayer { centres, neighbours });
-                    points = centre_points;
-                }
-                let second = out.pop().ok_or(SamplingError::Empty)?;
-                let first = out.pop().ok_or(SamplingError::Empty)?;
-                [first, second]
-            };
+            let mut layers = Vec::with_capacity(plan.layers.len());
+            for (l, layer) in plan.layers.iter().enumerate() {
+                let count = sample_count(points.len(), layer.ratio)?;
+                let start = FpsStart::Seeded(seed ^ ((b as u64) << 8) ^ l as u64);
+                let centres = furthest_point_sampling(&points, count, start)?;
+                let centre_points: Vec<[f32; 3]> = centres.iter().map(|&i| points[i as usize]).collect();
+                let neighbours =
+                    radius_query(&points, &centre_points, layer.radius, layer.neighbours)?.indices;
+                layers.push(SampleLayer { centres, neighbours });
+                points = centre_points;
+            }
             per_sample.push(layers);
         }
 

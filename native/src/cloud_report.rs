@@ -5,15 +5,13 @@ use anyhow::{Context, bail};
 use saner_shared::camera::{DepthRange, ImageOrientation};
 use saner_shared::cloud::PointCloud;
 use saner_shared::demo::Observation;
+use saner_shared::model::batch::SamplingPlan;
 use saner_shared::pipeline::{Augmentation, CloudPipeline, FrameReport, FrameRole, StreamClouds};
 use saner_shared::rng::Rng;
 use saner_shared::sampling::{FpsStart, Neighbourhoods, furthest_point_sampling, radius_query, sample_count};
 use saner_shared::synthetic::{Moment, SyntheticKitchen};
 use std::fmt::Write as _;
 use std::time::Instant;
-
-/// A-PointNet's set-abstraction settings (paper appendix): sampling ratio, radius, neighbours.
-const SET_ABSTRACTION: [(f32, f32, usize); 2] = [(0.5, 0.05, 32), (0.25, 0.2, 32)];
 
 pub fn run(args: &CloudArgs) -> anyhow::Result<()> {
     let pipeline = pipeline_from(args)?;
@@ -208,7 +206,10 @@ fn write_streams(
 
 fn write_sampling(out: &mut String, stream: &str, cloud: &PointCloud, seed: u64) -> anyhow::Result<()> {
     let mut positions: Vec<[f32; 3]> = cloud.positions().to_vec();
-    for (layer, (ratio, radius, k)) in SET_ABSTRACTION.iter().enumerate() {
+    // A-PointNet's own sampling plan (the paper's appendix), so the report shows what the
+    // network will get.
+    for (layer, sampling) in SamplingPlan::default().layers.iter().enumerate() {
+        let (ratio, radius, k) = (&sampling.ratio, &sampling.radius, &sampling.neighbours);
         let started = Instant::now();
         let count = sample_count(positions.len(), *ratio)?;
         let picks = furthest_point_sampling(&positions, count, FpsStart::Seeded(seed ^ layer as u64))?;

@@ -213,24 +213,17 @@ impl Abip {
             ],
             1,
         );
-        let width = h.dims()[1];
-        let h = h.reshape([batch, 1, width]);
-        let head = |mlp: &SharedMlp, x: Tensor<3>| {
-            let out = mlp.forward(x, None);
-            let w = out.dims()[2];
-            out.reshape([batch, w])
-        };
-        let offset = head(&self.offset, h.clone());
-        let raw_rotation = head(&self.rotation, h.clone());
+        let offset = self.offset.forward_rows(h.clone());
+        let raw_rotation = self.rotation.forward_rows(h.clone());
         let norm = (raw_rotation.clone() * raw_rotation.clone())
             .sum_dim(1)
             .sqrt()
             .clamp_min(1e-6);
         let quaternion = raw_rotation / norm;
-        let gripper = head(&self.gripper, h.clone());
+        let gripper = self.gripper.forward_rows(h.clone());
         // The completion estimate varies between demonstrations and is not needed to act, so
         // it must not shape the encoder.
-        let completion = head(&self.completion, h.detach());
+        let completion = self.completion.forward_rows(h.detach());
         let mrp = match (&mrp_stream, self.variant) {
             (Some(m), _) => m.mean_position.clone(),
             (None, AbipVariant::SingleStream) => action_stream.mean_position.clone(),

@@ -115,7 +115,6 @@ impl Critic {
         let encoder = self
             .encoder
             .forward(cloud.positions.clone(), cloud.features.clone(), &cloud.indices);
-        let [batch, _] = gripper.dims();
         let h = Tensor::cat(
             vec![
                 encoder.mean_position.clone(),
@@ -124,11 +123,7 @@ impl Critic {
             ],
             1,
         );
-        let width = h.dims()[1];
-        let out = self
-            .head
-            .forward(h.reshape([batch, 1, width]), None)
-            .reshape([batch, 2]);
+        let out = self.head.forward_rows(h);
         CriticOutput {
             score: out.clone().narrow(1, 0, 1),
             uncertainty: out.narrow(1, 1, 1),

@@ -9,7 +9,6 @@ mod abip;
 mod act;
 pub mod batch;
 mod critic;
-mod input;
 mod masked_instance_norm;
 mod set_abstraction;
 mod shared_mlp;
@@ -25,7 +24,6 @@ pub use critic::{
     Critic, CriticConfig, CriticLoss, CriticLossWeights, CriticOutput, SCORE_A, SCORE_B, SCORE_BETA,
     error_score, target_score,
 };
-pub use input::CloudTensors;
 pub use masked_instance_norm::masked_instance_norm;
 pub use set_abstraction::{SetAbstraction, SetAbstractionConfig, SetAbstractionIndices};
 pub use shared_mlp::{SharedMlp, SharedMlpConfig};

@@ -63,4 +63,16 @@ impl SharedMlp {
         }
         x
     }
+
+    /// The MLP on one vector per sample (the heads), where no entry is padding.
+    ///
+    /// # Shapes
+    /// - `x`: `[batch, channels[0]]`
+    /// - output: `[batch, channels[last]]`
+    pub fn forward_rows(&self, x: Tensor<2>) -> Tensor<2> {
+        let [batch, width] = x.dims();
+        let out = self.forward(x.reshape([batch, 1, width]), None);
+        let out_width = out.dims()[2];
+        out.reshape([batch, out_width])
+    }
 }

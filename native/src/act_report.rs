@@ -1,12 +1,13 @@
 //! `saner act`: one step of an ABIP policy on a scene.
 
-use crate::cli::{ActArgs, Scene, Variant};
+use crate::cli::{ActArgs, Scene, variant_of};
+use crate::device::select;
 use crate::store::checkpoint::{load_module, save_module};
+use crate::train::TrainingState;
 use anyhow::Context;
-use burn::prelude::*;
 use saner_shared::camera::ImageOrientation;
 use saner_shared::model::batch::SamplingPlan;
-use saner_shared::model::{AbipConfig, AbipVariant, act};
+use saner_shared::model::{AbipConfig, act};
 use saner_shared::pipeline::CloudPipeline;
 use saner_shared::rng::Rng;
 use saner_shared::synthetic::{Moment, SyntheticKitchen};
@@ -14,13 +15,15 @@ use std::fmt::Write as _;
 use std::time::Instant;
 
 pub fn run(args: &ActArgs) -> anyhow::Result<()> {
-    let variant = match args.variant {
-        Variant::Full => AbipVariant::Full,
-        Variant::NoMrpLocality => AbipVariant::NoMrpLocality,
-        Variant::NoOffsetLocality => AbipVariant::NoOffsetLocality,
-        Variant::SingleStream => AbipVariant::SingleStream,
-        Variant::NoMrp => AbipVariant::NoMrp,
+    // A training folder names its newest checkpoint and the variant it trained.
+    let (policy_file, variant) = match &args.policy {
+        Some(path) if path.is_dir() => {
+            let state = TrainingState::read(path)?;
+            (Some(path.join(&state.policy)), state.variant)
+        }
+        other => (other.clone(), args.variant),
     };
+    let variant = variant_of(variant);
     let (context, current) = match args.scene {
         Scene::SyntheticKitchen => {
             let kitchen = SyntheticKitchen::new(args.seed);
@@ -30,17 +33,18 @@ pub fn run(args: &ActArgs) -> anyhow::Result<()> {
             )
         }
     };
-    let device = Device::flex();
+    let selected = select(args.device)?;
+    let device = selected.device;
     device.seed(args.seed);
     let mut policy = AbipConfig::new().init(variant, &device);
-    let origin = match &args.policy {
+    let origin = match &policy_file {
         Some(path) => {
             policy = load_module(policy, path).with_context(|| format!("loading the {variant:?} policy"))?;
             format!("loaded from {}", path.display())
         }
         None => format!("untrained, initialised from seed {}", args.seed),
     };
-    tracing::info!(%origin, ?variant, "acting on the synthetic kitchen");
+    tracing::info!(%origin, ?variant, device = %selected.description, "acting on the synthetic kitchen");
 
     let started = Instant::now();
     let decision = act(
@@ -61,9 +65,10 @@ pub fn run(args: &ActArgs) -> anyhow::Result<()> {
     writeln!(out, "policy: ABIP {variant:?}, {origin}")?;
     writeln!(
         out,
-        "clouds: MRP stream {} points, action stream {} points ({elapsed_ms:.0} ms from frames to action on the CPU)",
+        "clouds: MRP stream {} points, action stream {} points ({elapsed_ms:.0} ms from frames to action on {})",
         decision.mrp_cloud.len(),
-        decision.action_cloud.len()
+        decision.action_cloud.len(),
+        selected.description
     )?;
     writeln!(
         out,

@@ -1,7 +1,9 @@
 //! Command-line definitions and dispatch.
 
-use crate::{act_report, cloud_report};
+use crate::device::DeviceChoice;
+use crate::{act_report, cloud_report, demos_cmd, train};
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use saner_shared::model::AbipVariant;
 
 /// Saner teaches a Hello Robot Stretch kitchen skills from two keyframe demonstrations each,
 /// one after another and without a task id, and keeps every earlier skill (SANER: an ensemble
@@ -28,6 +30,13 @@ pub enum Command {
     /// --policy, or freshly initialised from --seed (untrained: its action is meaningless,
     /// but the run shows the whole path from frames to action).
     Act(ActArgs),
+    /// Train an ABIP policy on one task's demonstrations (single-task, the paper's Table 1
+    /// setting): Adam, batch 4, the single-task loss weights. Checkpoints go to --out and a run
+    /// continues with --resume.
+    Train(train::TrainArgs),
+    /// Write and list demonstration folders.
+    #[command(subcommand)]
+    Demos(demos_cmd::DemosCommand),
 }
 
 /// Where the frames come from.
@@ -82,13 +91,24 @@ pub struct CloudArgs {
 }
 
 /// The ABIP variants of the paper's Table 2.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Variant {
     Full,
     NoMrpLocality,
     NoOffsetLocality,
     SingleStream,
     NoMrp,
+}
+
+pub fn variant_of(variant: Variant) -> AbipVariant {
+    match variant {
+        Variant::Full => AbipVariant::Full,
+        Variant::NoMrpLocality => AbipVariant::NoMrpLocality,
+        Variant::NoOffsetLocality => AbipVariant::NoOffsetLocality,
+        Variant::SingleStream => AbipVariant::SingleStream,
+        Variant::NoMrp => AbipVariant::NoMrp,
+    }
 }
 
 #[derive(Debug, Args)]
@@ -100,9 +120,9 @@ pub struct ActArgs {
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
 
-    /// Load the policy's weights from this burnpack file (as `saner act --save-policy` or
-    /// training writes them).
-    #[arg(long, value_name = "FILE")]
+    /// Load the policy from this burnpack file (as --save-policy writes it), or from a
+    /// `saner train` output folder (its newest checkpoint, with its variant).
+    #[arg(long, value_name = "FILE|DIR")]
     pub policy: Option<std::path::PathBuf>,
 
     /// Write the policy's weights to this file after acting (atomically: the old file stays
@@ -110,9 +130,13 @@ pub struct ActArgs {
     #[arg(long, value_name = "FILE")]
     pub save_policy: Option<std::path::PathBuf>,
 
-    /// Which ABIP variant the policy is; it must match the one --policy was saved from.
+    /// Which ABIP variant the policy is; it must match the one a --policy file was saved
+    /// from (a training folder says which it is).
     #[arg(long, value_enum, default_value_t = Variant::Full)]
     pub variant: Variant,
+
+    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
+    pub device: DeviceChoice,
 
     /// How many of each stream's most attended points to list.
     #[arg(long, default_value_t = 5)]
@@ -123,5 +147,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Cloud(args) => cloud_report::run(&args),
         Command::Act(args) => act_report::run(&args),
+        Command::Train(args) => train::run(&args),
+        Command::Demos(command) => demos_cmd::run(&command),
     }
 }

@@ -6,4 +6,7 @@
 pub mod act_report;
 pub mod cli;
 pub mod cloud_report;
+pub mod demos_cmd;
+pub mod device;
 pub mod store;
+pub mod train;

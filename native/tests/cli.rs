@@ -148,3 +148,106 @@ fn act_runs_a_policy_and_its_checkpoint_round_trips() {
     assert!(stderr(&out).contains("cannot read"), "{}", stderr(&out));
     std::fs::remove_dir_all(&dir).expect("clean up");
 }
+
+/// `saner demos synth` writes demonstrations, `saner train` learns from them with
+/// checkpoints, `--resume` continues where it stopped, and `saner act` runs the result.
+#[test]
+fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
+    let dir = std::env::temp_dir().join(format!("saner-cli-train-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let demos = dir.join("demos");
+    let out_dir = dir.join("run");
+    let (demos_arg, out_arg) = (demos.to_str().expect("utf-8"), out_dir.to_str().expect("utf-8"));
+
+    let out = saner(&["demos", "synth", demos_arg, "--count", "2"]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let listed = stdout(&saner(&["demos", "list", demos_arg]));
+    assert!(
+        listed.contains("2 demonstrations") && listed.contains("3 keyframes"),
+        "{listed}"
+    );
+
+    // Coarse voxels keep each step to a fraction of a second on a CPU.
+    let train = |steps: &str, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--demos",
+            demos_arg,
+            "--out",
+            out_arg,
+            "--steps",
+            steps,
+            "--checkpoint-every",
+            "2",
+            "--current-voxel",
+            "0.05",
+            "--context-voxel",
+            "0.08",
+            "--device",
+            "flex",
+        ];
+        args.extend_from_slice(extra);
+        saner(&args)
+    };
+    let out = train("3", &[]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let text = stdout(&out);
+    assert!(text.contains("trained 3 steps"), "{text}");
+    assert!(
+        text.contains("position error over the 4 demonstrated transitions"),
+        "{text}"
+    );
+    let files = |d: &std::path::Path| {
+        let mut names: Vec<String> = std::fs::read_dir(d)
+            .expect("the run folder")
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    };
+    // Only the newest generation is kept.
+    assert_eq!(
+        files(&out_dir),
+        [
+            "losses.csv",
+            "optimiser-00000003.bpk",
+            "policy-00000003.bpk",
+            "training.json"
+        ]
+    );
+
+    let out = train("3", &[]);
+    assert!(!out.status.success(), "a second run must not overwrite the first");
+    assert!(stderr(&out).contains("--resume"), "{}", stderr(&out));
+
+    let out = train("5", &["--resume"]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    assert!(stdout(&out).contains("trained 2 steps"), "{}", stdout(&out));
+    assert!(stdout(&out).contains("now at step 5"), "{}", stdout(&out));
+    let losses = std::fs::read_to_string(out_dir.join("losses.csv")).expect("the loss log");
+    assert_eq!(
+        losses.lines().count(),
+        1 + 5,
+        "a header and one line per step:\n{losses}"
+    );
+    assert!(
+        losses.lines().skip(1).all(|l| l.split(',').count() == 10),
+        "{losses}"
+    );
+
+    let out = saner(&["act", "--policy", out_arg, "--device", "flex"]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    assert!(stdout(&out).contains("loaded from"), "{}", stdout(&out));
+
+    let other = dir.join("other");
+    let out = saner(&[
+        "train",
+        "--demos",
+        dir.join("absent").to_str().expect("utf-8"),
+        "--out",
+        other.to_str().expect("utf-8"),
+    ]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("absent"), "{}", stderr(&out));
+    std::fs::remove_dir_all(&dir).expect("clean up");
+}

@@ -123,29 +123,44 @@ impl<'a> DemoReplay<'a> {
 
     pub fn sample(&mut self) -> Transition<'a> {
         let demo = self.rng.below(self.demos.len() as u64) as usize;
-        let keyframes = &self.demos[demo].keyframes;
-        let last_start = keyframes.len() - 2;
+        let last_start = self.demos[demo].keyframes.len() - 2;
         let step = self.rng.below(last_start as u64 + 1) as usize;
-        let next = &keyframes[step + 1].observation;
-        let (position, quaternion) = pose_to_translation_quaternion(&next.base_from_ee);
-        let completion = if last_start == 0 {
-            1.0
-        } else {
-            step as f32 / last_start as f32
-        };
-        Transition {
-            demo,
-            step,
-            context: &keyframes[0].observation,
-            current: &keyframes[step].observation,
-            target: DemoAction {
-                position,
-                quaternion,
-                gripper: next.gripper,
-                completion,
-            },
-        }
+        transition(self.demos, demo, step).unwrap_or_else(|| unreachable!("checked in new"))
     }
+}
+
+/// The transition from keyframe `step` of demonstration `demo`, as the replay environment
+/// poses it; `None` when there is no such demonstration or no keyframe after `step`.
+pub fn transition(demos: &[Demonstration], demo: usize, step: usize) -> Option<Transition<'_>> {
+    let keyframes = &demos.get(demo)?.keyframes;
+    let next = &keyframes.get(step + 1)?.observation;
+    let last_start = keyframes.len() - 2;
+    let (position, quaternion) = pose_to_translation_quaternion(&next.base_from_ee);
+    let completion = if last_start == 0 {
+        1.0
+    } else {
+        step as f32 / last_start as f32
+    };
+    Some(Transition {
+        demo,
+        step,
+        context: &keyframes[0].observation,
+        current: &keyframes[step].observation,
+        target: DemoAction {
+            position,
+            quaternion,
+            gripper: next.gripper,
+            completion,
+        },
+    })
+}
+
+/// Every transition of every demonstration, in order: what an evaluation on the
+/// demonstrations themselves scores.
+pub fn all_transitions(demos: &[Demonstration]) -> impl Iterator<Item = Transition<'_>> {
+    demos.iter().enumerate().flat_map(move |(d, demo)| {
+        (0..demo.keyframes.len().saturating_sub(1)).filter_map(move |t| transition(demos, d, t))
+    })
 }
 
 impl CloudPipeline {

@@ -8,7 +8,7 @@
 //! toaster oven with a handle, a mug and a box, and the gripper itself.
 
 use crate::camera::{DEPTH_UNITS_PER_METRE, ImageOrientation, STRETCH_HEAD_INTRINSICS, rotate_clockwise};
-use crate::demo::Observation;
+use crate::demo::{Demonstration, Keyframe, Observation};
 use crate::geometry::{Pose, look_along, pose_from_translation_quaternion};
 use crate::rng::Rng;
 use nalgebra::{Point3, Vector3};
@@ -42,6 +42,8 @@ struct Primitive {
 #[derive(Debug, Clone)]
 pub struct SyntheticKitchen {
     primitives: Vec<Primitive>,
+    /// The bottle's base centre, before the layout offset.
+    bottle_base: [f32; 3],
     base_from_camera: Pose,
     /// Fraction of valid depth pixels read as zero, as a real sensor drops some.
     pub depth_dropout: f32,
@@ -57,20 +59,33 @@ pub enum Moment {
     Now,
 }
 
-fn ee_pose(moment: Moment) -> Pose {
-    // The grasp frame's x (approach) points along -y, away from the robot; z is up.
-    // Quaternion of the rotation with columns x = (0,-1,0), y = (1,0,0), z = (0,0,1).
-    let q = [
-        0.0,
-        0.0,
-        -std::f32::consts::FRAC_1_SQRT_2,
-        std::f32::consts::FRAC_1_SQRT_2,
-    ];
-    let t = match moment {
-        Moment::Start => [0.05, -0.30, 1.12],
-        Moment::Now => [0.12, -0.40, 1.00],
-    };
-    pose_from_translation_quaternion(shifted(t), q).unwrap_or_else(|_| Pose::identity())
+/// The grasp frame's x (approach) points along -y, away from the robot; z is up.
+/// Quaternion of the rotation with columns x = (0,-1,0), y = (1,0,0), z = (0,0,1).
+pub const APPROACH_QUATERNION: [f32; 4] = [
+    0.0,
+    0.0,
+    -std::f32::consts::FRAC_1_SQRT_2,
+    std::f32::consts::FRAC_1_SQRT_2,
+];
+
+/// Where the bottle stands when it is not moved: the centre of its base.
+const BOTTLE_BASE: [f32; 3] = [0.12, -0.53, 0.9];
+
+/// The gripper's resting pose at the start of an episode, raised and back.
+const START_EE: [f32; 3] = [0.05, -0.30, 1.12];
+
+/// The pre-grasp pose relative to the bottle's base: 13 cm in front of its axis, 10 cm up.
+const PRE_GRASP_FROM_BOTTLE: [f32; 3] = [0.0, 0.13, 0.10];
+
+/// The grasp relative to the bottle's base: on its axis, 10 cm up.
+const GRASP_FROM_BOTTLE: [f32; 3] = [0.0, 0.0, 0.10];
+
+fn approach_pose(t: [f32; 3]) -> Pose {
+    pose_from_translation_quaternion(shifted(t), APPROACH_QUATERNION).unwrap_or_else(|_| Pose::identity())
+}
+
+fn offset(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    std::array::from_fn(|i| a[i] + b[i])
 }
 
 /// Shifts every fixed object of the scene off the round numbers it is laid out in. A surface
@@ -94,9 +109,36 @@ fn boxed(center: [f32; 3], half: [f32; 3], color: [u8; 3]) -> Primitive {
     }
 }
 
+/// The gripper in a frame: its pose and its opening (the action's gripper value).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GripperState {
+    pub base_from_ee: Pose,
+    pub opening: f32,
+}
+
+/// How far the bottle may be moved from its usual place along x and y, in metres, keeping it
+/// on the counter, clear of the toaster oven and the sink.
+pub const BOTTLE_SHIFT_X: (f32, f32) = (-0.07, 0.04);
+pub const BOTTLE_SHIFT_Y: (f32, f32) = (-0.06, 0.06);
+
 impl SyntheticKitchen {
     /// The default kitchen; `seed` drives depth dropout and colour noise.
     pub fn new(seed: u64) -> Self {
+        Self::with_bottle_shift(seed, [0.0, 0.0])
+    }
+
+    /// The kitchen with the bottle moved by `shift` (x, y) on the counter, clamped to
+    /// [`BOTTLE_SHIFT_X`] and [`BOTTLE_SHIFT_Y`].
+    pub fn with_bottle_shift(seed: u64, shift: [f32; 2]) -> Self {
+        let shift = [
+            shift[0].clamp(BOTTLE_SHIFT_X.0, BOTTLE_SHIFT_X.1),
+            shift[1].clamp(BOTTLE_SHIFT_Y.0, BOTTLE_SHIFT_Y.1),
+        ];
+        let bottle_base = [
+            BOTTLE_BASE[0] + shift[0],
+            BOTTLE_BASE[1] + shift[1],
+            BOTTLE_BASE[2],
+        ];
         let counter = [182, 170, 150];
         let steel = [150, 155, 160];
         let mut primitives = vec![
@@ -124,7 +166,7 @@ impl SyntheticKitchen {
         // front of the gripper.
         primitives.push(Primitive {
             shape: Shape::Cylinder {
-                base: shifted([0.12, -0.53, 0.9]),
+                base: shifted(bottle_base),
                 radius: 0.035,
                 height: 0.22,
             },
@@ -147,19 +189,43 @@ impl SyntheticKitchen {
             .unwrap_or_else(Pose::identity);
         Self {
             primitives,
+            bottle_base,
             base_from_camera,
             depth_dropout: 0.02,
             seed,
         }
     }
 
-    /// The end-effector pose at a moment of the episode.
-    pub fn base_from_ee(&self, moment: Moment) -> Pose {
-        ee_pose(moment)
+    /// The bottle's base centre in the base frame.
+    pub fn bottle_base(&self) -> [f32; 3] {
+        shifted(self.bottle_base)
     }
 
-    fn gripper_primitives(moment: Moment) -> [Primitive; 3] {
-        let ee = ee_pose(moment);
+    /// The gripper at a moment of the episode: raised and closed at the start, open before the
+    /// bottle now.
+    pub fn gripper_at(&self, moment: Moment) -> GripperState {
+        match moment {
+            Moment::Start => GripperState {
+                base_from_ee: approach_pose(START_EE),
+                opening: 0.0,
+            },
+            Moment::Now => GripperState {
+                base_from_ee: approach_pose(offset(self.bottle_base, PRE_GRASP_FROM_BOTTLE)),
+                opening: 0.15,
+            },
+        }
+    }
+
+    /// The end-effector pose at a moment of the episode.
+    pub fn base_from_ee(&self, moment: Moment) -> Pose {
+        self.gripper_at(moment).base_from_ee
+    }
+
+    fn gripper_primitives(gripper: &GripperState) -> [Primitive; 3] {
+        let ee = gripper.base_from_ee;
+        // The fingers' inner faces sit 4.5 cm from the centre when fully open (0.15) and
+        // touch when closed (about -0.1).
+        let spread = 0.009 + 0.036 * ((gripper.opening + 0.1) / 0.25).clamp(0.0, 1.0);
         let part = |center: [f32; 3], half: [f32; 3], color| Primitive {
             shape: Shape::Box {
                 pose: ee * Pose::translation(center[0], center[1], center[2]),
@@ -168,20 +234,74 @@ impl SyntheticKitchen {
             color,
         };
         [
-            // Two fingers, open, and the body behind them, in the grasp frame.
-            part([-0.06, 0.045, 0.0], [0.06, 0.008, 0.012], [30, 30, 30]),
-            part([-0.06, -0.045, 0.0], [0.06, 0.008, 0.012], [30, 30, 30]),
+            // Two fingers and the body behind them, in the grasp frame.
+            part([-0.06, spread, 0.0], [0.06, 0.008, 0.012], [30, 30, 30]),
+            part([-0.06, -spread, 0.0], [0.06, 0.008, 0.012], [30, 30, 30]),
             part([-0.17, 0.0, 0.0], [0.05, 0.055, 0.025], [60, 60, 65]),
         ]
+    }
+
+    /// A reach to grasp the bottle wherever it stands, as three keyframes: the start, open in
+    /// front of the bottle, and closed around it. Its name is `bottle_reach`.
+    pub fn reach_demonstration(&self, orientation: ImageOrientation) -> Demonstration {
+        let grasp = GripperState {
+            base_from_ee: approach_pose(offset(self.bottle_base, GRASP_FROM_BOTTLE)),
+            opening: -0.1,
+        };
+        let states = [
+            self.gripper_at(Moment::Start),
+            self.gripper_at(Moment::Now),
+            grasp,
+        ];
+        Demonstration {
+            task: "bottle_reach".to_owned(),
+            keyframes: states
+                .iter()
+                .enumerate()
+                .map(|(i, state)| Keyframe {
+                    // Two seconds between keyframes, as a teleoperator might mark them.
+                    stamp_ns: i as u64 * 2_000_000_000,
+                    observation: self.render_with(state, i as u64, orientation),
+                })
+                .collect(),
+        }
+    }
+
+    /// `count` reach demonstrations, each with the bottle somewhere else on the counter.
+    pub fn reach_demonstrations(
+        seed: u64,
+        count: usize,
+        orientation: ImageOrientation,
+    ) -> Vec<Demonstration> {
+        let mut rng = Rng::seed_from_u64(seed);
+        (0..count)
+            .map(|_| {
+                let shift = [
+                    rng.uniform_f32(BOTTLE_SHIFT_X.0, BOTTLE_SHIFT_X.1),
+                    rng.uniform_f32(BOTTLE_SHIFT_Y.0, BOTTLE_SHIFT_Y.1),
+                ];
+                Self::with_bottle_shift(rng.next_u64(), shift).reach_demonstration(orientation)
+            })
+            .collect()
     }
 
     /// Render the head camera at `moment`, stored in `orientation`.
     /// The scene has no joints to report, so the observation's joint list is empty.
     pub fn render(&self, moment: Moment, orientation: ImageOrientation) -> Observation {
+        self.render_with(&self.gripper_at(moment), moment as u64, orientation)
+    }
+
+    /// Render the head camera with the gripper in `gripper`; `frame` picks the frame's noise.
+    pub fn render_with(
+        &self,
+        gripper: &GripperState,
+        frame: u64,
+        orientation: ImageOrientation,
+    ) -> Observation {
         let k = STRETCH_HEAD_INTRINSICS;
-        let mut rng = Rng::seed_from_u64(self.seed ^ (moment as u64).wrapping_mul(0x9E37_79B9));
+        let mut rng = Rng::seed_from_u64(self.seed ^ frame.wrapping_mul(0x9E37_79B9));
         let mut scene = self.primitives.clone();
-        scene.extend(Self::gripper_primitives(moment));
+        scene.extend(Self::gripper_primitives(gripper));
         let r = self.base_from_camera.rotation.to_rotation_matrix();
         let eye = self.base_from_camera.translation.vector;
         let mut rgb = vec![0u8; SENSOR_WIDTH * SENSOR_HEIGHT * 3];
@@ -224,11 +344,8 @@ impl SyntheticKitchen {
             intrinsics: k,
             base_from_camera: self.base_from_camera,
             joints: Vec::new(),
-            base_from_ee: ee_pose(moment),
-            gripper: match moment {
-                Moment::Start => 0.0,
-                Moment::Now => 0.15,
-            },
+            base_from_ee: gripper.base_from_ee,
+            gripper: gripper.opening,
         }
     }
 }
@@ -362,6 +479,39 @@ mod tests {
             (noisy / plain - 1.0).abs() < 0.05,
             "{plain} voxels plain, {noisy} with 0.5 mm noise"
         );
+    }
+
+    #[test]
+    fn reach_demonstrations_follow_the_bottle() {
+        let demos = SyntheticKitchen::reach_demonstrations(4, 2, ImageOrientation::Sensor);
+        assert_eq!(demos.len(), 2);
+        let grasp = |d: &Demonstration| d.keyframes[2].observation.base_from_ee.translation.vector;
+        let start = |d: &Demonstration| d.keyframes[0].observation.base_from_ee.translation.vector;
+        assert_eq!(
+            start(&demos[0]),
+            start(&demos[1]),
+            "every episode starts in the same pose"
+        );
+        assert!(
+            (grasp(&demos[0]) - grasp(&demos[1])).norm() > 0.005,
+            "the bottle moved"
+        );
+        for demo in &demos {
+            assert_eq!(demo.keyframes.len(), 3);
+            let opening: Vec<f32> = demo.keyframes.iter().map(|k| k.observation.gripper).collect();
+            assert_eq!(opening, [0.0, 0.15, -0.1]);
+        }
+        // The grasp is on the bottle's axis: 10 cm above its base.
+        let kitchen = SyntheticKitchen::with_bottle_shift(9, [0.03, -0.02]);
+        let demo = kitchen.reach_demonstration(ImageOrientation::Sensor);
+        let b = kitchen.bottle_base();
+        let g = demo.keyframes[2].observation.base_from_ee.translation.vector;
+        assert!((g.x - b[0]).abs() < 1e-6 && (g.y - b[1]).abs() < 1e-6 && (g.z - b[2] - 0.1).abs() < 1e-6);
+        // Shifts beyond the counter's free space are clamped.
+        let far = SyntheticKitchen::with_bottle_shift(9, [1.0, -1.0]).bottle_base();
+        let default = SyntheticKitchen::new(9).bottle_base();
+        assert!((far[0] - default[0] - BOTTLE_SHIFT_X.1).abs() < 1e-6);
+        assert!((far[1] - default[1] - BOTTLE_SHIFT_Y.0).abs() < 1e-6);
     }
 
     #[test]

@@ -114,7 +114,7 @@ mod tests {
 
     #[test]
     fn save_then_load_gives_identical_outputs() {
-        let device = Device::flex();
+        let device = crate::device::ndarray();
         device.seed(1);
         let dir = tempdir();
         let path = dir.join("a_pointnet.bpk");
@@ -131,7 +131,7 @@ mod tests {
 
     #[test]
     fn wrong_shapes_and_truncated_files_are_clear_errors() {
-        let device = Device::flex();
+        let device = crate::device::ndarray();
         let dir = tempdir();
         let path = dir.join("a_pointnet.bpk");
         save_module(APointNetConfig::new().init(&device), &path).unwrap();
@@ -155,7 +155,7 @@ mod tests {
     /// so the next step from a reloaded optimiser equals the next step of the original.
     #[test]
     fn optimiser_state_round_trips() {
-        let device = Device::flex().autodiff();
+        let device = crate::device::ndarray().autodiff();
         device.seed(3);
         let dir = tempdir();
         let batch = CloudBatch::new(&[&cloud()], &SamplingPlan::default(), 2, &device).unwrap();
@@ -178,7 +178,7 @@ mod tests {
             load_module(APointNetConfig::new().init(&device), &dir.join("m.bpk")).unwrap(),
             &mut AdamConfig::new().init(),
         );
-        let plain = Device::flex();
+        let plain = crate::device::ndarray();
         let eval_batch = CloudBatch::new(&[&cloud()], &SamplingPlan::default(), 2, &plain).unwrap();
         let a = output(&continued.valid(), &eval_batch);
         let b = output(&resumed.valid(), &eval_batch);

@@ -2,6 +2,7 @@
 //! file is written whole to a temporary file beside it, synced, and renamed over the old one.
 
 pub mod checkpoint;
+pub mod keyframe_folder;
 
 use std::fs::{self, File};
 use std::io::{self, Write};

@@ -111,6 +111,7 @@ mod tests {
     use super::*;
     use crate::cloud::{PointCloud, PointKind};
     use crate::model::batch::{CloudBatch, SamplingPlan};
+    use crate::model::test_device;
     use crate::rng::Rng;
     use burn::optim::{AdamConfig, GradientsParams};
 
@@ -141,7 +142,7 @@ mod tests {
 
     #[test]
     fn padding_never_changes_a_samples_output() {
-        let device = Device::flex();
+        let device = test_device();
         device.seed(1);
         let model = APointNetConfig::new().init(&device);
         let plan = SamplingPlan::default();
@@ -179,7 +180,7 @@ mod tests {
 
     #[test]
     fn attention_is_a_distribution_and_p_bar_lies_in_the_cloud() {
-        let device = Device::flex();
+        let device = test_device();
         device.seed(2);
         let model = APointNetConfig::new().init(&device);
         let cloud = cluttered_table(500, [0.0, 0.2, 0.05], 3);
@@ -202,7 +203,7 @@ mod tests {
     /// the attention to find it; the gradient reaches every layer through the gathers.
     #[test]
     fn training_moves_the_attention_onto_the_target() {
-        let device = Device::flex().autodiff();
+        let device = test_device().autodiff();
         device.seed(3);
         let mut model = APointNetConfig::new().init(&device);
         let mut optimiser = AdamConfig::new().init();

@@ -332,6 +332,7 @@ mod tests {
     use crate::cloud::{EndEffectorPrism, PointCloud, PointKind};
     use crate::geometry::Pose;
     use crate::model::batch::SamplingPlan;
+    use crate::model::test_device;
     use crate::rng::Rng;
     use burn::optim::{AdamConfig, GradientsParams};
 
@@ -385,7 +386,7 @@ mod tests {
 
     #[test]
     fn every_variant_gives_a_nine_value_action_with_a_unit_quaternion() {
-        let device = Device::flex();
+        let device = test_device();
         device.seed(1);
         let clouds = [scene([0.1, 0.0, 0.05], 1), scene([-0.1, 0.1, 0.05], 2)];
         let input = input(&clouds, &far_end_effector(), &device);
@@ -418,7 +419,7 @@ mod tests {
     /// encoders, and so the MRP and the action stream's p̄ and m̄, exactly as they were.
     #[test]
     fn completion_training_does_not_move_the_encoders() {
-        let device = Device::flex().autodiff();
+        let device = test_device().autodiff();
         device.seed(2);
         let model = AbipConfig::new().init(AbipVariant::Full, &device);
         let input = input(&[scene([0.0, 0.1, 0.05], 3)], &far_end_effector(), &device);
@@ -437,9 +438,46 @@ mod tests {
         );
     }
 
+    /// The position loss reaches both encoders: the MRP stream through `position = MRP +
+    /// offset`, the action stream through the offset head. The action stream is checked on a
+    /// fixed input, since its input moves with the (detached) MRP.
+    #[test]
+    fn the_position_loss_trains_both_streams() {
+        let device = test_device().autodiff();
+        device.seed(4);
+        let model = AbipConfig::new().init(AbipVariant::Full, &device);
+        let input = input(&[scene([0.1, 0.0, 0.05], 5)], &far_end_effector(), &device);
+        let a = &input.action;
+        let action_stream = |m: &Abip| {
+            values(
+                m.action_stream
+                    .forward(a.positions.clone(), a.features.clone(), &a.indices)
+                    .mean_embedding,
+            )
+        };
+        let before = model.forward(&input);
+        let before_action = action_stream(&model);
+        let goal = Tensor::<2>::from_data(TensorData::new(vec![0.3f32, 0.2, 0.4], [1, 3]), &device);
+        let error = before.position.clone() - goal;
+        let loss = (error.clone() * error).sum();
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let model = AdamConfig::new().init().step(1e-2, model, grads);
+        let after = model.forward(&input);
+        assert_ne!(
+            values(before.mrp),
+            values(after.mrp),
+            "the MRP stream did not learn"
+        );
+        assert_ne!(
+            before_action,
+            action_stream(&model),
+            "the action stream did not learn"
+        );
+    }
+
     #[test]
     fn locality_sends_no_gradient_to_p_bar() {
-        let device = Device::flex().autodiff();
+        let device = test_device().autodiff();
         let attention =
             Tensor::<2>::from_data(TensorData::new(vec![0.2f32, 0.3, 0.5], [1, 3]), &device).require_grad();
         let positions = Tensor::<3>::from_data(

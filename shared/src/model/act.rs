@@ -96,12 +96,13 @@ pub fn act(
 mod tests {
     use super::*;
     use crate::camera::ImageOrientation;
+    use crate::model::test_device;
     use crate::model::{AbipConfig, AbipVariant};
     use crate::synthetic::{Moment, SyntheticKitchen};
 
     #[test]
     fn one_observation_gives_an_action_the_mrp_and_both_attentions() {
-        let device = Device::flex();
+        let device = test_device();
         device.seed(7);
         let kitchen = SyntheticKitchen::new(4);
         let context = kitchen.render(Moment::Start, ImageOrientation::RotatedClockwise);

@@ -154,6 +154,7 @@ mod tests {
     use super::*;
     use crate::cloud::{PointCloud, PointKind};
     use crate::model::batch::SamplingPlan;
+    use crate::model::test_device;
     use crate::rng::Rng;
     use burn::optim::{AdamConfig, GradientsParams};
 
@@ -166,7 +167,7 @@ mod tests {
         // Sensitive near the hardware's tolerance, not between clear failures.
         assert!(error_score(0.01) - error_score(0.02) > 10.0 * (error_score(0.18) - error_score(0.2)));
         // The tensor form agrees with the scalar one.
-        let device = Device::flex();
+        let device = test_device();
         let d = Tensor::<2>::from_data(
             TensorData::new(vec![0.0f32, 0.01, 0.05, 0.3, 10.0], [5, 1]),
             &device,
@@ -202,7 +203,7 @@ mod tests {
 
     #[test]
     fn target_score_sums_position_rotation_and_gripper() {
-        let device = Device::flex();
+        let device = test_device();
         let target = prediction([0.3, -0.5, 0.9], [0.0, 0.0, 0.0, 1.0], 0.1, &device);
         let target = AbipTarget {
             position: target.position,
@@ -243,7 +244,7 @@ mod tests {
 
     #[test]
     fn critic_learns_to_predict_a_score_and_its_uncertainty() {
-        let device = Device::flex().autodiff();
+        let device = test_device().autodiff();
         device.seed(5);
         let mut critic = CriticConfig::new().init(&device);
         let mut optimiser = AdamConfig::new().init();
@@ -265,7 +266,7 @@ mod tests {
         assert!(last < 0.1 * first && last < 0.1, "score L1 {first} -> {last}");
         let out = critic
             .valid()
-            .forward(&batch, Tensor::zeros([2, 1], &Device::flex()));
+            .forward(&batch, Tensor::zeros([2, 1], &test_device()));
         let unc: Vec<f32> = out.uncertainty.into_data().try_to_vec().unwrap();
         assert!(
             unc.iter().all(|u| u.abs() < 0.2),

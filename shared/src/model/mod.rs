@@ -28,3 +28,11 @@ pub use masked_instance_norm::masked_instance_norm;
 pub use set_abstraction::{SetAbstraction, SetAbstractionConfig, SetAbstractionIndices};
 pub use shared_mlp::{SharedMlp, SharedMlpConfig};
 pub use training::{BatchError, PolicyTrainer, StepLosses, TrainingBatch};
+
+/// The device the unit tests run on: ndarray, the backend the project's CI names (burn 0.22
+/// deprecates it in favour of flex, so the one allowance lives here).
+#[cfg(test)]
+#[allow(deprecated)]
+pub(crate) fn test_device() -> burn::prelude::Device {
+    burn::prelude::Device::ndarray()
+}

@@ -147,6 +147,7 @@ mod tests {
     use crate::camera::ImageOrientation;
     use crate::demo::{DemoReplay, Demonstration, Keyframe};
     use crate::geometry::pose_from_translation_quaternion;
+    use crate::model::test_device;
     use crate::model::{AbipConfig, AbipVariant};
     use crate::synthetic::{Moment, SyntheticKitchen};
 
@@ -179,7 +180,7 @@ mod tests {
 
     #[test]
     fn single_task_training_reduces_the_loss_on_a_demonstration() {
-        let device = Device::flex().autodiff();
+        let device = test_device().autodiff();
         device.seed(6);
         let demos = [reach()];
         let mut replay = DemoReplay::new(&demos, 1).unwrap();

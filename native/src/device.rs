@@ -1,0 +1,93 @@
+//! Choosing the burn device at run time: `--device auto|flex|ndarray|wgpu`.
+
+use burn::prelude::*;
+use burn::tensor::wgpu::wgpu::DeviceType;
+use clap::ValueEnum;
+
+/// Where the networks run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+pub enum DeviceChoice {
+    /// A GPU when wgpu finds a hardware one, else flex (the faster CPU backend here; see
+    /// BENCHMARKS.md).
+    #[default]
+    Auto,
+    /// burn's pure-Rust CPU backend, multi-threaded with SIMD.
+    Flex,
+    /// burn's ndarray CPU backend (deprecated by burn 0.22; CI's test backend).
+    Ndarray,
+    /// The GPU through wgpu (Vulkan, Metal or DX12). Also runs on a software Vulkan driver
+    /// such as Mesa's lavapipe, slowly.
+    Wgpu,
+}
+
+/// Why no device could be had.
+#[derive(Debug, thiserror::Error)]
+pub enum DeviceError {
+    #[error(
+        "wgpu found no usable adapter: {0}. On Debian, Mesa's software Vulkan driver \
+         (mesa-vulkan-drivers) gives a CPU adapter; a GPU needs its vendor's Vulkan driver"
+    )]
+    Wgpu(String),
+}
+
+/// A ready device and what it is, in words, for the log.
+#[derive(Debug, Clone)]
+pub struct SelectedDevice {
+    pub device: Device,
+    pub description: String,
+}
+
+/// The wgpu adapter, if any, with its kind.
+fn wgpu_device() -> Result<(Device, String, DeviceType), DeviceError> {
+    let (device, setup) = Device::wgpu_options()
+        .init_with_setup()
+        .map_err(|e| DeviceError::Wgpu(e.to_string()))?;
+    let info = setup.adapter.get_info();
+    let description = format!("wgpu: {} ({:?}, {:?})", info.name, info.device_type, info.backend);
+    Ok((device, description, info.device_type))
+}
+
+/// Make the device `choice` asks for. `auto` never settles on a software adapter: a CPU
+/// backend beats a CPU emulating a GPU.
+pub fn select(choice: DeviceChoice) -> Result<SelectedDevice, DeviceError> {
+    let flex = || SelectedDevice {
+        device: Device::flex(),
+        description: "flex (CPU)".to_owned(),
+    };
+    Ok(match choice {
+        DeviceChoice::Flex => flex(),
+        DeviceChoice::Ndarray => SelectedDevice {
+            device: ndarray(),
+            description: "ndarray (CPU)".to_owned(),
+        },
+        DeviceChoice::Wgpu => {
+            let (device, description, _) = wgpu_device()?;
+            SelectedDevice { device, description }
+        }
+        DeviceChoice::Auto => match wgpu_device() {
+            Ok((device, description, kind))
+                if matches!(
+                    kind,
+                    DeviceType::DiscreteGpu | DeviceType::IntegratedGpu | DeviceType::VirtualGpu
+                ) =>
+            {
+                SelectedDevice { device, description }
+            }
+            Ok((_, description, _)) => {
+                tracing::debug!(%description, "not a hardware GPU; using the CPU");
+                flex()
+            }
+            Err(e) => {
+                tracing::debug!(error = %e, "no GPU; using the CPU");
+                flex()
+            }
+        },
+    })
+}
+
+/// burn 0.22 deprecates ndarray in favour of flex, but the issue tracker's CI contract names
+/// it, so it stays selectable until burn removes it.
+#[allow(deprecated)]
+pub fn ndarray() -> Device {
+    Device::ndarray()
+}

@@ -1,0 +1,413 @@
+//! `saner train`: single-task ABIP training from demonstrations, with checkpoints that
+//! survive a crash and a run that can be resumed.
+//!
+//! The output folder holds one complete generation at any moment:
+//!
+//! ```text
+//! OUT/
+//!   training.json               what was trained, how far, and which files hold it
+//!   policy-00000500.bpk         the policy's weights at step 500 (burnpack)
+//!   optimiser-00000500.bpk      Adam's state at step 500
+//!   losses.csv                  every step's losses, appended
+//! ```
+//!
+//! A checkpoint writes the new generation's weight files first and then replaces
+//! `training.json` atomically; only then are the previous generation's files removed. A crash
+//! at any point leaves `training.json` naming files that are complete.
+
+use crate::cli::{Variant, variant_of};
+use crate::device::{DeviceChoice, select};
+use crate::store::checkpoint::{load_module, load_optimiser, save_module, save_optimiser};
+use crate::store::keyframe_folder::read_demonstrations;
+use crate::store::write_atomically;
+use anyhow::{Context, bail};
+use burn::prelude::*;
+use clap::Args;
+use saner_shared::camera::ImageOrientation;
+use saner_shared::demo::{DemoReplay, Demonstration, Transition, all_transitions};
+use saner_shared::model::batch::SamplingPlan;
+use saner_shared::model::{Abip, AbipConfig, AbipVariant, PolicyTrainer, StepLosses, TrainingBatch, act};
+use saner_shared::pipeline::{Augmentation, CloudPipeline};
+use saner_shared::rng::Rng;
+use saner_shared::synthetic::SyntheticKitchen;
+use serde::{Deserialize, Serialize};
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// A folder of demonstrations (each a subfolder with a demo.json, as `saner demos synth`
+    /// writes them). Without it, training uses --synthetic reach demonstrations generated in
+    /// memory.
+    #[arg(long, value_name = "DIR")]
+    pub demos: Option<PathBuf>,
+
+    /// How many synthetic bottle-reach demonstrations to generate when --demos is not given
+    /// (each with the bottle elsewhere on the counter).
+    #[arg(long, default_value_t = 4, conflicts_with = "demos")]
+    pub synthetic: usize,
+
+    /// Training steps in total, counting those of a resumed run.
+    #[arg(long, default_value_t = 1000)]
+    pub steps: u64,
+
+    /// Transitions per step (the paper: 4).
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=256))]
+    pub batch: u32,
+
+    /// Adam's learning rate (the paper: 3e-4).
+    #[arg(long, default_value_t = 3e-4)]
+    pub learning_rate: f64,
+
+    #[arg(long, value_enum, default_value_t = Variant::Full)]
+    pub variant: Variant,
+
+    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
+    pub device: DeviceChoice,
+
+    /// Seed for the weights, the demonstrations drawn, augmentation and sampling.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+
+    /// Output folder for checkpoints and the loss log. It must be empty or absent, unless
+    /// --resume is given.
+    #[arg(long, value_name = "DIR", default_value = "saner-policy")]
+    pub out: PathBuf,
+
+    /// Continue the run in --out from its last checkpoint, up to --steps.
+    #[arg(long)]
+    pub resume: bool,
+
+    /// Write a checkpoint every this many steps (and always at the end or on Ctrl-C).
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every: u64,
+
+    /// Log the losses every this many steps.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    pub log_every: u64,
+
+    /// Grid pooling voxel of the current frame, in metres (the paper: 0.01; 0.025 trains
+    /// about four times faster on a CPU, on about 1,500 points).
+    #[arg(long, default_value_t = 0.01)]
+    pub current_voxel: f32,
+
+    /// Grid pooling voxel of the context frame, in metres (the paper: 0.025).
+    #[arg(long, default_value_t = 0.025)]
+    pub context_voxel: f32,
+
+    /// Train without the noise and point dropout augmentation.
+    #[arg(long)]
+    pub no_augment: bool,
+}
+
+/// `training.json`: a run's settings and its newest complete checkpoint.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainingState {
+    pub format: String,
+    pub version: u32,
+    pub variant: Variant,
+    pub step: u64,
+    pub learning_rate: f64,
+    pub batch: u32,
+    pub seed: u64,
+    pub current_voxel: f32,
+    pub context_voxel: f32,
+    pub augment: bool,
+    /// Where the demonstrations came from, in words.
+    pub demos: String,
+    /// File names inside the output folder.
+    pub policy: String,
+    pub optimiser: String,
+    /// Mean position error over every demonstrated transition, in metres, when last
+    /// evaluated.
+    pub position_error: Option<f32>,
+}
+
+pub const STATE_FILE: &str = "training.json";
+const STATE_FORMAT: &str = "saner-abip-training";
+const STATE_VERSION: u32 = 1;
+
+impl TrainingState {
+    /// Read `training.json` from a training output folder.
+    pub fn read(out: &Path) -> anyhow::Result<Self> {
+        let path = out.join(STATE_FILE);
+        let text = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+        let state: Self = serde_json::from_slice(&text)
+            .with_context(|| format!("{} is not a valid training state", path.display()))?;
+        if state.format != STATE_FORMAT || state.version > STATE_VERSION {
+            bail!(
+                "{}: format {:?} version {}; this build reads {STATE_FORMAT:?} up to version {STATE_VERSION}",
+                path.display(),
+                state.format,
+                state.version
+            );
+        }
+        Ok(state)
+    }
+}
+
+fn load_demonstrations(args: &TrainArgs) -> anyhow::Result<(Vec<Demonstration>, String)> {
+    match &args.demos {
+        Some(dir) => {
+            let demos = read_demonstrations(dir)
+                .with_context(|| format!("reading demonstrations from {}", dir.display()))?;
+            let description = format!("{} ({} demonstrations)", dir.display(), demos.len());
+            Ok((demos.into_iter().map(|(_, d)| d).collect(), description))
+        }
+        None => {
+            if args.synthetic == 0 {
+                bail!("--synthetic 0 leaves nothing to learn from");
+            }
+            let demos = SyntheticKitchen::reach_demonstrations(
+                args.seed,
+                args.synthetic,
+                ImageOrientation::RotatedClockwise,
+            );
+            Ok((
+                demos,
+                format!(
+                    "{} synthetic bottle-reach demonstrations, seed {}",
+                    args.synthetic, args.seed
+                ),
+            ))
+        }
+    }
+}
+
+/// Mean and worst distance between the policy's position and each demonstrated target, over
+/// every transition of `demos`, without augmentation.
+pub fn position_errors(
+    policy: &Abip,
+    demos: &[Demonstration],
+    pipeline: &CloudPipeline,
+    seed: u64,
+    device: &Device,
+) -> anyhow::Result<(f32, f32)> {
+    let plain = CloudPipeline {
+        augmentation: Augmentation::default(),
+        ..pipeline.clone()
+    };
+    let mut rng = Rng::seed_from_u64(seed);
+    let mut errors = Vec::new();
+    for t in all_transitions(demos) {
+        let decision = act(
+            policy,
+            &plain,
+            &SamplingPlan::default(),
+            t.context,
+            t.current,
+            &mut rng,
+            device,
+        )
+        .with_context(|| format!("evaluating demonstration {} step {}", t.demo, t.step))?;
+        let p = decision.action.position;
+        let q = t.target.position;
+        errors.push(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt());
+    }
+    let mean = errors.iter().sum::<f32>() / errors.len().max(1) as f32;
+    Ok((mean, errors.iter().copied().fold(0.0, f32::max)))
+}
+
+/// Write the trainer's weights and optimiser as generation `step`, point `training.json` at
+/// them, then drop the previous generation.
+fn checkpoint(out: &Path, trainer: &PolicyTrainer, state: &mut TrainingState) -> anyhow::Result<()> {
+    let previous = (state.policy.clone(), state.optimiser.clone());
+    let policy = format!("policy-{:08}.bpk", trainer.steps);
+    let optimiser = format!("optimiser-{:08}.bpk", trainer.steps);
+    save_module(trainer.model.clone(), &out.join(&policy))?;
+    save_optimiser(&trainer.optimiser, &out.join(&optimiser))?;
+    state.step = trainer.steps;
+    state.policy = policy;
+    state.optimiser = optimiser;
+    let json = serde_json::to_vec_pretty(state)?;
+    let path = out.join(STATE_FILE);
+    write_atomically(&path, &json).with_context(|| format!("writing {}", path.display()))?;
+    for old in [previous.0, previous.1] {
+        if !old.is_empty() && old != state.policy && old != state.optimiser {
+            // A leftover old generation wastes space but harms nothing.
+            let _ = std::fs::remove_file(out.join(old));
+        }
+    }
+    Ok(())
+}
+
+fn losses_line(step: u64, l: &StepLosses, seconds: f64) -> String {
+    format!(
+        "{step},{},{},{},{},{},{},{},{},{seconds:.3}\n",
+        l.total, l.position, l.rotation, l.gripper, l.completion, l.mrp_locality, l.action_locality, l.offset
+    )
+}
+
+pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
+    let out = &args.out;
+    let resumed = if args.resume {
+        Some(TrainingState::read(out).context("--resume needs a training run in --out")?)
+    } else {
+        if out.join(STATE_FILE).exists() {
+            bail!(
+                "{} already holds a training run; pass --resume to continue it or choose another --out",
+                out.display()
+            );
+        }
+        None
+    };
+    let variant = resumed.as_ref().map_or(args.variant, |s| s.variant);
+    if args.resume && variant != args.variant {
+        tracing::warn!(saved = ?variant, asked = ?args.variant, "resuming the saved run's variant");
+    }
+    let (demos, source) = load_demonstrations(args)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let keyframes: usize = demos.iter().map(|d| d.keyframes.len()).sum();
+    let selected = select(args.device)?;
+    let device = selected.device.clone();
+    device.seed(args.seed);
+    let train_device = device.clone().autodiff();
+    tracing::info!(device = %selected.description, %source, keyframes, "training ABIP {variant:?}");
+
+    let abip_variant: AbipVariant = variant_of(variant);
+    let mut trainer = PolicyTrainer::single_task(AbipConfig::new().init(abip_variant, &train_device));
+    trainer.learning_rate = args.learning_rate;
+    let mut state = match resumed {
+        Some(state) => {
+            trainer.model = load_module(trainer.model, &out.join(&state.policy))?;
+            trainer.optimiser = load_optimiser(trainer.optimiser, &out.join(&state.optimiser))?;
+            trainer.steps = state.step;
+            tracing::info!(
+                step = state.step,
+                "resumed from {}",
+                out.join(&state.policy).display()
+            );
+            state
+        }
+        None => TrainingState {
+            format: STATE_FORMAT.to_owned(),
+            version: STATE_VERSION,
+            variant,
+            step: 0,
+            learning_rate: args.learning_rate,
+            batch: args.batch,
+            seed: args.seed,
+            current_voxel: args.current_voxel,
+            context_voxel: args.context_voxel,
+            augment: !args.no_augment,
+            demos: source.clone(),
+            policy: String::new(),
+            optimiser: String::new(),
+            position_error: None,
+        },
+    };
+    let pipeline = CloudPipeline {
+        current_voxel: state.current_voxel,
+        context_voxel: state.context_voxel,
+        augmentation: if state.augment {
+            Augmentation::training()
+        } else {
+            Augmentation::default()
+        },
+        ..CloudPipeline::default()
+    };
+    // A resumed run draws fresh samples instead of replaying the ones it already saw.
+    let mut replay = DemoReplay::new(
+        &demos,
+        args.seed ^ trainer.steps.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+    )?;
+    let mut rng = Rng::seed_from_u64(args.seed).fork(trainer.steps);
+    let plan = SamplingPlan::default();
+
+    let losses_path = out.join("losses.csv");
+    let new_log = !losses_path.exists();
+    let mut losses_file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&losses_path)
+        .with_context(|| format!("opening {}", losses_path.display()))?;
+    if new_log {
+        losses_file.write_all(
+            b"step,total,position,rotation,gripper,completion,mrp_locality,action_locality,offset,seconds\n",
+        )?;
+    }
+
+    let interrupted = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupted.clone();
+        if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)) {
+            tracing::warn!(error = %e, "Ctrl-C will stop without a final checkpoint");
+        }
+    }
+
+    let bar = indicatif::ProgressBar::new(args.steps);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} steps, {per_sec}, eta {eta} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_position(trainer.steps.min(args.steps));
+    let started = Instant::now();
+    let first_step = trainer.steps;
+    while trainer.steps < args.steps && !interrupted.load(Ordering::SeqCst) {
+        let step_started = Instant::now();
+        let transitions: Vec<Transition<'_>> = (0..args.batch).map(|_| replay.sample()).collect();
+        let batch = TrainingBatch::new(&transitions, &pipeline, &plan, &mut rng, &train_device)
+            .context("preparing a training batch")?;
+        let losses = trainer.step(&batch);
+        if !losses.total.is_finite() {
+            bar.abandon();
+            bail!(
+                "the loss became {} at step {}; the last checkpoint (step {}) is intact",
+                losses.total,
+                trainer.steps,
+                state.step
+            );
+        }
+        let seconds = step_started.elapsed().as_secs_f64();
+        losses_file.write_all(losses_line(trainer.steps, &losses, seconds).as_bytes())?;
+        bar.set_position(trainer.steps);
+        bar.set_message(format!("position loss {:.2e}", losses.position));
+        if trainer.steps % args.log_every == 0 {
+            bar.suspend(|| {
+                tracing::info!(
+                    step = trainer.steps,
+                    total = losses.total,
+                    position = losses.position,
+                    rotation = losses.rotation,
+                    gripper = losses.gripper,
+                    completion = losses.completion,
+                    mrp_locality = losses.mrp_locality,
+                    action_locality = losses.action_locality,
+                    offset = losses.offset,
+                    seconds,
+                    "step"
+                )
+            });
+        }
+        if trainer.steps % args.checkpoint_every == 0 {
+            checkpoint(out, &trainer, &mut state)?;
+        }
+    }
+    bar.finish_and_clear();
+    if interrupted.load(Ordering::SeqCst) {
+        tracing::info!(step = trainer.steps, "interrupted; writing a checkpoint");
+    }
+    losses_file.flush()?;
+    let trained = trainer.steps - first_step;
+    let elapsed = started.elapsed().as_secs_f64();
+    let (mean, worst) = position_errors(&trainer.model.valid(), &demos, &pipeline, args.seed, &device)?;
+    state.position_error = Some(mean);
+    checkpoint(out, &trainer, &mut state)?;
+    println!(
+        "trained {trained} steps in {elapsed:.0} s ({:.2} s per step) on {}; now at step {}",
+        elapsed / trained.max(1) as f64,
+        selected.description,
+        trainer.steps
+    );
+    println!(
+        "position error over the {} demonstrated transitions: mean {:.1} cm, worst {:.1} cm",
+        all_transitions(&demos).count(),
+        mean * 100.0,
+        worst * 100.0
+    );
+    println!("policy: {}", out.join(&state.policy).display());
+    Ok(())
+}

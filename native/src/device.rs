@@ -65,14 +65,11 @@ pub fn select(choice: DeviceChoice) -> Result<SelectedDevice, DeviceError> {
             SelectedDevice { device, description }
         }
         DeviceChoice::Auto => match wgpu_device() {
-            Ok((device, description, kind))
-                if matches!(
-                    kind,
-                    DeviceType::DiscreteGpu | DeviceType::IntegratedGpu | DeviceType::VirtualGpu
-                ) =>
-            {
-                SelectedDevice { device, description }
-            }
+            Ok((
+                device,
+                description,
+                DeviceType::DiscreteGpu | DeviceType::IntegratedGpu | DeviceType::VirtualGpu,
+            )) => SelectedDevice { device, description },
             Ok((_, description, _)) => {
                 tracing::debug!(%description, "not a hardware GPU; using the CPU");
                 flex()

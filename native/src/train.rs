@@ -188,7 +188,7 @@ pub fn position_errors(
 ) -> anyhow::Result<(f32, f32)> {
     let plain = CloudPipeline {
         augmentation: Augmentation::default(),
-        ..pipeline.clone()
+        ..*pipeline
     };
     let mut rng = Rng::seed_from_u64(seed);
     let mut errors = Vec::new();
@@ -365,7 +365,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         losses_file.write_all(losses_line(trainer.steps, &losses, seconds).as_bytes())?;
         bar.set_position(trainer.steps);
         bar.set_message(format!("position loss {:.2e}", losses.position));
-        if trainer.steps % args.log_every == 0 {
+        if trainer.steps.is_multiple_of(args.log_every) {
             bar.suspend(|| {
                 tracing::info!(
                     step = trainer.steps,
@@ -382,7 +382,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
                 )
             });
         }
-        if trainer.steps % args.checkpoint_every == 0 {
+        if trainer.steps.is_multiple_of(args.checkpoint_every) {
             checkpoint(out, &trainer, &mut state)?;
         }
     }

@@ -7,6 +7,9 @@
 //! 2 cm of the object and the mean position error must be under 2 cm, both on scenes never
 //! seen and on training scenes whose object was moved.
 
+// Test helpers fail the test on any error; the lint is for library code.
+#![allow(clippy::unwrap_used)]
+
 use burn::prelude::*;
 use saner_shared::cloud::{EndEffectorPrism, PointCloud, PointKind};
 use saner_shared::geometry::Pose;

@@ -6,6 +6,9 @@
 //! differs. If no Vulkan adapter exists the test fails with wgpu's error: a GPU path that
 //! silently stops being tested is worse than a red build.
 
+// Test helpers fail the test on any error; the lint is for library code.
+#![allow(clippy::unwrap_used)]
+
 use burn::module::Module;
 use burn::optim::{GradientsParams, SgdConfig};
 use burn::prelude::*;
@@ -16,6 +19,7 @@ use saner_shared::model::{
     Abip, AbipConfig, AbipInput, AbipLossWeights, AbipOutput, AbipTarget, AbipVariant,
 };
 use saner_shared::rng::Rng;
+use std::f32::consts::FRAC_1_SQRT_2;
 
 #[allow(deprecated)]
 fn ndarray() -> Device {
@@ -56,7 +60,10 @@ fn input(device: &Device) -> (AbipInput, AbipTarget) {
         },
         AbipTarget {
             position: rows(vec![0.05, 0.0, 0.1, -0.05, 0.02, 0.12], 3),
-            quaternion: rows(vec![0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.7071, 0.7071], 4),
+            quaternion: rows(
+                vec![0.0, 0.0, 0.0, 1.0, 0.0, 0.0, FRAC_1_SQRT_2, FRAC_1_SQRT_2],
+                4,
+            ),
             gripper: rows(vec![0.15, -0.1], 1),
             completion: rows(vec![0.5, 1.0], 1),
         },
@@ -67,7 +74,10 @@ fn values(t: Tensor<2>) -> Vec<f32> {
     t.into_data().convert::<f32>().try_to_vec::<f32>().unwrap()
 }
 
-fn outputs(out: &AbipOutput) -> Vec<(&'static str, Vec<f32>)> {
+/// Named outputs of one forward pass.
+type Outputs = Vec<(&'static str, Vec<f32>)>;
+
+fn outputs(out: &AbipOutput) -> Outputs {
     vec![
         ("action", values(out.action())),
         ("mrp", values(out.mrp.clone())),
@@ -112,10 +122,7 @@ const WEIGHTS: AbipLossWeights = AbipLossWeights {
 /// of its gradient, so a parameter whose true gradient is zero moves by a full step in
 /// whichever direction round-off points, and two correct backends disagree at full size. An
 /// SGD step is linear in the gradients, so the comparison checks the backward pass itself.
-fn forward_and_step(
-    model: Abip,
-    device: &Device,
-) -> (Vec<(&'static str, Vec<f32>)>, f32, Vec<(&'static str, Vec<f32>)>) {
+fn forward_and_step(model: Abip, device: &Device) -> (Outputs, f32, Outputs) {
     let (input, target) = input(device);
     let out = model.forward(&input);
     let before = outputs(&out);

@@ -1,6 +1,7 @@
 //! Choosing the burn device at run time: `--device auto|flex|ndarray|wgpu`.
 
 use burn::prelude::*;
+use burn::tensor::wgpu::WgpuBackend;
 use burn::tensor::wgpu::wgpu::DeviceType;
 use clap::ValueEnum;
 
@@ -37,9 +38,23 @@ pub struct SelectedDevice {
     pub description: String,
 }
 
+/// The platform's native compute API. wgpu's automatic choice also probes OpenGL, whose
+/// failure on a machine without a display fills the log with EGL errors, and CubeCL's
+/// kernels need a compute API anyway.
+fn native_api() -> WgpuBackend {
+    if cfg!(target_os = "macos") {
+        WgpuBackend::Metal
+    } else if cfg!(target_os = "windows") {
+        WgpuBackend::Dx12
+    } else {
+        WgpuBackend::Vulkan
+    }
+}
+
 /// The wgpu adapter, if any, with its kind.
 fn wgpu_device() -> Result<(Device, String, DeviceType), DeviceError> {
     let (device, setup) = Device::wgpu_options()
+        .graphics_api(native_api())
         .init_with_setup()
         .map_err(|e| DeviceError::Wgpu(e.to_string()))?;
     let info = setup.adapter.get_info();

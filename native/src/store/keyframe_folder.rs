@@ -14,7 +14,6 @@
 //! A demonstration folder is written whole under a temporary name and renamed into place, so
 //! a crash never leaves a half-written demonstration that training would read.
 
-use super::write_atomically;
 use saner_shared::camera::{ImageOrientation, Intrinsics};
 use saner_shared::demo::{Demonstration, Keyframe, Observation};
 use saner_shared::geometry::{Pose, pose_from_translation_quaternion, pose_to_translation_quaternion};
@@ -159,34 +158,24 @@ fn write_into(staging: &Path, demo: &Demonstration) -> Result<(), KeyframeFolder
         let o = &keyframe.observation;
         let rgb = format!("{i:03}-rgb.png");
         let depth = format!("{i:03}-depth.png");
-        let encode_error = |path: PathBuf| {
-            move |e: png::EncodingError| KeyframeFolderError::Image {
-                path,
-                message: e.to_string(),
-            }
-        };
-        let rgb_path = staging.join(&rgb);
-        let png_rgb = encode_png(
+        write_png(
+            &staging.join(&rgb),
             o.width,
             o.height,
             png::ColorType::Rgb,
             png::BitDepth::Eight,
             &o.rgb,
-        )
-        .map_err(encode_error(rgb_path.clone()))?;
-        write_atomically(&rgb_path, &png_rgb).map_err(io_error(&rgb_path))?;
+        )?;
         // PNG stores 16-bit samples big-endian.
         let depth_bytes: Vec<u8> = o.depth.iter().flat_map(|d| d.to_be_bytes()).collect();
-        let depth_path = staging.join(&depth);
-        let png_depth = encode_png(
+        write_png(
+            &staging.join(&depth),
             o.width,
             o.height,
             png::ColorType::Grayscale,
             png::BitDepth::Sixteen,
             &depth_bytes,
-        )
-        .map_err(encode_error(depth_path.clone()))?;
-        write_atomically(&depth_path, &png_depth).map_err(io_error(&depth_path))?;
+        )?;
         keyframes.push(KeyframeEntry {
             stamp_ns: keyframe.stamp_ns,
             rgb,
@@ -218,7 +207,37 @@ fn write_into(staging: &Path, demo: &Demonstration) -> Result<(), KeyframeFolder
         path: path.clone(),
         message: e.to_string(),
     })?;
-    write_atomically(&path, &json).map_err(io_error(&path))
+    write_synced(&path, &json)?;
+    // The files' names must be durable before the folder is renamed into place.
+    fs::File::open(staging)
+        .and_then(|f| f.sync_all())
+        .map_err(io_error(staging))
+}
+
+/// Write a file inside the staging folder: no temporary name of its own, since the whole
+/// folder only appears under its real name once complete.
+fn write_synced(path: &Path, bytes: &[u8]) -> Result<(), KeyframeFolderError> {
+    (|| {
+        let mut file = fs::File::create(path)?;
+        io::Write::write_all(&mut file, bytes)?;
+        file.sync_all()
+    })()
+    .map_err(io_error(path))
+}
+
+fn write_png(
+    path: &Path,
+    width: usize,
+    height: usize,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    samples: &[u8],
+) -> Result<(), KeyframeFolderError> {
+    let bytes = encode_png(width, height, color, depth, samples).map_err(|e| KeyframeFolderError::Image {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    write_synced(path, &bytes)
 }
 
 fn encode_png(

@@ -16,3 +16,12 @@ if [ -z "${XDG_RUNTIME_DIR:-}" ]; then
   export XDG_RUNTIME_DIR="${TMPDIR:-/tmp}/saner-runtime-$(id -u)"
   mkdir -p -m 700 "$XDG_RUNTIME_DIR"
 fi
+
+# MuJoCo and the Stretch URDF come from their Python packages, unpacked into a folder of
+# this clone by scripts/setup (nothing is downloaded at build time). The build links against
+# the library there, and the binary finds it through the rpath saner-native's build script
+# sets; LD_LIBRARY_PATH covers any other binary that links it.
+export SANER_DEPS="${SANER_DEPS:-$SANER_ROOT/.deps}"
+export MUJOCO_DYNAMIC_LINK_DIR="$SANER_DEPS/mujoco-lib"
+export LD_LIBRARY_PATH="$MUJOCO_DYNAMIC_LINK_DIR${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+export SANER_STRETCH_URDF="${SANER_STRETCH_URDF:-$SANER_DEPS/python/stretch_urdf/SE3/stretch_description_SE3_eoa_wrist_dw3_tool_sg3.urdf}"

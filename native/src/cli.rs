@@ -1,7 +1,7 @@
 //! Command-line definitions and dispatch.
 
 use crate::device::DeviceChoice;
-use crate::{act_report, cloud_report, demos_cmd, train};
+use crate::{act_report, cloud_report, demos_cmd, sim_cmd, train};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use saner_shared::model::AbipVariant;
 
@@ -37,6 +37,10 @@ pub enum Command {
     /// Write and list demonstration folders.
     #[command(subcommand)]
     Demos(demos_cmd::DemosCommand),
+    /// The simulated Stretch kitchen (MuJoCo): list the tasks' settings, write the scripted
+    /// expert's demonstrations, evaluate a policy with the paper's rubric.
+    #[command(subcommand)]
+    Sim(sim_cmd::SimCommand),
 }
 
 /// Where the frames come from.
@@ -149,5 +153,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Act(args) => act_report::run(&args),
         Command::Train(args) => train::run(&args),
         Command::Demos(command) => demos_cmd::run(&command),
+        Command::Sim(command) => sim_cmd::run(&command),
     }
 }

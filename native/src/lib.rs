@@ -8,5 +8,8 @@ pub mod cli;
 pub mod cloud_report;
 pub mod demos_cmd;
 pub mod device;
+pub mod robot;
+pub mod sim;
+pub mod sim_cmd;
 pub mod store;
 pub mod train;

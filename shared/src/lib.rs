@@ -13,6 +13,7 @@ pub mod geometry;
 pub mod model;
 pub mod pipeline;
 pub mod rng;
+pub mod rubric;
 pub mod sampling;
 pub mod synthetic;
 mod voxel;

@@ -1,0 +1,380 @@
+//! The simulated Stretch in its kitchen: MuJoCo physics, the head camera, and the [`Robot`]
+//! interface the agent drives.
+
+use super::render::{CameraModel, RayTable};
+use super::scene::{self, GROUP_KITCHEN, GROUP_ROBOT_VISIBLE, Kitchen};
+use super::task::{TaskMonitor, TaskState};
+use crate::robot::kinematics::{IkOptions, StretchJoints, StretchKinematics};
+use crate::robot::safety::{SafeCommand, SafetyLimits};
+use crate::robot::urdf::{Urdf, UrdfError};
+use crate::robot::{JointDriver, Motion, Robot, RobotError};
+use mujoco_rs::prelude::*;
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use saner_shared::camera::{ImageOrientation, rotate_clockwise};
+use saner_shared::demo::Observation;
+use saner_shared::geometry::Pose;
+use saner_shared::rng::Rng;
+
+/// The physics state, owning its model.
+pub type Data = MjData<Box<MjModel>>;
+
+/// Why the simulation could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Urdf(#[from] UrdfError),
+    #[error("the robot's kinematics: {0}")]
+    Kinematics(#[from] crate::robot::kinematics::KinematicsError),
+    #[error("MuJoCo refused the kitchen model: {0}")]
+    Model(String),
+    #[error("the model has no {kind} named {name}")]
+    Missing { kind: &'static str, name: String },
+}
+
+/// Simulation settings beyond the scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimOptions {
+    pub camera: CameraModel,
+    /// How stored images are laid out (the original system stores them upright).
+    pub orientation: ImageOrientation,
+    /// Seeds the depth dropout.
+    pub seed: u64,
+    /// The longest a single command may run, simulated seconds (the original: 60 s).
+    pub command_timeout: f64,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        Self {
+            camera: CameraModel::stretch_head(),
+            orientation: ImageOrientation::RotatedClockwise,
+            seed: 0,
+            command_timeout: 60.0,
+        }
+    }
+}
+
+/// Per-joint execution tolerance, the original live environment's `exec_tol` (lift 1 mm, arm
+/// 1 cm, wrist yaw and roll 0.015 rad, pitch 0.05 rad, gripper 0.01, head 0.01).
+const EXEC_TOLERANCE: [f64; 8] = [0.001, 0.01, 0.015, 0.05, 0.015, 0.01, 0.01, 0.01];
+/// Interpolated waypoints for a long move, as the original did.
+const WAYPOINTS: usize = 10;
+/// Physics steps between two looks at the task's state (20 ms at the 2 ms time step).
+const MONITOR_EVERY: usize = 10;
+
+/// Indices into MuJoCo's arrays, looked up once by name.
+#[derive(Debug, Clone)]
+struct Ids {
+    /// Actuators in [`StretchJoints::to_array`] order.
+    actuators: [usize; 8],
+    lift: usize,
+    arm: [usize; 4],
+    wrist: [usize; 3],
+    finger: usize,
+    head: [usize; 2],
+    camera_body: usize,
+    grasp_body: usize,
+    state: super::task::StateIds,
+}
+
+/// The simulated robot and kitchen.
+#[derive(Debug)]
+pub struct SimKitchen {
+    data: Data,
+    kitchen: Kitchen,
+    kinematics: StretchKinematics,
+    safety: SafetyLimits,
+    ik: IkOptions,
+    rays: RayTable,
+    options: SimOptions,
+    rng: Rng,
+    ids: Ids,
+    groups: [u8; 6],
+    monitor: Option<TaskMonitor>,
+}
+
+fn joint_qpos(model: &MjModel, name: &str) -> Result<usize, SimError> {
+    let id = model
+        .name_to_id(MjtObjBase::mjOBJ_JOINT, name)
+        .ok_or_else(|| SimError::Missing { kind: "joint", name: name.to_owned() })?;
+    Ok(model.jnt_qposadr()[id] as usize)
+}
+
+pub(crate) fn id_of(model: &MjModel, kind: MjtObjBase, label: &'static str, name: &str) -> Result<usize, SimError> {
+    model.name_to_id(kind, name).ok_or_else(|| SimError::Missing { kind: label, name: name.to_owned() })
+}
+
+fn isometry(position: [f64; 3], quaternion_wxyz: [f64; 4]) -> Isometry3<f64> {
+    let [w, x, y, z] = quaternion_wxyz;
+    Isometry3::from_parts(
+        Translation3::new(position[0], position[1], position[2]),
+        UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
+    )
+}
+
+impl SimKitchen {
+    /// Build the kitchen with the robot at `start`, let the objects settle, and watch the
+    /// task `state` describes (if any) from then on.
+    pub fn new(
+        urdf: &Urdf,
+        kitchen: Kitchen,
+        start: &StretchJoints,
+        state: Option<&TaskState>,
+        options: SimOptions,
+    ) -> Result<Self, SimError> {
+        let xml = scene::mjcf(urdf, &kitchen)?;
+        let model = MjModel::from_xml_string(&xml).map_err(|e| SimError::Model(e.to_string()))?;
+        let kinematics = StretchKinematics::from_urdf(urdf)?;
+        let safety = SafetyLimits::default_for(&kinematics);
+        let model = Box::new(model);
+        let ids = {
+            let m: &MjModel = &model;
+            let actuator = |name: &'static str| id_of(m, MjtObjBase::mjOBJ_ACTUATOR, "actuator", name);
+            Ids {
+                actuators: [
+                    actuator("lift")?,
+                    actuator("arm")?,
+                    actuator("wrist_yaw")?,
+                    actuator("wrist_pitch")?,
+                    actuator("wrist_roll")?,
+                    actuator("gripper")?,
+                    actuator("head_pan")?,
+                    actuator("head_tilt")?,
+                ],
+                lift: joint_qpos(m, "joint_lift")?,
+                arm: [
+                    joint_qpos(m, "joint_arm_l0")?,
+                    joint_qpos(m, "joint_arm_l1")?,
+                    joint_qpos(m, "joint_arm_l2")?,
+                    joint_qpos(m, "joint_arm_l3")?,
+                ],
+                wrist: [
+                    joint_qpos(m, "joint_wrist_yaw")?,
+                    joint_qpos(m, "joint_wrist_pitch")?,
+                    joint_qpos(m, "joint_wrist_roll")?,
+                ],
+                finger: joint_qpos(m, "joint_gripper_finger_left")?,
+                head: [joint_qpos(m, "joint_head_pan")?, joint_qpos(m, "joint_head_tilt")?],
+                camera_body: id_of(m, MjtObjBase::mjOBJ_BODY, "body", "camera_color_optical_frame")?,
+                grasp_body: id_of(m, MjtObjBase::mjOBJ_BODY, "body", "link_grasp_center")?,
+                state: super::task::StateIds::new(m, joint_qpos)?,
+            }
+        };
+        let mut data = MjData::new(model);
+        let mut groups = [0; 6];
+        groups[GROUP_KITCHEN] = 1;
+        groups[GROUP_ROBOT_VISIBLE] = 1;
+        let rays = RayTable::new(&options.camera);
+        let rng = Rng::seed_from_u64(options.seed);
+        // Start exactly at the start joints, with the servos holding them.
+        {
+            let qpos = data.qpos_mut();
+            let v = start.to_array();
+            qpos[ids.lift] = v[0];
+            for &a in &ids.arm {
+                qpos[a] = v[1] / 4.0;
+            }
+            for (k, &w) in ids.wrist.iter().enumerate() {
+                qpos[w] = v[2 + k];
+            }
+            qpos[ids.finger] = v[5];
+            if let Some(right) = ids.state.finger_right_qpos {
+                qpos[right] = v[5];
+            }
+            qpos[ids.head[0]] = v[6];
+            qpos[ids.head[1]] = v[7];
+            if let Some(door) = ids.state.door_qpos {
+                qpos[door] = kitchen.oven.door_angle;
+            }
+        }
+        let mut sim =
+            Self { data, kitchen, kinematics, safety, ik: IkOptions::default(), rays, options, rng, ids, groups, monitor: None };
+        sim.set_controls(&start.to_array());
+        sim.data.forward();
+        // Half a second for the bottle and the distractors to come to rest on their supports.
+        for _ in 0..250 {
+            sim.data.step();
+        }
+        sim.monitor = state.map(|s| TaskMonitor::new(s.clone(), &sim.kitchen, &sim.data, &sim.ids.state));
+        Ok(sim)
+    }
+
+    pub fn kitchen(&self) -> &Kitchen {
+        &self.kitchen
+    }
+
+    pub fn set_ik_options(&mut self, options: IkOptions) {
+        self.ik = options;
+    }
+
+    pub fn set_safety(&mut self, safety: SafetyLimits) {
+        self.safety = safety;
+    }
+
+    /// The rubric score so far (the best behaviour seen), if a task is watched.
+    pub fn score(&self) -> Option<f32> {
+        self.monitor.as_ref().map(TaskMonitor::score)
+    }
+
+    /// Ground truth for the scripted expert and the tests.
+    pub fn truth(&self) -> super::task::Truth {
+        super::task::Truth::read(&self.data, &self.ids.state)
+    }
+
+    /// The pairs of geoms in contact now, by name (for logs and for finding what is in the way).
+    pub fn contact_names(&self) -> Vec<(String, String)> {
+        let model = self.data.model();
+        let name = |g: i32| model.id_to_name(MjtObjBase::mjOBJ_GEOM, g as usize).unwrap_or("?").to_owned();
+        self.data.contact().iter().filter(|c| c.dist <= 0.001).map(|c| (name(c.geom[0]), name(c.geom[1]))).collect()
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.data.time()
+    }
+
+    /// `base_link <- link_grasp_center` as the physics has it.
+    pub fn grasp_pose(&self) -> Isometry3<f64> {
+        let b = self.ids.grasp_body;
+        isometry(self.data.xpos()[b], self.data.xquat()[b])
+    }
+
+    /// Advance the physics by `steps` time steps with the controls as they are.
+    pub fn step(&mut self, steps: usize) {
+        for k in 0..steps {
+            self.data.step();
+            if k % MONITOR_EVERY == 0
+                && let Some(monitor) = &mut self.monitor
+            {
+                monitor.observe(&self.data, &self.ids.state);
+            }
+        }
+    }
+
+    fn set_controls(&mut self, v: &[f64; 8]) {
+        let actuators = self.ids.actuators;
+        let ctrl = self.data.ctrl_mut();
+        for (k, &a) in actuators.iter().enumerate() {
+            ctrl[a] = v[k];
+        }
+    }
+
+    fn joint_values(&self) -> [f64; 8] {
+        let q = self.data.qpos();
+        let arm: f64 = self.ids.arm.iter().map(|&a| q[a]).sum();
+        [
+            q[self.ids.lift],
+            arm,
+            q[self.ids.wrist[0]],
+            q[self.ids.wrist[1]],
+            q[self.ids.wrist[2]],
+            q[self.ids.finger],
+            q[self.ids.head[0]],
+            q[self.ids.head[1]],
+        ]
+    }
+
+    /// Render the head camera now.
+    pub fn render(&mut self) -> super::render::Frame {
+        let b = self.ids.camera_body;
+        let position = self.data.xpos()[b];
+        let rotation = self.data.xmat()[b];
+        let groups = self.groups;
+        self.rays.render(&mut self.data, position, rotation, &groups, &mut self.rng)
+    }
+}
+
+impl JointDriver for SimKitchen {
+    fn joints(&self) -> StretchJoints {
+        StretchJoints::from_array(self.joint_values())
+    }
+
+    fn drive(&mut self, command: &SafeCommand) -> Result<Motion, RobotError> {
+        let start = self.joint_values();
+        let goal = command.goal.to_array();
+        let far = (0..8).any(|k| (goal[k] - start[k]).abs() > EXEC_TOLERANCE[k]);
+        let waypoints = if far { WAYPOINTS } else { 1 };
+        let dt = self.data.model().opt().timestep;
+        let started = self.data.time();
+        let deadline = started + self.options.command_timeout;
+        let mut reached = false;
+        let mut timed_out = false;
+        for w in 1..=waypoints {
+            let t = w as f64 / waypoints as f64;
+            let target: [f64; 8] = std::array::from_fn(|k| start[k] + (goal[k] - start[k]) * t);
+            self.set_controls(&target);
+            let last = w == waypoints;
+            // Intermediate waypoints are passed through loosely; the last one must settle.
+            let slack = if last { 1.0 } else { 5.0 };
+            let check_every = (0.1 / dt).round().max(1.0) as usize;
+            let mut before = self.joint_values();
+            loop {
+                self.step(check_every);
+                let now = self.joint_values();
+                let within = (0..8).all(|k| (now[k] - target[k]).abs() <= EXEC_TOLERANCE[k] * slack);
+                let stopped = (0..8).all(|k| (now[k] - before[k]).abs() <= EXEC_TOLERANCE[k] / 10.0);
+                before = now;
+                if within || stopped {
+                    reached = last && within;
+                    break;
+                }
+                if self.data.time() >= deadline {
+                    timed_out = true;
+                    break;
+                }
+            }
+            if timed_out {
+                break;
+            }
+        }
+        Ok(Motion { reached, timed_out, seconds: self.data.time() - started, limited: false })
+    }
+}
+
+impl Robot for SimKitchen {
+    fn observe(&mut self) -> Result<Observation, RobotError> {
+        let frame = self.render();
+        let camera = self.rays.camera().clone();
+        let (width, height, rgb, depth) = match self.options.orientation {
+            ImageOrientation::Sensor => (camera.width, camera.height, frame.rgb, frame.depth),
+            ImageOrientation::RotatedClockwise => (
+                camera.height,
+                camera.width,
+                rotate_clockwise(&frame.rgb, camera.width, camera.height, 3),
+                rotate_clockwise(&frame.depth, camera.width, camera.height, 1),
+            ),
+        };
+        let b = self.ids.camera_body;
+        let base_from_camera = to_pose(&isometry(self.data.xpos()[b], self.data.xquat()[b]));
+        let joints = self.joints();
+        Ok(Observation {
+            width,
+            height,
+            orientation: self.options.orientation,
+            rgb,
+            depth,
+            intrinsics: camera.intrinsics,
+            base_from_camera,
+            joints: joints.named().into_iter().map(|(n, v)| (n, v as f32)).collect(),
+            base_from_ee: to_pose(&self.grasp_pose()),
+            gripper: joints.gripper as f32,
+        })
+    }
+
+    fn kinematics(&self) -> &StretchKinematics {
+        &self.kinematics
+    }
+
+    fn safety(&self) -> &SafetyLimits {
+        &self.safety
+    }
+
+    fn ik_options(&self) -> &IkOptions {
+        &self.ik
+    }
+}
+
+/// An f64 isometry as the f32 [`Pose`] observations carry.
+pub fn to_pose(p: &Isometry3<f64>) -> Pose {
+    nalgebra::convert(*p)
+}

@@ -1,0 +1,278 @@
+//! `saner sim`: the simulated kitchen from the command line.
+
+use crate::cli::{Variant, variant_of};
+use crate::device::{DeviceChoice, select};
+use crate::robot::Action;
+use crate::sim::episode::{self, EpisodeReport, ExpertPolicy, Policy};
+use crate::sim::render::CameraModel;
+use crate::sim::task::{Setting, Task, setting, settings};
+use crate::sim::world::SimOptions;
+use crate::store::checkpoint::load_module;
+use crate::store::keyframe_folder::write_demonstration;
+use crate::train::TrainingState;
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use saner_shared::demo::Observation;
+use saner_shared::model::batch::SamplingPlan;
+use saner_shared::model::{Abip, AbipConfig, act};
+use saner_shared::pipeline::CloudPipeline;
+use saner_shared::rng::Rng;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// List every task's settings: the two demonstrations' (in distribution) and the
+    /// out-of-distribution ones, each a seed and a description.
+    List,
+    /// Write the scripted expert's two demonstrations of each task (the demo-0 and demo-1
+    /// settings) as keyframe folders under --out.
+    Demos(DemosArgs),
+    /// Run a policy in the simulated kitchen and score each episode with the paper's rubric.
+    Eval(EvalArgs),
+    /// The main job: write the expert's demonstrations, then replay one episode of each task
+    /// with the expert and print its score.
+    Run(RunArgs),
+}
+
+/// Options every simulator command shares.
+#[derive(Debug, Clone, Args)]
+pub struct SimArgs {
+    /// The robot's URDF (a calibrated one of your own, say). Default: $SANER_STRETCH_URDF,
+    /// which the scripts point at the Stretch 3 SE3 dex wrist + SG3 gripper model.
+    #[arg(long, value_name = "FILE")]
+    pub urdf: Option<PathBuf>,
+
+    /// Probability that a depth pixel reads nothing, as a real D435i loses about a third.
+    #[arg(long, default_value_t = 0.0)]
+    pub depth_dropout: f32,
+
+    /// Render at this image width (the height follows; the field of view stays that of the
+    /// 640 x 480 D435i).
+    #[arg(long, default_value_t = 640)]
+    pub width: usize,
+}
+
+impl SimArgs {
+    pub fn options(&self, seed: u64) -> anyhow::Result<SimOptions> {
+        if !(0.0..1.0).contains(&self.depth_dropout) {
+            anyhow::bail!("--depth-dropout must be in [0, 1), not {}", self.depth_dropout);
+        }
+        if !(32..=1280).contains(&self.width) {
+            anyhow::bail!("--width must be between 32 and 1280 pixels, not {}", self.width);
+        }
+        let mut camera = CameraModel::stretch_head().scaled(self.width);
+        camera.depth_dropout = self.depth_dropout;
+        Ok(SimOptions { camera, seed, ..SimOptions::default() })
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct DemosArgs {
+    #[arg(long, value_name = "DIR", default_value = "saner-sim-demos")]
+    pub out: PathBuf,
+
+    /// Only these tasks (all four by default).
+    #[arg(long, value_enum)]
+    pub task: Vec<Task>,
+
+    #[command(flatten)]
+    pub sim: SimArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// A policy: a `saner train` output folder (its newest checkpoint and variant) or a
+    /// burnpack file; or `expert` for the scripted expert.
+    #[arg(long, value_name = "DIR|FILE|expert")]
+    pub policy: String,
+
+    /// The ABIP variant of a --policy file (a training folder says which it is).
+    #[arg(long, value_enum, default_value_t = Variant::Full)]
+    pub variant: Variant,
+
+    #[arg(long, value_enum)]
+    pub task: Task,
+
+    /// A setting of the task (see `saner sim list`), or `all`.
+    #[arg(long, default_value = "all")]
+    pub setting: String,
+
+    /// Episodes per setting; each trial jitters the objects with its own seed.
+    #[arg(long, default_value_t = 3)]
+    pub trials: usize,
+
+    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
+    pub device: DeviceChoice,
+
+    /// Write every episode's report here as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub report: Option<PathBuf>,
+
+    #[command(flatten)]
+    pub sim: SimArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Where the demonstrations go.
+    #[arg(long, value_name = "DIR", default_value = "saner-sim-demos")]
+    pub out: PathBuf,
+
+    #[command(flatten)]
+    pub sim: SimArgs,
+}
+
+pub fn run(command: &SimCommand) -> anyhow::Result<()> {
+    match command {
+        SimCommand::List => {
+            for task in Task::ALL {
+                println!("{task}");
+                for s in settings(task) {
+                    let kind = if s.in_distribution { "in distribution" } else { "out of distribution" };
+                    println!("  {:<7} seed {:<5} {kind:<20} {}", s.name, s.seed, s.description);
+                }
+            }
+            Ok(())
+        }
+        SimCommand::Demos(args) => {
+            let tasks = if args.task.is_empty() { Task::ALL.to_vec() } else { args.task.clone() };
+            write_demos(&args.out, &tasks, &args.sim)
+        }
+        SimCommand::Eval(args) => eval(args),
+        SimCommand::Run(args) => {
+            write_demos(&args.out, &Task::ALL, &args.sim)?;
+            println!("\nreplaying one episode of each task with the scripted expert:");
+            let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
+            for task in Task::ALL {
+                let s = setting(task, "demo-0").context("every task has a demo-0 setting")?;
+                let report = expert_episode(&urdf, &s, &args.sim)?;
+                print_report(&report);
+            }
+            Ok(())
+        }
+    }
+}
+
+fn write_demos(out: &Path, tasks: &[Task], sim: &SimArgs) -> anyhow::Result<()> {
+    let urdf = crate::sim::load_urdf(sim.urdf.as_deref())?;
+    for &task in tasks {
+        for s in settings(task).into_iter().filter(|s| s.in_distribution) {
+            let started = Instant::now();
+            let demo = episode::record_demonstration(&urdf, &s, sim.options(s.seed)?)
+                .with_context(|| format!("recording {task} in {}", s.name))?;
+            let folder = out.join(format!("{task}-{}", s.name));
+            write_demonstration(&folder, &demo).with_context(|| format!("writing {}", folder.display()))?;
+            println!(
+                "{}: {} keyframes ({:.1} s)",
+                folder.display(),
+                demo.keyframes.len(),
+                started.elapsed().as_secs_f64()
+            );
+        }
+    }
+    Ok(())
+}
+
+fn expert_episode(urdf: &crate::robot::urdf::Urdf, s: &Setting, sim: &SimArgs) -> anyhow::Result<EpisodeReport> {
+    let mut world = episode::simulate(urdf, s, sim.options(s.seed)?)?;
+    let mut expert = ExpertPolicy::for_sim(&world, s.task)?;
+    let keyframes = episode::expert_plan(&world, s.task)?.keyframe_count();
+    Ok(episode::run_episode(&mut world, s, keyframes, &mut expert)?)
+}
+
+fn print_report(r: &EpisodeReport) {
+    println!(
+        "{:<17} {:<7} score {:.1}  ({} steps, {:?}, {:.1} s simulated)",
+        r.task.name(),
+        r.setting,
+        r.score,
+        r.steps,
+        r.end,
+        r.seconds
+    );
+}
+
+/// An ABIP policy acting in the simulator.
+struct AbipPolicy {
+    policy: Abip,
+    device: burn::prelude::Device,
+    rng: Rng,
+}
+
+impl Policy for AbipPolicy {
+    fn act(&mut self, context: &Observation, current: &Observation) -> anyhow::Result<Action> {
+        let decision = act(
+            &self.policy,
+            &CloudPipeline::default(),
+            &SamplingPlan::default(),
+            context,
+            current,
+            &mut self.rng,
+            &self.device,
+        )?;
+        Ok(decision.action)
+    }
+}
+
+fn eval(args: &EvalArgs) -> anyhow::Result<()> {
+    let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
+    let chosen: Vec<Setting> = if args.setting == "all" {
+        settings(args.task)
+    } else {
+        let names: Vec<&str> = settings(args.task).iter().map(|s| s.name).collect();
+        vec![setting(args.task, &args.setting).with_context(|| {
+            format!("{} has no setting {:?}; it has {}", args.task, args.setting, names.join(", "))
+        })?]
+    };
+    if args.trials == 0 {
+        anyhow::bail!("--trials must be at least 1");
+    }
+    let expert = args.policy == "expert";
+    let mut abip = None;
+    if !expert {
+        let path = Path::new(&args.policy);
+        let (file, variant) = if path.is_dir() {
+            let state = TrainingState::read(path)?;
+            (path.join(&state.policy), state.variant)
+        } else {
+            (path.to_owned(), args.variant)
+        };
+        let selected = select(args.device)?;
+        let model = AbipConfig::new().init(variant_of(variant), &selected.device);
+        let model = load_module(model, &file).with_context(|| format!("loading the policy {}", file.display()))?;
+        tracing::info!(policy = %file.display(), device = %selected.description, "evaluating");
+        abip = Some(AbipPolicy { policy: model, device: selected.device, rng: Rng::seed_from_u64(0) });
+    }
+    let keyframes = episode::keyframe_count(&urdf, args.task)?;
+    let mut reports = Vec::new();
+    for s in &chosen {
+        let mut scores = Vec::new();
+        for trial in 0..args.trials {
+            let trial_setting = s.trial(trial);
+            let mut world = episode::simulate(&urdf, &trial_setting, args.sim.options(trial_setting.seed)?)?;
+            let report = match &mut abip {
+                Some(policy) => {
+                    policy.rng = Rng::seed_from_u64(trial_setting.seed);
+                    episode::run_episode(&mut world, &trial_setting, keyframes, policy)?
+                }
+                None => {
+                    let mut e = ExpertPolicy::for_sim(&world, s.task)?;
+                    episode::run_episode(&mut world, &trial_setting, keyframes, &mut e)?
+                }
+            };
+            print_report(&report);
+            scores.push(report.score);
+            reports.push(report);
+        }
+        let mean = scores.iter().sum::<f32>() / scores.len() as f32;
+        let var = scores.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / scores.len() as f32;
+        println!("{} {}: {mean:.2} ± {:.2} over {} trials", args.task, s.name, var.sqrt(), scores.len());
+    }
+    if let Some(path) = &args.report {
+        let json = serde_json::to_vec_pretty(&reports)?;
+        crate::store::write_atomically(path, &json)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}

@@ -17,7 +17,10 @@ fn bench(c: &mut Criterion) {
     let s = setting(Task::BottleToSink, "demo-0").expect("a demo-0 setting");
     let mut group = c.benchmark_group("sim");
     for width in [640, 320] {
-        let options = SimOptions { camera: CameraModel::stretch_head().scaled(width), ..SimOptions::default() };
+        let options = SimOptions {
+            camera: CameraModel::stretch_head().scaled(width),
+            ..SimOptions::default()
+        };
         let mut sim = episode::simulate(&urdf, &s, options).expect("the kitchen builds");
         group.bench_function(format!("observation {width}x{}", width * 3 / 4), |b| {
             b.iter(|| black_box(sim.observe().expect("a frame")))

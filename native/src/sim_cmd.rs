@@ -33,6 +33,26 @@ pub enum SimCommand {
     /// The main job: write the expert's demonstrations, then replay one episode of each task
     /// with the expert and print its score.
     Run(RunArgs),
+    /// Describe one setting as the simulator builds it: where every object is (base frame),
+    /// the expert's keyframes, and how much of the head camera's frame each thing fills;
+    /// optionally save that frame as a PNG.
+    Show(ShowArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ShowArgs {
+    #[arg(long, value_enum)]
+    pub task: Task,
+
+    #[arg(long, default_value = "demo-0")]
+    pub setting: String,
+
+    /// Save the head camera's colour frame (as stored: upright) here.
+    #[arg(long, value_name = "FILE")]
+    pub png: Option<PathBuf>,
+
+    #[command(flatten)]
+    pub sim: SimArgs,
 }
 
 /// Options every simulator command shares.
@@ -63,7 +83,11 @@ impl SimArgs {
         }
         let mut camera = CameraModel::stretch_head().scaled(self.width);
         camera.depth_dropout = self.depth_dropout;
-        Ok(SimOptions { camera, seed, ..SimOptions::default() })
+        Ok(SimOptions {
+            camera,
+            seed,
+            ..SimOptions::default()
+        })
     }
 }
 
@@ -71,6 +95,11 @@ impl SimArgs {
 pub struct DemosArgs {
     #[arg(long, value_name = "DIR", default_value = "saner-sim-demos")]
     pub out: PathBuf,
+
+    /// Replace demonstration folders that already exist (each old folder is removed only
+    /// after its replacement is complete). Without it an existing folder is an error.
+    #[arg(long)]
+    pub replace: bool,
 
     /// Only these tasks (all four by default).
     #[arg(long, value_enum)]
@@ -129,19 +158,29 @@ pub fn run(command: &SimCommand) -> anyhow::Result<()> {
             for task in Task::ALL {
                 println!("{task}");
                 for s in settings(task) {
-                    let kind = if s.in_distribution { "in distribution" } else { "out of distribution" };
+                    let kind = if s.in_distribution {
+                        "in distribution"
+                    } else {
+                        "out of distribution"
+                    };
                     println!("  {:<7} seed {:<5} {kind:<20} {}", s.name, s.seed, s.description);
                 }
             }
             Ok(())
         }
         SimCommand::Demos(args) => {
-            let tasks = if args.task.is_empty() { Task::ALL.to_vec() } else { args.task.clone() };
-            write_demos(&args.out, &tasks, &args.sim)
+            let tasks = if args.task.is_empty() {
+                Task::ALL.to_vec()
+            } else {
+                args.task.clone()
+            };
+            write_demos(&args.out, &tasks, &args.sim, args.replace)
         }
         SimCommand::Eval(args) => eval(args),
+        SimCommand::Show(args) => show(args),
         SimCommand::Run(args) => {
-            write_demos(&args.out, &Task::ALL, &args.sim)?;
+            // The expert's demonstrations are the same every run: a rerun replaces them.
+            write_demos(&args.out, &Task::ALL, &args.sim, true)?;
             println!("\nreplaying one episode of each task with the scripted expert:");
             let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
             for task in Task::ALL {
@@ -154,7 +193,7 @@ pub fn run(command: &SimCommand) -> anyhow::Result<()> {
     }
 }
 
-fn write_demos(out: &Path, tasks: &[Task], sim: &SimArgs) -> anyhow::Result<()> {
+fn write_demos(out: &Path, tasks: &[Task], sim: &SimArgs, replace: bool) -> anyhow::Result<()> {
     let urdf = crate::sim::load_urdf(sim.urdf.as_deref())?;
     for &task in tasks {
         for s in settings(task).into_iter().filter(|s| s.in_distribution) {
@@ -162,7 +201,13 @@ fn write_demos(out: &Path, tasks: &[Task], sim: &SimArgs) -> anyhow::Result<()> 
             let demo = episode::record_demonstration(&urdf, &s, sim.options(s.seed)?)
                 .with_context(|| format!("recording {task} in {}", s.name))?;
             let folder = out.join(format!("{task}-{}", s.name));
-            write_demonstration(&folder, &demo).with_context(|| format!("writing {}", folder.display()))?;
+            if folder.exists() && !replace {
+                anyhow::bail!(
+                    "{} already exists: pass --replace to write a new one in its place",
+                    folder.display()
+                );
+            }
+            replace_demonstration(&folder, &demo).with_context(|| format!("writing {}", folder.display()))?;
             println!(
                 "{}: {} keyframes ({:.1} s)",
                 folder.display(),
@@ -174,7 +219,37 @@ fn write_demos(out: &Path, tasks: &[Task], sim: &SimArgs) -> anyhow::Result<()> 
     Ok(())
 }
 
-fn expert_episode(urdf: &crate::robot::urdf::Urdf, s: &Setting, sim: &SimArgs) -> anyhow::Result<EpisodeReport> {
+/// Write `demo` as `folder`, replacing a folder already there only once the new one is
+/// complete: a crash leaves either the old folder or the new one under that name (and at worst
+/// a hidden leftover beside it).
+fn replace_demonstration(folder: &Path, demo: &saner_shared::demo::Demonstration) -> anyhow::Result<()> {
+    if !folder.exists() {
+        return Ok(write_demonstration(folder, demo)?);
+    }
+    let name = folder
+        .file_name()
+        .and_then(|n| n.to_str())
+        .context("a demonstration folder has a name")?;
+    let parent = folder.parent().unwrap_or(Path::new("."));
+    let fresh = parent.join(format!(".{name}.new"));
+    let old = parent.join(format!(".{name}.old"));
+    for leftover in [&fresh, &old] {
+        if leftover.exists() {
+            std::fs::remove_dir_all(leftover).with_context(|| format!("removing {}", leftover.display()))?;
+        }
+    }
+    write_demonstration(&fresh, demo)?;
+    std::fs::rename(folder, &old).with_context(|| format!("moving {} aside", folder.display()))?;
+    std::fs::rename(&fresh, folder).with_context(|| format!("moving the new {} in", folder.display()))?;
+    std::fs::remove_dir_all(&old).with_context(|| format!("removing {}", old.display()))?;
+    Ok(())
+}
+
+fn expert_episode(
+    urdf: &crate::robot::urdf::Urdf,
+    s: &Setting,
+    sim: &SimArgs,
+) -> anyhow::Result<EpisodeReport> {
     let mut world = episode::simulate(urdf, s, sim.options(s.seed)?)?;
     let mut expert = ExpertPolicy::for_sim(&world, s.task)?;
     let keyframes = episode::expert_plan(&world, s.task)?.keyframe_count();
@@ -215,15 +290,81 @@ impl Policy for AbipPolicy {
     }
 }
 
+/// The setting `name` of `task`, or an error that lists the ones there are.
+fn find_setting(task: Task, name: &str) -> anyhow::Result<Setting> {
+    let names: Vec<&str> = settings(task).iter().map(|s| s.name).collect();
+    setting(task, name)
+        .with_context(|| format!("{task} has no setting {name:?}; it has {}", names.join(", ")))
+}
+
+fn show(args: &ShowArgs) -> anyhow::Result<()> {
+    let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
+    let s = find_setting(args.task, &args.setting)?;
+    let mut world = episode::simulate(&urdf, &s, args.sim.options(s.seed)?)?;
+    let kitchen = world.kitchen().clone();
+    let fmt = |p: [f64; 3]| format!("({:.3}, {:.3}, {:.3})", p[0], p[1], p[2]);
+    println!("{} {}: {} (seed {})", s.task, s.name, s.description, s.seed);
+    let truth = world.truth();
+    if let Some(base) = truth.bottle_base {
+        println!("  bottle bottom at {} m", fmt(base));
+    }
+    println!(
+        "  {} hinge at {} m, door at {:.2} rad, handle at {} m",
+        kitchen.oven.name,
+        fmt(kitchen.to_base(kitchen.oven.front_bottom)),
+        truth.door_angle,
+        fmt(truth.handle)
+    );
+    let sink = kitchen.to_base([
+        kitchen.sink.centre[0],
+        kitchen.sink.centre[1],
+        kitchen.sink.floor_z(),
+    ]);
+    println!("  sink basin floor centre at {} m", fmt(sink));
+    for d in &kitchen.distractors {
+        println!("  {} at {} m", d.name, fmt(kitchen.to_base(d.base)));
+    }
+    let plan = episode::expert_plan(&world, s.task)?;
+    println!(
+        "expert keyframes after the start ({} in all):",
+        plan.keyframe_count()
+    );
+    for t in &plan.targets {
+        println!(
+            "  {:<20} grasp centre {} m, gripper {:+.2}",
+            t.label,
+            fmt(t.pose.translation.vector.into()),
+            t.gripper
+        );
+    }
+    println!("head camera frame, share of pixels:");
+    let histogram = world.geom_histogram();
+    let total: usize = histogram.iter().map(|(_, n)| n).sum::<usize>().max(1);
+    for (name, n) in histogram.iter().take(12) {
+        println!("  {name:<32} {:5.1} %", 100.0 * *n as f64 / total as f64);
+    }
+    if let Some(path) = &args.png {
+        use crate::robot::Robot;
+        let o = world.observe()?;
+        let png = crate::store::keyframe_folder::encode_png(
+            o.width,
+            o.height,
+            png::ColorType::Rgb,
+            png::BitDepth::Eight,
+            &o.rgb,
+        )?;
+        crate::store::write_atomically(path, &png)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
 fn eval(args: &EvalArgs) -> anyhow::Result<()> {
     let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
     let chosen: Vec<Setting> = if args.setting == "all" {
         settings(args.task)
     } else {
-        let names: Vec<&str> = settings(args.task).iter().map(|s| s.name).collect();
-        vec![setting(args.task, &args.setting).with_context(|| {
-            format!("{} has no setting {:?}; it has {}", args.task, args.setting, names.join(", "))
-        })?]
+        vec![find_setting(args.task, &args.setting)?]
     };
     if args.trials == 0 {
         anyhow::bail!("--trials must be at least 1");
@@ -240,9 +381,14 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
         };
         let selected = select(args.device)?;
         let model = AbipConfig::new().init(variant_of(variant), &selected.device);
-        let model = load_module(model, &file).with_context(|| format!("loading the policy {}", file.display()))?;
+        let model =
+            load_module(model, &file).with_context(|| format!("loading the policy {}", file.display()))?;
         tracing::info!(policy = %file.display(), device = %selected.description, "evaluating");
-        abip = Some(AbipPolicy { policy: model, device: selected.device, rng: Rng::seed_from_u64(0) });
+        abip = Some(AbipPolicy {
+            policy: model,
+            device: selected.device,
+            rng: Rng::seed_from_u64(0),
+        });
     }
     let keyframes = episode::keyframe_count(&urdf, args.task)?;
     let mut reports = Vec::new();
@@ -267,7 +413,13 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
         }
         let mean = scores.iter().sum::<f32>() / scores.len() as f32;
         let var = scores.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / scores.len() as f32;
-        println!("{} {}: {mean:.2} ± {:.2} over {} trials", args.task, s.name, var.sqrt(), scores.len());
+        println!(
+            "{} {}: {mean:.2} ± {:.2} over {} trials",
+            args.task,
+            s.name,
+            var.sqrt(),
+            scores.len()
+        );
     }
     if let Some(path) = &args.report {
         let json = serde_json::to_vec_pretty(&reports)?;

@@ -251,3 +251,93 @@ fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
     assert!(stderr(&out).contains("absent"), "{}", stderr(&out));
     std::fs::remove_dir_all(&dir).expect("clean up");
 }
+
+#[test]
+fn sim_list_names_every_task_and_its_settings() {
+    let out = saner(&["sim", "list"]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let text = stdout(&out);
+    for task in ["bottle-to-sink", "bottle-from-sink", "open-oven", "close-oven"] {
+        assert!(text.contains(task), "{task} missing:\n{text}");
+    }
+    assert_eq!(text.matches("out of distribution").count(), 12, "{text}");
+    assert!(text.contains("unseen red oven"), "{text}");
+}
+
+#[test]
+fn sim_demos_write_folders_that_demos_list_reads_and_refuse_to_overwrite() {
+    let dir = std::env::temp_dir().join(format!("saner-cli-sim-demos-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out_dir = dir.to_str().unwrap();
+    let args = [
+        "sim",
+        "demos",
+        "--out",
+        out_dir,
+        "--task",
+        "open-oven",
+        "--width",
+        "160",
+    ];
+    let out = saner(&args);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let listed = saner(&["demos", "list", out_dir]);
+    let text = stdout(&listed);
+    assert!(text.contains("task open-oven, 10 keyframes, 120x160"), "{text}");
+    assert!(text.contains("2 demonstrations"), "{text}");
+
+    let again = saner(&args);
+    assert!(!again.status.success());
+    assert!(stderr(&again).contains("--replace"), "{}", stderr(&again));
+    let mut replace = args.to_vec();
+    replace.push("--replace");
+    let replaced = saner(&replace);
+    assert!(replaced.status.success(), "stderr:\n{}", stderr(&replaced));
+    let entries: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        entries.len(),
+        2,
+        "no leftovers beside the two demonstrations: {entries:?}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn sim_eval_scores_the_expert_and_explains_a_wrong_setting() {
+    let out = saner(&[
+        "sim",
+        "eval",
+        "--policy",
+        "expert",
+        "--task",
+        "close-oven",
+        "--setting",
+        "ood-3",
+        "--trials",
+        "1",
+        "--width",
+        "160",
+    ]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("close-oven ood-3: 1.00 ± 0.00 over 1 trials"),
+        "{}",
+        stdout(&out)
+    );
+    let wrong = saner(&[
+        "sim",
+        "eval",
+        "--policy",
+        "expert",
+        "--task",
+        "open-oven",
+        "--setting",
+        "ood-9",
+    ]);
+    assert!(!wrong.status.success());
+    let text = stderr(&wrong);
+    assert!(text.contains("ood-9") && text.contains("demo-0"), "{text}");
+}

@@ -19,7 +19,11 @@ fn urdf() -> Urdf {
 
 /// Frames small enough to keep the episodes quick; what is scored is the physics.
 fn small_frames(seed: u64) -> SimOptions {
-    SimOptions { camera: CameraModel::stretch_head().scaled(160), seed, ..SimOptions::default() }
+    SimOptions {
+        camera: CameraModel::stretch_head().scaled(160),
+        seed,
+        ..SimOptions::default()
+    }
 }
 
 fn expert_score(urdf: &Urdf, s: &Setting) -> episode::EpisodeReport {
@@ -41,7 +45,11 @@ fn the_expert_scores_one_on_every_setting_of_every_task() {
             }
         }
     }
-    assert!(failures.is_empty(), "the expert fell short:\n{}", failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "the expert fell short:\n{}",
+        failures.join("\n")
+    );
 }
 
 /// Asks for the pose the gripper is in, forever.
@@ -50,7 +58,12 @@ struct StandStill;
 impl Policy for StandStill {
     fn act(&mut self, _: &Observation, current: &Observation) -> anyhow::Result<Action> {
         let (position, quaternion) = pose_to_translation_quaternion(&current.base_from_ee);
-        Ok(Action { position, quaternion, gripper: current.gripper, completion: 0.0 })
+        Ok(Action {
+            position,
+            quaternion,
+            gripper: current.gripper,
+            completion: 0.0,
+        })
     }
 }
 
@@ -80,7 +93,12 @@ impl Policy for GraspAndDrop {
         if self.step == 5 {
             // In place of the carry: let go above the counter.
             let (position, quaternion) = pose_to_translation_quaternion(&current.base_from_ee);
-            action = Action { position, quaternion, gripper: 0.3, completion: 1.0 };
+            action = Action {
+                position,
+                quaternion,
+                gripper: 0.3,
+                completion: 1.0,
+            };
         }
         Ok(action)
     }
@@ -100,7 +118,14 @@ fn grasping_raising_and_dropping_the_bottle_off_target_is_the_raise_tier() {
 fn the_same_seed_gives_the_same_bytes_and_scores_and_another_seed_another_cloud() {
     let urdf = urdf();
     let s = setting(Task::BottleFromSink, "ood-2").unwrap();
-    let options = |seed| SimOptions { camera: CameraModel { depth_dropout: 0.2, ..CameraModel::stretch_head().scaled(320) }, seed, ..SimOptions::default() };
+    let options = |seed| SimOptions {
+        camera: CameraModel {
+            depth_dropout: 0.2,
+            ..CameraModel::stretch_head().scaled(320)
+        },
+        seed,
+        ..SimOptions::default()
+    };
     let observe = |seed: u64| {
         let mut sim = episode::simulate(&urdf, &s, options(seed)).unwrap();
         sim.observe().unwrap()
@@ -115,7 +140,10 @@ fn the_same_seed_gives_the_same_bytes_and_scores_and_another_seed_another_cloud(
         let mut sim = episode::simulate(&urdf, &t, options(5)).unwrap();
         sim.observe().unwrap()
     };
-    assert_ne!(a.depth, other_trial.depth, "another trial's seed jitters the scene");
+    assert_ne!(
+        a.depth, other_trial.depth,
+        "another trial's seed jitters the scene"
+    );
 
     let first = expert_score(&urdf, &s);
     let second = expert_score(&urdf, &s);
@@ -139,11 +167,21 @@ fn rendered_depth_of_a_known_box_unprojects_onto_its_surface() {
         mass: 5.0,
     }];
     for orientation in [ImageOrientation::Sensor, ImageOrientation::RotatedClockwise] {
-        let options = SimOptions { orientation, ..SimOptions::default() };
+        let options = SimOptions {
+            orientation,
+            ..SimOptions::default()
+        };
         let mut sim = SimKitchen::new(&urdf, kitchen.clone(), &s.start_joints(), None, options).unwrap();
         let observation = sim.observe().unwrap();
         let image = observation.image().unwrap();
-        let mut cloud = unproject(&image, &observation.intrinsics, DepthRange { min_m: 0.1, max_m: 3.0 });
+        let mut cloud = unproject(
+            &image,
+            &observation.intrinsics,
+            DepthRange {
+                min_m: 0.1,
+                max_m: 3.0,
+            },
+        );
         to_base_frame(&mut cloud.camera_points, &observation.base_from_camera);
         let centre = kitchen.to_base(base);
         let top = COUNTER_TOP + size[2];
@@ -152,11 +190,25 @@ fn rendered_depth_of_a_known_box_unprojects_onto_its_surface() {
                 && (f64::from(p[1]) - centre[1]).abs() < size[1] / 2.0 - 0.01
                 && f64::from(p[2]) > top - 0.02
         };
-        let on_top: Vec<f64> =
-            cloud.camera_points.iter().filter(|p| inside_top(p)).map(|p| f64::from(p[2]) - top).collect();
-        assert!(on_top.len() > 500, "{orientation:?}: the box top is in view ({} points)", on_top.len());
+        let on_top: Vec<f64> = cloud
+            .camera_points
+            .iter()
+            .filter(|p| inside_top(p))
+            .map(|p| f64::from(p[2]) - top)
+            .collect();
+        assert!(
+            on_top.len() > 500,
+            "{orientation:?}: the box top is in view ({} points)",
+            on_top.len()
+        );
         let worst = on_top.iter().fold(0.0f64, |w, e| w.max(e.abs()));
-        eprintln!("{orientation:?}: {} points on the box top, worst distance {worst:.6} m", on_top.len());
-        assert!(worst < 0.002, "{orientation:?}: worst distance from the box's top face {worst} m");
+        eprintln!(
+            "{orientation:?}: {} points on the box top, worst distance {worst:.6} m",
+            on_top.len()
+        );
+        assert!(
+            worst < 0.002,
+            "{orientation:?}: worst distance from the box's top face {worst} m"
+        );
     }
 }

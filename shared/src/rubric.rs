@@ -158,7 +158,12 @@ mod tests {
     use super::*;
 
     fn pick(both: bool, raised_by: f64) -> PickPlaceMoment {
-        PickPlaceMoment { both_fingers_touch: both, robot_touches: both, raised_by, ..Default::default() }
+        PickPlaceMoment {
+            both_fingers_touch: both,
+            robot_touches: both,
+            raised_by,
+            ..Default::default()
+        }
     }
 
     #[test]
@@ -172,9 +177,17 @@ mod tests {
         assert_eq!(s.score(), 0.4, "partial raise");
         s.observe(&pick(true, 0.08));
         assert_eq!(s.score(), 0.6, "raised");
-        s.observe(&PickPlaceMoment { at_target: true, robot_touches: true, ..Default::default() });
+        s.observe(&PickPlaceMoment {
+            at_target: true,
+            robot_touches: true,
+            ..Default::default()
+        });
         assert_eq!(s.score(), 0.8, "placed, not disengaged");
-        s.observe(&PickPlaceMoment { at_target: true, hand_clear: true, ..Default::default() });
+        s.observe(&PickPlaceMoment {
+            at_target: true,
+            hand_clear: true,
+            ..Default::default()
+        });
         assert_eq!(s.score(), 1.0, "placed and disengaged");
         // A later fumble does not lower the best behaviour.
         s.observe(&PickPlaceMoment::default());
@@ -185,9 +198,18 @@ mod tests {
     fn a_raise_then_a_drop_elsewhere_is_point_six_and_holding_at_target_is_not_placed() {
         let mut s = PickPlaceScorer::new();
         s.observe(&pick(true, 0.1));
-        s.observe(&PickPlaceMoment { at_target: true, both_fingers_touch: true, robot_touches: true, raised_by: 0.1, ..Default::default() });
+        s.observe(&PickPlaceMoment {
+            at_target: true,
+            both_fingers_touch: true,
+            robot_touches: true,
+            raised_by: 0.1,
+            ..Default::default()
+        });
         assert_eq!(s.score(), 0.6, "still held: the gripper has not opened");
-        s.observe(&PickPlaceMoment { hand_clear: true, ..Default::default() });
+        s.observe(&PickPlaceMoment {
+            hand_clear: true,
+            ..Default::default()
+        });
         assert_eq!(s.score(), 0.6);
     }
 
@@ -195,7 +217,11 @@ mod tests {
     fn pushed_into_place_after_a_partial_grasp_counts_as_placed() {
         let mut s = PickPlaceScorer::new();
         s.observe(&pick(true, 0.0));
-        s.observe(&PickPlaceMoment { at_target: true, robot_touches: true, ..Default::default() });
+        s.observe(&PickPlaceMoment {
+            at_target: true,
+            robot_touches: true,
+            ..Default::default()
+        });
         assert_eq!(s.score(), 0.8);
     }
 
@@ -216,7 +242,11 @@ mod tests {
         assert_eq!(s.score(), 0.6);
         s.observe(&at(0.95, true));
         assert_eq!(s.score(), 0.8, "full change, still holding");
-        s.observe(&OvenMoment { progress: 0.95, hand_clear: true, ..Default::default() });
+        s.observe(&OvenMoment {
+            progress: 0.95,
+            hand_clear: true,
+            ..Default::default()
+        });
         assert_eq!(s.score(), 1.0);
     }
 
@@ -231,12 +261,25 @@ mod tests {
             ..Default::default()
         });
         assert_eq!(s.score(), 0.6);
-        s.observe(&OvenMoment { progress: 0.7, hand_clear: true, ..Default::default() });
+        s.observe(&OvenMoment {
+            progress: 0.7,
+            hand_clear: true,
+            ..Default::default()
+        });
         assert_eq!(s.score(), 1.0);
         // Without the table the same release is a half pull.
         let mut t = OvenScorer::new();
-        t.observe(&OvenMoment { both_fingers_touch_handle: true, robot_touches_door: true, progress: 0.7, ..Default::default() });
-        t.observe(&OvenMoment { progress: 0.7, hand_clear: true, ..Default::default() });
+        t.observe(&OvenMoment {
+            both_fingers_touch_handle: true,
+            robot_touches_door: true,
+            progress: 0.7,
+            ..Default::default()
+        });
+        t.observe(&OvenMoment {
+            progress: 0.7,
+            hand_clear: true,
+            ..Default::default()
+        });
         assert_eq!(t.score(), 0.6);
     }
 }

@@ -68,7 +68,7 @@ pub trait Robot: JointDriver {
         let current = self.joints();
         let command = self.safety().command(self.kinematics(), &current, goal)?;
         let mut motion = self.drive(&command)?;
-        motion.limited |= command.clamped || command.step_limited;
+        motion.limited |= command.clamped() || command.step_limited();
         Ok(motion)
     }
 
@@ -77,8 +77,14 @@ pub trait Robot: JointDriver {
     fn act(&mut self, action: &Action) -> Result<Motion, RobotError> {
         let current = self.joints();
         let target = action_pose(action)?;
-        let solution = self.kinematics().solve(&target, &current.arm, self.ik_options())?;
-        let goal = StretchJoints { arm: solution.joints, gripper: f64::from(action.gripper), ..current };
+        let solution = self
+            .kinematics()
+            .solve(&target, &current.arm, self.ik_options())?;
+        let goal = StretchJoints {
+            arm: solution.joints,
+            gripper: f64::from(action.gripper),
+            ..current
+        };
         self.move_joints(&goal)
     }
 }
@@ -86,7 +92,11 @@ pub trait Robot: JointDriver {
 /// The action's end-effector pose as an isometry; the quaternion is normalised (a policy's
 /// output is not unit length).
 pub fn action_pose(action: &Action) -> Result<Isometry3<f64>, RobotError> {
-    let values = action.position.iter().chain(&action.quaternion).chain([&action.gripper, &action.completion]);
+    let values = action
+        .position
+        .iter()
+        .chain(&action.quaternion)
+        .chain([&action.gripper, &action.completion]);
     if values.clone().any(|v| !v.is_finite()) {
         return Err(RobotError::NotFinite);
     }
@@ -96,7 +106,10 @@ pub fn action_pose(action: &Action) -> Result<Isometry3<f64>, RobotError> {
         return Err(RobotError::NotFinite);
     }
     let [px, py, pz] = action.position.map(f64::from);
-    Ok(Isometry3::from_parts(Translation3::from(Vector3::new(px, py, pz)), UnitQuaternion::from_quaternion(q)))
+    Ok(Isometry3::from_parts(
+        Translation3::from(Vector3::new(px, py, pz)),
+        UnitQuaternion::from_quaternion(q),
+    ))
 }
 
 /// An action that asks for `pose` and `gripper`.
@@ -108,5 +121,138 @@ pub fn action_at(pose: &Isometry3<f64>, gripper: f64, completion: f64) -> Action
         quaternion: [q.i as f32, q.j as f32, q.k as f32, q.w as f32],
         gripper: gripper as f32,
         completion: completion as f32,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::kinematics::ArmJoints;
+
+    /// A robot without physics: it goes exactly where each command says, and remembers every
+    /// command it was given, so the test sees what a real driver would receive.
+    struct Recorder {
+        kinematics: StretchKinematics,
+        safety: SafetyLimits,
+        ik: IkOptions,
+        joints: StretchJoints,
+        commands: Vec<StretchJoints>,
+    }
+
+    impl JointDriver for Recorder {
+        fn joints(&self) -> StretchJoints {
+            self.joints
+        }
+        fn drive(&mut self, command: &SafeCommand) -> Result<Motion, RobotError> {
+            self.joints = *command.goal();
+            self.commands.push(*command.goal());
+            Ok(Motion {
+                reached: true,
+                timed_out: false,
+                seconds: 0.0,
+                limited: false,
+            })
+        }
+    }
+
+    impl Robot for Recorder {
+        fn observe(&mut self) -> Result<Observation, RobotError> {
+            Err(RobotError::Observation("no camera".into()))
+        }
+        fn kinematics(&self) -> &StretchKinematics {
+            &self.kinematics
+        }
+        fn safety(&self) -> &SafetyLimits {
+            &self.safety
+        }
+        fn ik_options(&self) -> &IkOptions {
+            &self.ik
+        }
+    }
+
+    fn next(state: &mut u64) -> f64 {
+        // splitmix64: a dependency-free, reproducible stream for the test.
+        *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = *state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn ten_thousand_random_actions_never_command_outside_the_limits_or_the_box() {
+        let path = crate::sim::urdf_path(None);
+        let urdf = urdf::Urdf::from_file(&path).unwrap();
+        let kinematics = StretchKinematics::from_urdf(&urdf).unwrap();
+        let safety = SafetyLimits::default_for(&kinematics);
+        let start = StretchJoints {
+            arm: ArmJoints {
+                lift: 0.9,
+                arm: 0.2,
+                wrist_yaw: 0.0,
+                wrist_pitch: 0.0,
+                wrist_roll: 0.0,
+            },
+            gripper: 0.0,
+            head_pan: -1.57,
+            head_tilt: -0.55,
+        };
+        let mut robot = Recorder {
+            kinematics,
+            safety,
+            ik: IkOptions::default(),
+            joints: start,
+            commands: Vec::new(),
+        };
+        let mut rng = 7u64;
+        let (mut moved, mut refused) = (0, 0);
+        for _ in 0..10_000 {
+            // Half the targets anywhere in a box much larger than the reach, with any
+            // orientation (a policy's raw quaternion need not be unit length); half near the
+            // arm's reach, from joints up to a third of their range beyond the limits.
+            let mut r = |lo: f64, hi: f64| lo + (hi - lo) * next(&mut rng);
+            let action = if r(0.0, 1.0) < 0.5 {
+                Action {
+                    position: [r(-1.5, 1.5) as f32, r(-2.0, 1.0) as f32, r(-0.5, 2.0) as f32],
+                    quaternion: [
+                        r(-1.0, 1.0) as f32,
+                        r(-1.0, 1.0) as f32,
+                        r(-1.0, 1.0) as f32,
+                        r(-1.0, 1.0) as f32,
+                    ],
+                    gripper: r(-3.0, 3.0) as f32,
+                    completion: 0.0,
+                }
+            } else {
+                let (lo, hi) = (
+                    robot.kinematics.limits().lower.arm.to_array(),
+                    robot.kinematics.limits().upper.arm.to_array(),
+                );
+                let joints: [f64; 5] = std::array::from_fn(|k| {
+                    let span = hi[k] - lo[k];
+                    r(lo[k] - span / 3.0, hi[k] + span / 3.0)
+                });
+                let pose = robot.kinematics.grasp_pose(&ArmJoints::from_array(joints));
+                action_at(&pose, r(-1.0, 1.0), 0.0)
+            };
+            match robot.act(&action) {
+                Ok(_) => moved += 1,
+                Err(RobotError::Unreachable(_) | RobotError::Unsafe(_) | RobotError::NotFinite) => {
+                    refused += 1
+                }
+                Err(other) => panic!("{other}"),
+            }
+        }
+        assert!(
+            moved > 100 && refused > 100,
+            "both outcomes occur: {moved} moved, {refused} refused"
+        );
+        let limits = robot.kinematics.limits();
+        let workspace = &robot.safety.workspace;
+        for goal in &robot.commands {
+            assert!(limits.contains(goal, 1e-12), "{goal:?}");
+            let p = robot.kinematics.grasp_pose(&goal.arm).translation.vector;
+            assert!(workspace.contains(&[p.x, p.y, p.z]), "{p}");
+        }
     }
 }

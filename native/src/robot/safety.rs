@@ -115,15 +115,32 @@ pub struct SafetyLimits {
 }
 
 /// A command that passed the checks.
+///
+/// Its fields are private so that only [`SafetyLimits::command`] can make one: a driver that
+/// takes a `SafeCommand` cannot be handed a goal that skipped the checks.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SafeCommand {
-    /// What to send to the robot: inside the joint limits, within one step of the current state, and with
-    /// the grasp centre inside the workspace.
-    pub goal: StretchJoints,
+    goal: StretchJoints,
+    clamped: bool,
+    step_limited: bool,
+}
+
+impl SafeCommand {
+    /// What to send to the robot: inside the joint limits, within one step of the current
+    /// state, and with the grasp centre inside the workspace.
+    pub fn goal(&self) -> &StretchJoints {
+        &self.goal
+    }
+
     /// Whether the requested goal lay outside the joint limits and was clamped.
-    pub clamped: bool,
+    pub fn clamped(&self) -> bool {
+        self.clamped
+    }
+
     /// Whether the move was shortened to respect the maximum step.
-    pub step_limited: bool,
+    pub fn step_limited(&self) -> bool {
+        self.step_limited
+    }
 }
 
 impl SafetyLimits {

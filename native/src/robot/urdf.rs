@@ -18,9 +18,17 @@ pub enum UrdfError {
     #[error("the root element is <{0}>, not <robot>")]
     NotARobot(String),
     #[error("{element}: attribute {attribute} is missing")]
-    MissingAttribute { element: String, attribute: &'static str },
+    MissingAttribute {
+        element: String,
+        attribute: &'static str,
+    },
     #[error("{element}: attribute {attribute}=\"{value}\" is not {expected}")]
-    BadValue { element: String, attribute: &'static str, value: String, expected: &'static str },
+    BadValue {
+        element: String,
+        attribute: &'static str,
+        value: String,
+        expected: &'static str,
+    },
     #[error("joint {joint} names the link {link}, which the URDF does not define")]
     UnknownLink { joint: String, link: String },
     #[error("the URDF has no link {0}")]
@@ -71,11 +79,21 @@ impl Joint {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Shape {
     /// A mesh file (absolute path) and its scale.
-    Mesh { path: PathBuf, scale: [f64; 3] },
+    Mesh {
+        path: PathBuf,
+        scale: [f64; 3],
+    },
     /// Full side lengths.
-    Box { size: [f64; 3] },
-    Cylinder { radius: f64, length: f64 },
-    Sphere { radius: f64 },
+    Box {
+        size: [f64; 3],
+    },
+    Cylinder {
+        radius: f64,
+        length: f64,
+    },
+    Sphere {
+        radius: f64,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -115,8 +133,10 @@ pub struct Urdf {
 impl Urdf {
     /// Reads a URDF file; mesh paths are resolved against its folder.
     pub fn from_file(path: &Path) -> Result<Self, UrdfError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| UrdfError::Read { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| UrdfError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
         let folder = path.parent().unwrap_or(Path::new("."));
         Self::parse(&text, folder)
     }
@@ -143,22 +163,36 @@ impl Urdf {
         for (index, joint) in joints.iter().enumerate() {
             for link in [&joint.parent, &joint.child] {
                 if !known.contains(link.as_str()) {
-                    return Err(UrdfError::UnknownLink { joint: joint.name.clone(), link: link.clone() });
+                    return Err(UrdfError::UnknownLink {
+                        joint: joint.name.clone(),
+                        link: link.clone(),
+                    });
                 }
             }
             if parent_joint.insert(joint.child.clone(), index).is_some() {
                 return Err(UrdfError::NotATree(joint.child.clone()));
             }
         }
-        Ok(Self { name, links, joints, parent_joint })
+        Ok(Self {
+            name,
+            links,
+            joints,
+            parent_joint,
+        })
     }
 
     pub fn link(&self, name: &str) -> Result<&Link, UrdfError> {
-        self.links.iter().find(|l| l.name == name).ok_or_else(|| UrdfError::NoSuchLink(name.to_owned()))
+        self.links
+            .iter()
+            .find(|l| l.name == name)
+            .ok_or_else(|| UrdfError::NoSuchLink(name.to_owned()))
     }
 
     pub fn joint(&self, name: &str) -> Result<&Joint, UrdfError> {
-        self.joints.iter().find(|j| j.name == name).ok_or_else(|| UrdfError::NoSuchJoint(name.to_owned()))
+        self.joints
+            .iter()
+            .find(|j| j.name == name)
+            .ok_or_else(|| UrdfError::NoSuchJoint(name.to_owned()))
     }
 
     /// The joint whose child is `link`, if any (none for the root).
@@ -173,7 +207,9 @@ impl Urdf {
         let mut chain = Vec::new();
         let mut link = tip;
         while link != root {
-            let joint = self.parent_joint(link).ok_or_else(|| UrdfError::NoSuchLink(format!("{root} (an ancestor of {tip})")))?;
+            let joint = self
+                .parent_joint(link)
+                .ok_or_else(|| UrdfError::NoSuchLink(format!("{root} (an ancestor of {tip})")))?;
             chain.push(joint);
             link = &joint.parent;
         }
@@ -196,7 +232,10 @@ fn element_name(node: roxmltree::Node<'_, '_>) -> String {
 
 fn required<'a>(node: roxmltree::Node<'a, '_>, attribute: &'static str) -> Result<&'a str, UrdfError> {
     node.attribute(attribute)
-        .ok_or_else(|| UrdfError::MissingAttribute { element: element_name(node), attribute })
+        .ok_or_else(|| UrdfError::MissingAttribute {
+            element: element_name(node),
+            attribute,
+        })
 }
 
 fn numbers<const N: usize>(
@@ -231,7 +270,10 @@ fn numbers<const N: usize>(
 fn number(node: roxmltree::Node<'_, '_>, attribute: &'static str) -> Result<f64, UrdfError> {
     let [value] = numbers(node, attribute, [f64::NAN])?;
     if value.is_nan() {
-        return Err(UrdfError::MissingAttribute { element: element_name(node), attribute });
+        return Err(UrdfError::MissingAttribute {
+            element: element_name(node),
+            attribute,
+        });
     }
     Ok(value)
 }
@@ -257,7 +299,10 @@ fn parse_link(node: roxmltree::Node<'_, '_>, folder: &Path) -> Result<Link, Urdf
     let name = required(node, "name")?.to_owned();
     let inertial = match child(node, "inertial") {
         Some(inertial) => {
-            let mass = child(inertial, "mass").map(|m| number(m, "value")).transpose()?.unwrap_or(0.0);
+            let mass = child(inertial, "mass")
+                .map(|m| number(m, "value"))
+                .transpose()?
+                .unwrap_or(0.0);
             let inertia = match child(inertial, "inertia") {
                 Some(i) => [
                     number(i, "ixx")?,
@@ -269,7 +314,11 @@ fn parse_link(node: roxmltree::Node<'_, '_>, folder: &Path) -> Result<Link, Urdf
                 ],
                 None => [0.0; 6],
             };
-            Some(Inertial { origin: origin(inertial)?, mass, inertia })
+            Some(Inertial {
+                origin: origin(inertial)?,
+                mass,
+                inertia,
+            })
         }
         None => None,
     };
@@ -284,17 +333,32 @@ fn parse_link(node: roxmltree::Node<'_, '_>, folder: &Path) -> Result<Link, Urdf
                 let file = required(geometry, "filename")?;
                 let file = file.strip_prefix("file://").unwrap_or(file);
                 let path = Path::new(file);
-                let path = if path.is_absolute() { path.to_owned() } else { folder.join(path) };
-                Shape::Mesh { path, scale: numbers(geometry, "scale", [1.0; 3])? }
+                let path = if path.is_absolute() {
+                    path.to_owned()
+                } else {
+                    folder.join(path)
+                };
+                Shape::Mesh {
+                    path,
+                    scale: numbers(geometry, "scale", [1.0; 3])?,
+                }
             }
-            "box" => Shape::Box { size: numbers(geometry, "size", [f64::NAN; 3])? },
-            "cylinder" => {
-                Shape::Cylinder { radius: number(geometry, "radius")?, length: number(geometry, "length")? }
-            }
-            "sphere" => Shape::Sphere { radius: number(geometry, "radius")? },
+            "box" => Shape::Box {
+                size: numbers(geometry, "size", [f64::NAN; 3])?,
+            },
+            "cylinder" => Shape::Cylinder {
+                radius: number(geometry, "radius")?,
+                length: number(geometry, "length")?,
+            },
+            "sphere" => Shape::Sphere {
+                radius: number(geometry, "radius")?,
+            },
             _ => continue,
         };
-        collisions.push(Collision { origin: origin(collision)?, shape });
+        collisions.push(Collision {
+            origin: origin(collision)?,
+            shape,
+        });
     }
     let rgba = node
         .children()
@@ -302,7 +366,12 @@ fn parse_link(node: roxmltree::Node<'_, '_>, folder: &Path) -> Result<Link, Urdf
         .find_map(|v| child(v, "material").and_then(|m| child(m, "color")))
         .map(|c| numbers(c, "rgba", [0.8, 0.8, 0.8, 1.0]))
         .transpose()?;
-    Ok(Link { name, inertial, collisions, rgba })
+    Ok(Link {
+        name,
+        inertial,
+        collisions,
+        rgba,
+    })
 }
 
 fn parse_joint(node: roxmltree::Node<'_, '_>) -> Result<Joint, UrdfError> {
@@ -323,8 +392,10 @@ fn parse_joint(node: roxmltree::Node<'_, '_>) -> Result<Joint, UrdfError> {
         }
     };
     let link_of = |tag: &'static str| -> Result<String, UrdfError> {
-        let element = child(node, tag)
-            .ok_or_else(|| UrdfError::MissingAttribute { element: element_name(node), attribute: tag })?;
+        let element = child(node, tag).ok_or_else(|| UrdfError::MissingAttribute {
+            element: element_name(node),
+            attribute: tag,
+        })?;
         Ok(required(element, "link")?.to_owned())
     };
     let axis = match (kind, child(node, "axis")) {
@@ -343,9 +414,10 @@ fn parse_joint(node: roxmltree::Node<'_, '_>) -> Result<Joint, UrdfError> {
         })?
     };
     let limit = match (kind, child(node, "limit")) {
-        (JointKind::Revolute | JointKind::Prismatic, Some(limit)) => {
-            Some((numbers(limit, "lower", [0.0])?[0], numbers(limit, "upper", [0.0])?[0]))
-        }
+        (JointKind::Revolute | JointKind::Prismatic, Some(limit)) => Some((
+            numbers(limit, "lower", [0.0])?[0],
+            numbers(limit, "upper", [0.0])?[0],
+        )),
         _ => None,
     };
     Ok(Joint {
@@ -376,23 +448,40 @@ mod tests {
         let joint = urdf.joint("j").unwrap();
         assert_eq!(joint.kind, JointKind::Prismatic);
         assert_eq!(joint.limit, Some((0.0, 0.5)));
-        assert!((joint.axis - Vector3::z()).norm() < 1e-12, "the axis is normalised");
+        assert!(
+            (joint.axis - Vector3::z()).norm() < 1e-12,
+            "the axis is normalised"
+        );
         let p = joint.transform(0.25) * nalgebra::Point3::new(1.0, 0.0, 0.0);
         // Yaw by 90 degrees turns x into y; then the joint's offset and its travel along z.
         assert!((p.coords - Vector3::new(1.0, 1.0, 0.25)).norm() < 1e-9, "{p}");
         assert_eq!(urdf.link("a").unwrap().rgba, Some([1.0, 0.0, 0.0, 1.0]));
-        assert_eq!(urdf.link("b").unwrap().collisions[0].shape, Shape::Box { size: [0.1, 0.2, 0.3] });
+        assert_eq!(
+            urdf.link("b").unwrap().collisions[0].shape,
+            Shape::Box {
+                size: [0.1, 0.2, 0.3]
+            }
+        );
         assert_eq!(urdf.chain("a", "b").unwrap().len(), 1);
     }
 
     #[test]
     fn bad_input_gets_a_clear_error() {
         let unknown = TWO_LINKS.replace(r#"<child link="b"/>"#, r#"<child link="c"/>"#);
-        assert!(matches!(Urdf::parse(&unknown, Path::new(".")), Err(UrdfError::UnknownLink { .. })));
+        assert!(matches!(
+            Urdf::parse(&unknown, Path::new(".")),
+            Err(UrdfError::UnknownLink { .. })
+        ));
         let nan = TWO_LINKS.replace(r#"xyz="1 0 0""#, r#"xyz="1 nan 0""#);
         let error = Urdf::parse(&nan, Path::new(".")).unwrap_err().to_string();
         assert!(error.contains("xyz") && error.contains("finite"), "{error}");
-        assert!(matches!(Urdf::parse("<robot>", Path::new(".")), Err(UrdfError::Xml(_))));
-        assert!(matches!(Urdf::parse("<mujoco/>", Path::new(".")), Err(UrdfError::NotARobot(_))));
+        assert!(matches!(
+            Urdf::parse("<robot>", Path::new(".")),
+            Err(UrdfError::Xml(_))
+        ));
+        assert!(matches!(
+            Urdf::parse("<mujoco/>", Path::new(".")),
+            Err(UrdfError::NotARobot(_))
+        ));
     }
 }

@@ -59,13 +59,22 @@ pub enum EpisodeError {
 /// Build the simulation of `setting`, watching its task.
 pub fn simulate(urdf: &Urdf, setting: &Setting, options: SimOptions) -> Result<SimKitchen, SimError> {
     let state = setting.state();
-    SimKitchen::new(urdf, setting.kitchen(), &setting.start_joints(), Some(&state), options)
+    SimKitchen::new(
+        urdf,
+        setting.kitchen(),
+        &setting.start_joints(),
+        Some(&state),
+        options,
+    )
 }
 
 /// Keyframes of the expert's demonstrations of `task` (the `N` of the stopping rule).
 pub fn keyframe_count(urdf: &Urdf, task: Task) -> Result<usize, EpisodeError> {
     let settings = super::task::settings(task);
-    let setting = settings.first().ok_or(SimError::Missing { kind: "setting", name: task.to_string() })?;
+    let setting = settings.first().ok_or(SimError::Missing {
+        kind: "setting",
+        name: task.to_string(),
+    })?;
     let sim = simulate(urdf, setting, SimOptions::default())?;
     Ok(expert_plan(&sim, task)?.keyframe_count())
 }
@@ -142,8 +151,14 @@ impl Policy for ExpertPolicy {
             Some(action) => action,
             // Past the plan: hold still and say the task is done.
             None => {
-                let (position, quaternion) = saner_shared::geometry::pose_to_translation_quaternion(&current.base_from_ee);
-                Action { position, quaternion, gripper: current.gripper, completion: 1.0 }
+                let (position, quaternion) =
+                    saner_shared::geometry::pose_to_translation_quaternion(&current.base_from_ee);
+                Action {
+                    position,
+                    quaternion,
+                    gripper: current.gripper,
+                    completion: 1.0,
+                }
             }
         };
         self.next += 1;
@@ -152,16 +167,29 @@ impl Policy for ExpertPolicy {
 }
 
 /// Record the expert's demonstration of `setting`: the start and each keyframe it reaches.
-pub fn record_demonstration(urdf: &Urdf, setting: &Setting, options: SimOptions) -> Result<Demonstration, EpisodeError> {
+pub fn record_demonstration(
+    urdf: &Urdf,
+    setting: &Setting,
+    options: SimOptions,
+) -> Result<Demonstration, EpisodeError> {
     let mut sim = simulate(urdf, setting, options)?;
     let plan = expert_plan(&sim, setting.task)?;
     let started = sim.time();
     let stamp = |sim: &SimKitchen| ((sim.time() - started) * 1e9).round() as u64;
-    let mut keyframes = vec![Keyframe { stamp_ns: 0, observation: sim.observe()? }];
+    let mut keyframes = vec![Keyframe {
+        stamp_ns: 0,
+        observation: sim.observe()?,
+    }];
     for step in 0..plan.targets.len() {
         let Some(action) = plan.action(step) else { break };
         sim.act(&action)?;
-        keyframes.push(Keyframe { stamp_ns: stamp(&sim), observation: sim.observe()? });
+        keyframes.push(Keyframe {
+            stamp_ns: stamp(&sim),
+            observation: sim.observe()?,
+        });
     }
-    Ok(Demonstration { task: setting.task.name().to_owned(), keyframes })
+    Ok(Demonstration {
+        task: setting.task.name().to_owned(),
+        keyframes,
+    })
 }

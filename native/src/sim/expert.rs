@@ -85,7 +85,13 @@ fn pose(rotation: UnitQuaternion<f64>, p: [f64; 3]) -> Isometry3<f64> {
 /// The gripper's orientation with wrist yaw, pitch and roll as given (the prismatic
 /// joints do not turn it, so any lift and extension give the same).
 fn orientation(kinematics: &StretchKinematics, yaw: f64, pitch: f64, roll: f64) -> UnitQuaternion<f64> {
-    let joints = ArmJoints { lift: 0.5, arm: 0.2, wrist_yaw: yaw, wrist_pitch: pitch, wrist_roll: roll };
+    let joints = ArmJoints {
+        lift: 0.5,
+        arm: 0.2,
+        wrist_yaw: yaw,
+        wrist_pitch: pitch,
+        wrist_roll: roll,
+    };
     kinematics.grasp_pose(&joints).rotation
 }
 
@@ -93,7 +99,14 @@ fn orientation(kinematics: &StretchKinematics, yaw: f64, pitch: f64, roll: f64) 
 /// the grasp centre swings about the yaw axis, so off the arm's line the gripper must turn.
 fn yaw_for_x(kinematics: &StretchKinematics, x: f64) -> f64 {
     let at = |yaw: f64| {
-        kinematics.grasp_pose(&ArmJoints { lift: 0.5, arm: 0.2, wrist_yaw: yaw, wrist_pitch: 0.0, wrist_roll: 0.0 })
+        kinematics
+            .grasp_pose(&ArmJoints {
+                lift: 0.5,
+                arm: 0.2,
+                wrist_yaw: yaw,
+                wrist_pitch: 0.0,
+                wrist_roll: 0.0,
+            })
             .translation
             .x
     };
@@ -112,7 +125,12 @@ fn yaw_for_x(kinematics: &StretchKinematics, x: f64) -> f64 {
 }
 
 /// Plan the task from the ground truth at the start of an episode.
-pub fn plan(task: Task, kitchen: &Kitchen, truth: &Truth, kinematics: &StretchKinematics) -> Result<ExpertPlan, ExpertError> {
+pub fn plan(
+    task: Task,
+    kitchen: &Kitchen,
+    truth: &Truth,
+    kinematics: &StretchKinematics,
+) -> Result<ExpertPlan, ExpertError> {
     let targets = match task {
         Task::BottleToSink | Task::BottleFromSink => {
             let base = truth.bottle_base.ok_or(ExpertError::NoBottle(task))?;
@@ -120,15 +138,30 @@ pub fn plan(task: Task, kitchen: &Kitchen, truth: &Truth, kinematics: &StretchKi
             let sink_centre = kitchen.to_base([sink.centre[0], sink.centre[1], sink.floor_z()]);
             // Over the sink the gripper tips its nose down (SINK_PITCH) so that its body, which
             // trails 20 cm behind the grasp centre, stays above the counter's front edge.
-            let (grasp_height, lift_by, place, place_bottom, grasp_pitch, place_pitch) = if task == Task::BottleToSink {
-                // Over the basin's middle, let go a few centimetres above its floor.
-                let place = [sink_centre[0], sink_centre[1]];
-                (GRASP_HEIGHT_COUNTER, 0.15, place, sink.floor_z() + 0.07, 0.0, SINK_PITCH)
-            } else {
-                // Back on the counter between its front edge and the basin.
-                let spot = kitchen.to_base([sink.centre[0], super::task::COUNTER_SPOT_Y, 0.0]);
-                (GRASP_HEIGHT_SINK, 0.20, [spot[0], spot[1]], super::scene::COUNTER_TOP + 0.01, SINK_PITCH, 0.0)
-            };
+            let (grasp_height, lift_by, place, place_bottom, grasp_pitch, place_pitch) =
+                if task == Task::BottleToSink {
+                    // Over the basin's middle, let go a few centimetres above its floor.
+                    let place = [sink_centre[0], sink_centre[1]];
+                    (
+                        GRASP_HEIGHT_COUNTER,
+                        0.15,
+                        place,
+                        sink.floor_z() + 0.07,
+                        0.0,
+                        SINK_PITCH,
+                    )
+                } else {
+                    // Back on the counter between its front edge and the basin.
+                    let spot = kitchen.to_base([sink.centre[0], super::task::COUNTER_SPOT_Y, 0.0]);
+                    (
+                        GRASP_HEIGHT_SINK,
+                        0.20,
+                        [spot[0], spot[1]],
+                        super::scene::COUNTER_TOP + 0.01,
+                        SINK_PITCH,
+                        0.0,
+                    )
+                };
             let grasp = [base[0], base[1], base[2] + grasp_height];
             let rotation = orientation(kinematics, yaw_for_x(kinematics, grasp[0]), grasp_pitch, 0.0);
             let carry_z = grasp[2] + lift_by;
@@ -136,39 +169,71 @@ pub fn plan(task: Task, kitchen: &Kitchen, truth: &Truth, kinematics: &StretchKi
             let place_z = place_bottom + grasp_height;
             let open = GRIPPER_OPEN;
             let closed = GRIPPER_CLOSED;
-            let t = |rotation, p, gripper, label| KeyframeTarget { pose: pose(rotation, p), gripper, label };
+            let t = |rotation, p, gripper, label| KeyframeTarget {
+                pose: pose(rotation, p),
+                gripper,
+                label,
+            };
             vec![
-                t(rotation, [grasp[0], nearest(grasp[1] + APPROACH), grasp[2]], open, "approach"),
+                t(
+                    rotation,
+                    [grasp[0], nearest(grasp[1] + APPROACH), grasp[2]],
+                    open,
+                    "approach",
+                ),
                 t(rotation, grasp, open, "at the bottle"),
                 t(rotation, grasp, closed, "grasp"),
                 t(rotation, [grasp[0], grasp[1], carry_z], closed, "lift"),
                 t(place_rotation, [place[0], place[1], carry_z], closed, "carry"),
                 t(place_rotation, [place[0], place[1], place_z], closed, "place"),
                 t(place_rotation, [place[0], place[1], place_z], open, "release"),
-                t(place_rotation, [place[0], place[1], place_z + 0.14], open, "clear the bottle"),
-                t(place_rotation, [place[0], nearest(place[1] + 0.25), place_z + 0.14], open, "retract"),
+                t(
+                    place_rotation,
+                    [place[0], place[1], place_z + 0.14],
+                    open,
+                    "clear the bottle",
+                ),
+                t(
+                    place_rotation,
+                    [place[0], nearest(place[1] + 0.25), place_z + 0.14],
+                    open,
+                    "retract",
+                ),
             ]
         }
         Task::OpenOven | Task::CloseOven => {
             let oven: &Oven = &kitchen.oven;
             // The handle faces down once the door is open, so the gripper tilts its nose up
             // toward it as far as the wrist allows (the bar turns in the fingers for the rest).
-            let tilt = |angle: f64| orientation(kinematics, 0.0, (angle * 0.6).min(HANDLE_MAX_PITCH), HANDLE_ROLL);
+            let tilt =
+                |angle: f64| orientation(kinematics, 0.0, (angle * 0.6).min(HANDLE_MAX_PITCH), HANDLE_ROLL);
             let handle = |angle: f64| {
                 let h = kitchen.to_base(oven.handle_at(angle));
                 [ARM_LINE_X, h[1], h[2]]
             };
-            let (from, to) = if task == Task::OpenOven { (0.0, DOOR_RANGE * 0.97) } else { (truth.door_angle, 0.0) };
+            let (from, to) = if task == Task::OpenOven {
+                (0.0, DOOR_RANGE * 0.97)
+            } else {
+                (truth.door_angle, 0.0)
+            };
             let open = GRIPPER_OPEN_HANDLE;
             let closed = GRIPPER_CLOSED;
             let on_arc = |fraction: f64, gripper, label| {
                 let angle = from + (to - from) * fraction;
-                KeyframeTarget { pose: pose(tilt(angle), handle(angle)), gripper, label }
+                KeyframeTarget {
+                    pose: pose(tilt(angle), handle(angle)),
+                    gripper,
+                    label,
+                }
             };
             let away = |fraction: f64, label| {
                 let angle = from + (to - from) * fraction;
                 let h = handle(angle);
-                KeyframeTarget { pose: pose(tilt(angle), [h[0], nearest(h[1] + APPROACH), h[2] + 0.03]), gripper: open, label }
+                KeyframeTarget {
+                    pose: pose(tilt(angle), [h[0], nearest(h[1] + APPROACH), h[2] + 0.03]),
+                    gripper: open,
+                    label,
+                }
             };
             vec![
                 away(0.0, "approach the handle"),

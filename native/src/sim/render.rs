@@ -43,7 +43,12 @@ impl CameraModel {
         Self {
             width,
             height: (self.height as f32 * s).round() as usize,
-            intrinsics: Intrinsics { fx: k.fx * s, fy: k.fy * s, cx: k.cx * s, cy: k.cy * s },
+            intrinsics: Intrinsics {
+                fx: k.fx * s,
+                fy: k.fy * s,
+                cx: k.cx * s,
+                cy: k.cy * s,
+            },
             ..self.clone()
         }
     }
@@ -78,11 +83,45 @@ impl RayTable {
                 ]);
             }
         }
-        Self { camera: camera.clone(), directions }
+        Self {
+            camera: camera.clone(),
+            directions,
+        }
     }
 
     pub fn camera(&self) -> &CameraModel {
         &self.camera
+    }
+
+    /// Pixels per geom id seen from the camera pose (see [`RayTable::render`]).
+    pub fn geom_counts(
+        &self,
+        data: &mut super::world::Data,
+        position: [f64; 3],
+        rotation: [f64; 9],
+        groups: &[u8; 6],
+    ) -> std::collections::BTreeMap<usize, usize> {
+        let world = self.world_rays(&rotation);
+        let cutoff = self.camera.max_depth * 1.5;
+        let (geoms, _) = data.multi_ray(&position, &world, Some(groups), true, None, cutoff, None);
+        let mut counts = std::collections::BTreeMap::new();
+        for g in geoms.into_iter().flatten() {
+            *counts.entry(g).or_insert(0) += 1;
+        }
+        counts
+    }
+
+    fn world_rays(&self, r: &[f64; 9]) -> Vec<[f64; 3]> {
+        self.directions
+            .iter()
+            .map(|d| {
+                [
+                    r[0] * d[0] + r[1] * d[1] + r[2] * d[2],
+                    r[3] * d[0] + r[4] * d[1] + r[5] * d[2],
+                    r[6] * d[0] + r[7] * d[1] + r[8] * d[2],
+                ]
+            })
+            .collect()
     }
 
     /// Render from a camera at `position` with rotation `rotation` (row-major, columns the
@@ -95,24 +134,20 @@ impl RayTable {
         groups: &[u8; 6],
         rng: &mut Rng,
     ) -> Frame {
-        let r = rotation;
-        let world: Vec<[f64; 3]> = self
-            .directions
-            .iter()
-            .map(|d| {
-                [
-                    r[0] * d[0] + r[1] * d[1] + r[2] * d[2],
-                    r[3] * d[0] + r[4] * d[1] + r[5] * d[2],
-                    r[6] * d[0] + r[7] * d[1] + r[8] * d[2],
-                ]
-            })
-            .collect();
+        let world = self.world_rays(&rotation);
         let mut normals = vec![[0.0; 3]; world.len()];
         // Rays are cut off a little beyond the deepest reading (distance along an
         // unnormalised ray is z-depth, and the corner rays are about 1.4 times longer).
         let cutoff = self.camera.max_depth * 1.5;
-        let (geoms, distances) =
-            data.multi_ray(&position, &world, Some(groups), true, None, cutoff, Some(&mut normals));
+        let (geoms, distances) = data.multi_ray(
+            &position,
+            &world,
+            Some(groups),
+            true,
+            None,
+            cutoff,
+            Some(&mut normals),
+        );
         let model = data.model();
         let geom_rgba = model.geom_rgba();
         let geom_matid = model.geom_matid();

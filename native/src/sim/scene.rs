@@ -43,8 +43,18 @@ pub const GROUP_ROBOT_VISIBLE: usize = 2;
 /// need, at tens of thousands of triangles each.
 const SKIPPED_LINK_PREFIXES: [&str; 3] = ["link_aruco", "base_imu", "respeaker"];
 
-/// Links the head camera can see: the arm from the lift out, the wrist and the gripper.
-const VISIBLE_LINK_PREFIXES: [&str; 4] = ["link_lift", "link_arm", "link_wrist", "link_gripper"];
+/// Links the head camera can see: the telescoping arm, the wrist and the gripper. The lift
+/// carriage and the arm's root segment (l4) sit right below the camera, and the URDF's
+/// collision boxes for them are the carriage's bounding boxes, cable chain and all: drawn,
+/// they would fill half of every frame with a box the real camera sees only at its edge.
+const VISIBLE_LINK_PREFIXES: [&str; 6] = [
+    "link_arm_l0",
+    "link_arm_l1",
+    "link_arm_l2",
+    "link_arm_l3",
+    "link_wrist",
+    "link_gripper",
+];
 
 /// The sink basin.
 #[derive(Debug, Clone, PartialEq)]
@@ -57,7 +67,11 @@ pub struct Sink {
 }
 
 impl Sink {
-    pub const STANDARD: Sink = Sink { centre: [0.0, -0.80], inner: [0.40, 0.28], depth: 0.10 };
+    pub const STANDARD: Sink = Sink {
+        centre: [0.0, -0.80],
+        inner: [0.40, 0.28],
+        depth: 0.10,
+    };
 
     pub fn floor_z(&self) -> f64 {
         COUNTER_TOP - self.depth
@@ -130,7 +144,10 @@ impl Oven {
 
     /// Where the handle bar's axis is with the door at `angle`, in the kitchen frame.
     pub fn handle_at(&self, angle: f64) -> [f64; 3] {
-        let (along, up) = (DOOR_THICKNESS + HANDLE_STANDOFF, self.door_height - HANDLE_BELOW_TOP);
+        let (along, up) = (
+            DOOR_THICKNESS + HANDLE_STANDOFF,
+            self.door_height - HANDLE_BELOW_TOP,
+        );
         // The door opens toward the robot (+y) and down: its top edge turns about the hinge.
         let y = along * angle.cos() + up * angle.sin();
         let z = -along * angle.sin() + up * angle.cos();
@@ -167,30 +184,69 @@ pub struct Distractor {
 pub enum DistractorShape {
     /// Full sizes.
     Box([f64; 3]),
-    Cylinder { radius: f64, height: f64 },
+    Cylinder {
+        radius: f64,
+        height: f64,
+    },
 }
 
 impl Distractor {
     pub fn mug(base: [f64; 3]) -> Self {
-        let shape = DistractorShape::Cylinder { radius: 0.041, height: 0.095 };
-        Distractor { name: "mug", shape, base, rgba: [0.93, 0.90, 0.82, 1.0], mass: 0.30 }
+        let shape = DistractorShape::Cylinder {
+            radius: 0.041,
+            height: 0.095,
+        };
+        Distractor {
+            name: "mug",
+            shape,
+            base,
+            rgba: [0.93, 0.90, 0.82, 1.0],
+            mass: 0.30,
+        }
     }
     pub fn cereal_box(base: [f64; 3]) -> Self {
         let shape = DistractorShape::Box([0.19, 0.07, 0.28]);
-        Distractor { name: "cereal box", shape, base, rgba: [0.95, 0.70, 0.10, 1.0], mass: 0.40 }
+        Distractor {
+            name: "cereal box",
+            shape,
+            base,
+            rgba: [0.95, 0.70, 0.10, 1.0],
+            mass: 0.40,
+        }
     }
     pub fn sponge(base: [f64; 3]) -> Self {
         let shape = DistractorShape::Box([0.11, 0.07, 0.03]);
-        Distractor { name: "sponge", shape, base, rgba: [0.30, 0.75, 0.25, 1.0], mass: 0.02 }
+        Distractor {
+            name: "sponge",
+            shape,
+            base,
+            rgba: [0.30, 0.75, 0.25, 1.0],
+            mass: 0.02,
+        }
     }
     pub fn can(base: [f64; 3]) -> Self {
-        let shape = DistractorShape::Cylinder { radius: 0.033, height: 0.122 };
-        Distractor { name: "soda can", shape, base, rgba: [0.80, 0.05, 0.10, 1.0], mass: 0.35 }
+        let shape = DistractorShape::Cylinder {
+            radius: 0.033,
+            height: 0.122,
+        };
+        Distractor {
+            name: "soda can",
+            shape,
+            base,
+            rgba: [0.80, 0.05, 0.10, 1.0],
+            mass: 0.35,
+        }
     }
     /// A cutting board: lifts whatever stands on it by its thickness.
     pub fn board(base: [f64; 3]) -> Self {
         let shape = DistractorShape::Box([0.25, 0.18, 0.03]);
-        Distractor { name: "cutting board", shape, base, rgba: [0.72, 0.52, 0.30, 1.0], mass: 0.6 }
+        Distractor {
+            name: "cutting board",
+            shape,
+            base,
+            rgba: [0.72, 0.52, 0.30, 1.0],
+            mass: 0.6,
+        }
     }
 }
 
@@ -241,12 +297,32 @@ struct Servo {
     force: f64,
 }
 
-const LIFT: Servo = Servo { kp: 4000.0, kv: 400.0, force: 400.0 };
-const ARM: Servo = Servo { kp: 4000.0, kv: 400.0, force: 400.0 };
-const WRIST: Servo = Servo { kp: 60.0, kv: 4.0, force: 20.0 };
+const LIFT: Servo = Servo {
+    kp: 4000.0,
+    kv: 400.0,
+    force: 400.0,
+};
+const ARM: Servo = Servo {
+    kp: 4000.0,
+    kv: 400.0,
+    force: 400.0,
+};
+const WRIST: Servo = Servo {
+    kp: 60.0,
+    kv: 4.0,
+    force: 20.0,
+};
 /// A few newtons at the finger pads when closed on a bottle: enough to hold it by friction.
-const GRIPPER: Servo = Servo { kp: 20.0, kv: 0.5, force: 6.0 };
-const HEAD: Servo = Servo { kp: 40.0, kv: 2.0, force: 10.0 };
+const GRIPPER: Servo = Servo {
+    kp: 20.0,
+    kv: 0.5,
+    force: 6.0,
+};
+const HEAD: Servo = Servo {
+    kp: 40.0,
+    kv: 2.0,
+    force: 10.0,
+};
 
 /// The SG3 gripper's usable finger range in the simulation, rad. The SE3 URDF gives the
 /// finger joints 0..0 (the real limit lives in the driver); Stretch 2's URDF has +-0.6, and
@@ -257,7 +333,14 @@ pub const FINGER_RANGE: (f64, f64) = (-0.25, 0.6);
 pub fn mjcf(urdf: &Urdf, kitchen: &Kitchen) -> Result<String, crate::robot::urdf::UrdfError> {
     let mut assets = String::new();
     let mut bodies = String::new();
-    robot_body(urdf, "base_link", &Isometry3::identity(), &mut assets, &mut bodies, 2)?;
+    robot_body(
+        urdf,
+        "base_link",
+        &Isometry3::identity(),
+        &mut assets,
+        &mut bodies,
+        2,
+    )?;
     let kitchen_xml = kitchen_bodies(kitchen);
     let servo = |name: &str, target: &str, s: &Servo, range: (f64, f64)| {
         format!(
@@ -274,15 +357,37 @@ pub fn mjcf(urdf: &Urdf, kitchen: &Kitchen) -> Result<String, crate::robot::urdf
     let arm_segment = limit("joint_arm_l0");
     let mut actuators = String::new();
     actuators += &servo("lift", "joint=\"joint_lift\"", &LIFT, lift);
-    actuators += &servo("arm", "tendon=\"arm_extension\"", &ARM, (0.0, 4.0 * arm_segment.1));
-    for (name, joint) in
-        [("wrist_yaw", "joint_wrist_yaw"), ("wrist_pitch", "joint_wrist_pitch"), ("wrist_roll", "joint_wrist_roll")]
-    {
+    actuators += &servo(
+        "arm",
+        "tendon=\"arm_extension\"",
+        &ARM,
+        (0.0, 4.0 * arm_segment.1),
+    );
+    for (name, joint) in [
+        ("wrist_yaw", "joint_wrist_yaw"),
+        ("wrist_pitch", "joint_wrist_pitch"),
+        ("wrist_roll", "joint_wrist_roll"),
+    ] {
         actuators += &servo(name, &format!("joint=\"{joint}\""), &WRIST, limit(joint));
     }
-    actuators += &servo("gripper", "joint=\"joint_gripper_finger_left\"", &GRIPPER, FINGER_RANGE);
-    actuators += &servo("head_pan", "joint=\"joint_head_pan\"", &HEAD, limit("joint_head_pan"));
-    actuators += &servo("head_tilt", "joint=\"joint_head_tilt\"", &HEAD, limit("joint_head_tilt"));
+    actuators += &servo(
+        "gripper",
+        "joint=\"joint_gripper_finger_left\"",
+        &GRIPPER,
+        FINGER_RANGE,
+    );
+    actuators += &servo(
+        "head_pan",
+        "joint=\"joint_head_pan\"",
+        &HEAD,
+        limit("joint_head_pan"),
+    );
+    actuators += &servo(
+        "head_tilt",
+        "joint=\"joint_head_tilt\"",
+        &HEAD,
+        limit("joint_head_tilt"),
+    );
 
     Ok(format!(
         r#"<mujoco model="saner stretch kitchen">
@@ -327,11 +432,21 @@ fn robot_body(
 ) -> Result<(), crate::robot::urdf::UrdfError> {
     let indent = "  ".repeat(depth);
     let link = urdf.link(link_name)?;
-    let _ = writeln!(out, "{indent}<body name=\"{link_name}\" {} gravcomp=\"1\">", pose_attributes(pose));
+    let _ = writeln!(
+        out,
+        "{indent}<body name=\"{link_name}\" {} gravcomp=\"1\">",
+        pose_attributes(pose)
+    );
     if let Some(joint) = urdf.parent_joint(link_name) {
         let axis = fmt3(joint.axis.into());
-        let range = if joint.name.starts_with("joint_gripper_finger") { Some(FINGER_RANGE) } else { joint.limit };
-        let range = range.map(|(lo, hi)| format!(" range=\"{lo} {hi}\" limited=\"true\"")).unwrap_or_default();
+        let range = if joint.name.starts_with("joint_gripper_finger") {
+            Some(FINGER_RANGE)
+        } else {
+            joint.limit
+        };
+        let range = range
+            .map(|(lo, hi)| format!(" range=\"{lo} {hi}\" limited=\"true\""))
+            .unwrap_or_default();
         let kind = match joint.kind {
             JointKind::Revolute => Some("hinge"),
             JointKind::Prismatic => Some("slide"),
@@ -339,7 +454,11 @@ fn robot_body(
             JointKind::Continuous | JointKind::Fixed => None,
         };
         if let Some(kind) = kind {
-            let _ = writeln!(out, "{indent}  <joint name=\"{}\" type=\"{kind}\" axis=\"{axis}\"{range}/>", joint.name);
+            let _ = writeln!(
+                out,
+                "{indent}  <joint name=\"{}\" type=\"{kind}\" axis=\"{axis}\"{range}/>",
+                joint.name
+            );
         }
     }
     if let Some(inertial) = &link.inertial
@@ -355,7 +474,8 @@ fn robot_body(
         // eigenvalue, which MuJoCo refuses: clamp the principal moments to be positive.
         let eigen = i.symmetric_eigen();
         let moments = eigen.eigenvalues.map(|v| v.max(1e-7));
-        let i = eigen.eigenvectors * nalgebra::Matrix3::from_diagonal(&moments) * eigen.eigenvectors.transpose();
+        let i =
+            eigen.eigenvectors * nalgebra::Matrix3::from_diagonal(&moments) * eigen.eigenvectors.transpose();
         let _ = writeln!(
             out,
             "{indent}  <inertial pos=\"{}\" mass=\"{}\" fullinertia=\"{} {} {} {} {} {}\"/>",
@@ -371,11 +491,19 @@ fn robot_body(
     }
     let skipped = SKIPPED_LINK_PREFIXES.iter().any(|p| link_name.starts_with(p));
     let visible = VISIBLE_LINK_PREFIXES.iter().any(|p| link_name.starts_with(p));
-    let group = if visible { GROUP_ROBOT_VISIBLE } else { GROUP_ROBOT_HIDDEN };
+    let group = if visible {
+        GROUP_ROBOT_VISIBLE
+    } else {
+        GROUP_ROBOT_HIDDEN
+    };
     let rgba = link.rgba.unwrap_or([0.79, 0.82, 0.93, 1.0]);
     let fingertip = link_name.starts_with("link_gripper_fingertip");
     // Rubber pads grip better than the painted links.
-    let friction = if fingertip { " friction=\"1.5 0.02 0.001\"" } else { "" };
+    let friction = if fingertip {
+        " friction=\"1.5 0.02 0.001\""
+    } else {
+        ""
+    };
     for (index, collision) in link.collisions.iter().enumerate().filter(|_| !skipped) {
         let placement = pose_attributes(&collision.origin);
         let common = format!(
@@ -437,8 +565,14 @@ fn kitchen_bodies(kitchen: &Kitchen) -> String {
     );
     // The counter top, as four slabs around the sink's cut-out.
     let sink = &kitchen.sink;
-    let (sx0, sx1) = (sink.centre[0] - sink.inner[0] / 2.0, sink.centre[0] + sink.inner[0] / 2.0);
-    let (sy0, sy1) = (sink.centre[1] - sink.inner[1] / 2.0, sink.centre[1] + sink.inner[1] / 2.0);
+    let (sx0, sx1) = (
+        sink.centre[0] - sink.inner[0] / 2.0,
+        sink.centre[0] + sink.inner[0] / 2.0,
+    );
+    let (sy0, sy1) = (
+        sink.centre[1] - sink.inner[1] / 2.0,
+        sink.centre[1] + sink.inner[1] / 2.0,
+    );
     let z = COUNTER_TOP - COUNTER_THICKNESS / 2.0;
     let h = COUNTER_THICKNESS / 2.0;
     let (x0, x1) = COUNTER_X;
@@ -462,17 +596,33 @@ fn kitchen_bodies(kitchen: &Kitchen) -> String {
         &mut out,
         "cabinet",
         at([(x0 + x1) / 2.0, (front + back) / 2.0 - 0.02, cabinet_top / 2.0]),
-        [(x1 - x0) / 2.0, (front - back).abs() / 2.0 - 0.02, cabinet_top / 2.0],
+        [
+            (x1 - x0) / 2.0,
+            (front - back).abs() / 2.0 - 0.02,
+            cabinet_top / 2.0,
+        ],
         CABINET_RGBA,
     );
-    static_box(&mut out, "wall", at([(x0 + x1) / 2.0, back - 0.01, 0.8]), [(x1 - x0) / 2.0, 0.01, 0.8], COUNTER_RGBA);
+    static_box(
+        &mut out,
+        "wall",
+        at([(x0 + x1) / 2.0, back - 0.01, 0.8]),
+        [(x1 - x0) / 2.0, 0.01, 0.8],
+        COUNTER_RGBA,
+    );
     // The basin: a floor and four walls below the cut-out.
     let wall = 0.01;
     let floor = sink.floor_z();
     let mid = (COUNTER_TOP + floor) / 2.0;
     let [cx, cy] = sink.centre;
     let [ix, iy] = sink.inner;
-    static_box(&mut out, "sink_floor", at([cx, cy, floor - wall / 2.0]), [ix / 2.0, iy / 2.0, wall / 2.0], STEEL_RGBA);
+    static_box(
+        &mut out,
+        "sink_floor",
+        at([cx, cy, floor - wall / 2.0]),
+        [ix / 2.0, iy / 2.0, wall / 2.0],
+        STEEL_RGBA,
+    );
     let half_depth = sink.depth / 2.0;
     static_box(
         &mut out,
@@ -488,8 +638,20 @@ fn kitchen_bodies(kitchen: &Kitchen) -> String {
         [ix / 2.0 + wall, wall / 2.0, half_depth],
         STEEL_RGBA,
     );
-    static_box(&mut out, "sink_wall_left", at([cx - ix / 2.0 - wall / 2.0, cy, mid]), [wall / 2.0, iy / 2.0, half_depth], STEEL_RGBA);
-    static_box(&mut out, "sink_wall_right", at([cx + ix / 2.0 + wall / 2.0, cy, mid]), [wall / 2.0, iy / 2.0, half_depth], STEEL_RGBA);
+    static_box(
+        &mut out,
+        "sink_wall_left",
+        at([cx - ix / 2.0 - wall / 2.0, cy, mid]),
+        [wall / 2.0, iy / 2.0, half_depth],
+        STEEL_RGBA,
+    );
+    static_box(
+        &mut out,
+        "sink_wall_right",
+        at([cx + ix / 2.0 + wall / 2.0, cy, mid]),
+        [wall / 2.0, iy / 2.0, half_depth],
+        STEEL_RGBA,
+    );
 
     oven_bodies(&mut out, kitchen);
 
@@ -522,10 +684,14 @@ fn kitchen_bodies(kitchen: &Kitchen) -> String {
     }
     for (index, distractor) in kitchen.distractors.iter().enumerate() {
         let (geom, half_height) = match distractor.shape {
-            DistractorShape::Box([x, y, z]) => (format!("type=\"box\" size=\"{} {} {}\"", x / 2.0, y / 2.0, z / 2.0), z / 2.0),
-            DistractorShape::Cylinder { radius, height } => {
-                (format!("type=\"cylinder\" size=\"{radius} {}\"", height / 2.0), height / 2.0)
-            }
+            DistractorShape::Box([x, y, z]) => (
+                format!("type=\"box\" size=\"{} {} {}\"", x / 2.0, y / 2.0, z / 2.0),
+                z / 2.0,
+            ),
+            DistractorShape::Cylinder { radius, height } => (
+                format!("type=\"cylinder\" size=\"{radius} {}\"", height / 2.0),
+                height / 2.0,
+            ),
         };
         let base = at(distractor.base);
         let _ = writeln!(
@@ -557,7 +723,9 @@ fn oven_bodies(out: &mut String, kitchen: &Kitchen) {
     let handle_z = oven.door_height - HANDLE_BELOW_TOP;
     let handle_y = DOOR_THICKNESS + HANDLE_STANDOFF;
     let bar_half_length = door_width * 0.32;
-    let kitchen_bits = format!("group=\"{GROUP_KITCHEN}\" contype=\"{KITCHEN_CONTYPE}\" conaffinity=\"{KITCHEN_CONAFFINITY}\"");
+    let kitchen_bits = format!(
+        "group=\"{GROUP_KITCHEN}\" contype=\"{KITCHEN_CONTYPE}\" conaffinity=\"{KITCHEN_CONAFFINITY}\""
+    );
     // The door turns about -x so that a positive angle brings its top edge toward the robot.
     // The hinge sits a little in front of the door's centre of mass, so a closed door rests
     // against its stop; friction in the hinge (a toaster door's detent and spring) holds it

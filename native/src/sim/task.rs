@@ -7,8 +7,8 @@ use super::scene::{
 use super::world::{SimError, id_of};
 use crate::robot::kinematics::{ArmJoints, StretchJoints};
 use mujoco_rs::prelude::*;
-use saner_shared::rubric::{OvenMoment, OvenScorer, PickPlaceMoment, PickPlaceScorer};
 use saner_shared::rng::Rng;
+use saner_shared::rubric::{OvenMoment, OvenScorer, PickPlaceMoment, PickPlaceScorer};
 use std::collections::HashSet;
 
 /// A task of the paper, in the order it teaches them.
@@ -22,7 +22,12 @@ pub enum Task {
 }
 
 impl Task {
-    pub const ALL: [Task; 4] = [Task::BottleToSink, Task::BottleFromSink, Task::OpenOven, Task::CloseOven];
+    pub const ALL: [Task; 4] = [
+        Task::BottleToSink,
+        Task::BottleFromSink,
+        Task::OpenOven,
+        Task::CloseOven,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -70,8 +75,16 @@ pub struct Setting {
 
 #[derive(Debug, Clone, PartialEq)]
 enum SettingKind {
-    Bottle { shift: [f64; 3], board: bool, clutter: u8 },
-    Oven { oven: OvenModel, shift: [f64; 3], clutter: u8 },
+    Bottle {
+        shift: [f64; 3],
+        board: bool,
+        clutter: u8,
+    },
+    Oven {
+        oven: OvenModel,
+        shift: [f64; 3],
+        clutter: u8,
+    },
 }
 
 /// Which toaster oven a setting has.
@@ -86,7 +99,10 @@ impl Setting {
     /// The same setting for trial `trial`: trial 0 is the setting itself, later trials jitter
     /// the objects and the sensor with seeds of their own.
     pub fn trial(&self, trial: usize) -> Setting {
-        Setting { seed: self.seed + 100 * trial as u64, ..self.clone() }
+        Setting {
+            seed: self.seed + 100 * trial as u64,
+            ..self.clone()
+        }
     }
 
     /// The kitchen for this setting; the seed jitters every placement by a few millimetres,
@@ -96,14 +112,26 @@ impl Setting {
         let mut jitter = |scale: f64| (rng.next_f64() * 2.0 - 1.0) * scale;
         let j = [jitter(0.004), jitter(0.004)];
         match &self.kind {
-            SettingKind::Bottle { shift, board, clutter } => {
+            SettingKind::Bottle {
+                shift,
+                board,
+                clutter,
+            } => {
                 let in_sink = self.task == Task::BottleFromSink;
                 let sink = Sink::STANDARD;
                 let (base, offset_x) = if in_sink {
-                    let b = [sink.centre[0] + shift[0] + j[0], sink.centre[1] + shift[1] + j[1], sink.floor_z()];
+                    let b = [
+                        sink.centre[0] + shift[0] + j[0],
+                        sink.centre[1] + shift[1] + j[1],
+                        sink.floor_z(),
+                    ];
                     (b, ARM_LINE_X - sink.centre[0])
                 } else {
-                    let b = [BOTTLE_ON_COUNTER[0] + shift[0] + j[0], BOTTLE_ON_COUNTER[1] + shift[1] + j[1], COUNTER_TOP];
+                    let b = [
+                        BOTTLE_ON_COUNTER[0] + shift[0] + j[0],
+                        BOTTLE_ON_COUNTER[1] + shift[1] + j[1],
+                        COUNTER_TOP,
+                    ];
                     (b, ARM_LINE_X - BOTTLE_ON_COUNTER[0])
                 };
                 let mut distractors = Vec::new();
@@ -112,7 +140,8 @@ impl Setting {
                     distractors.push(Distractor::board([base[0], base[1], base[2]]));
                     base[2] += 0.03;
                 }
-                let around = |dx: f64, dy: f64| [base[0] + dx, base[1] + dy, if in_sink { COUNTER_TOP } else { base[2] }];
+                // Clutter stands on the counter beside the bottle, not on its board.
+                let around = |dx: f64, dy: f64| [base[0] + dx, base[1] + dy, COUNTER_TOP];
                 let clutter_items = [
                     Distractor::mug(around(0.16, 0.0)),
                     Distractor::can(around(-0.15, 0.02)),
@@ -133,24 +162,39 @@ impl Setting {
                     offset: [offset_x, 0.0],
                     sink,
                     oven: Oven::black(OVEN_HINGE),
-                    bottle: Some(Bottle { base, rgba: [0.25, 0.55, 0.90, 1.0] }),
+                    bottle: Some(Bottle {
+                        base,
+                        rgba: [0.25, 0.55, 0.90, 1.0],
+                    }),
                     distractors,
                 }
             }
             SettingKind::Oven { oven, shift, clutter } => {
-                let hinge = [OVEN_HINGE[0] + shift[0] + j[0], OVEN_HINGE[1] + shift[1] + j[1], OVEN_HINGE[2] + shift[2]];
+                let hinge = [
+                    OVEN_HINGE[0] + shift[0] + j[0],
+                    OVEN_HINGE[1] + shift[1] + j[1],
+                    OVEN_HINGE[2] + shift[2],
+                ];
                 let mut oven = match oven {
                     OvenModel::Black => Oven::black(hinge),
                     OvenModel::Steel => Oven::steel(hinge),
                     OvenModel::Red => Oven::red(hinge),
                 };
                 oven.door_range = DOOR_RANGE;
-                oven.door_angle = if self.task == Task::CloseOven { DOOR_RANGE } else { 0.0 };
+                oven.door_angle = if self.task == Task::CloseOven {
+                    DOOR_RANGE
+                } else {
+                    0.0
+                };
                 let mut distractors = Vec::new();
                 if shift[2] > 0.0 {
                     // A raised oven stands on a board of that thickness.
                     let mut board = Distractor::board([hinge[0], hinge[1] - 0.15, COUNTER_TOP]);
-                    board.shape = super::scene::DistractorShape::Box([oven.size[0] + 0.04, oven.size[1] + 0.04, shift[2]]);
+                    board.shape = super::scene::DistractorShape::Box([
+                        oven.size[0] + 0.04,
+                        oven.size[1] + 0.04,
+                        shift[2],
+                    ]);
                     board.mass = 50.0;
                     distractors.push(board);
                 }
@@ -172,12 +216,26 @@ impl Setting {
         }
     }
 
-    /// Where the robot starts: arm retracted and raised above the counter, gripper open and
+    /// Where the robot starts: arm retracted above the counter's edge, gripper open and
     /// straight, head turned to the arm side and tilted down at the counter.
     pub fn start_joints(&self) -> StretchJoints {
-        let roll = if self.task.is_oven() { super::expert::HANDLE_ROLL } else { 0.0 };
+        // Low enough that the wrist does not fill the head camera's view (it passes a few
+        // centimetres under the lens at full lift), high enough that the fingers clear the
+        // counter's edge; turned for the handle in the oven tasks, where the fingers stand
+        // vertically and need more room below.
+        let (lift, roll) = if self.task.is_oven() {
+            (0.95, super::expert::HANDLE_ROLL)
+        } else {
+            (0.85, 0.0)
+        };
         StretchJoints {
-            arm: ArmJoints { lift: 1.0, arm: 0.05, wrist_yaw: 0.0, wrist_pitch: 0.0, wrist_roll: roll },
+            arm: ArmJoints {
+                lift,
+                arm: 0.0,
+                wrist_yaw: 0.0,
+                wrist_pitch: 0.0,
+                wrist_roll: roll,
+            },
             gripper: super::expert::GRIPPER_OPEN,
             head_pan: -std::f64::consts::FRAC_PI_2,
             head_tilt: -0.55,
@@ -187,10 +245,20 @@ impl Setting {
     /// What the rubric needs to know about the task in this setting.
     pub fn state(&self) -> TaskState {
         match self.task {
-            Task::BottleToSink => TaskState::PickPlace { target: PlaceTarget::InSink },
-            Task::BottleFromSink => TaskState::PickPlace { target: PlaceTarget::OnCounter },
-            Task::OpenOven => TaskState::Oven { start: 0.0, goal: DOOR_RANGE },
-            Task::CloseOven => TaskState::Oven { start: DOOR_RANGE, goal: 0.0 },
+            Task::BottleToSink => TaskState::PickPlace {
+                target: PlaceTarget::InSink,
+            },
+            Task::BottleFromSink => TaskState::PickPlace {
+                target: PlaceTarget::OnCounter,
+            },
+            Task::OpenOven => TaskState::Oven {
+                start: 0.0,
+                goal: DOOR_RANGE,
+            },
+            Task::CloseOven => TaskState::Oven {
+                start: DOOR_RANGE,
+                goal: 0.0,
+            },
         }
     }
 }
@@ -204,7 +272,11 @@ pub fn settings(task: Task) -> Vec<Setting> {
         Task::OpenOven => 3000,
         Task::CloseOven => 4000,
     };
-    let bottle = |shift: [f64; 3], board: bool, clutter: u8| SettingKind::Bottle { shift, board, clutter };
+    let bottle = |shift: [f64; 3], board: bool, clutter: u8| SettingKind::Bottle {
+        shift,
+        board,
+        clutter,
+    };
     let oven = |oven: OvenModel, shift: [f64; 3], clutter: u8| SettingKind::Oven { oven, shift, clutter };
     let s = |name, description, seed, in_distribution, kind| Setting {
         task,
@@ -216,25 +288,115 @@ pub fn settings(task: Task) -> Vec<Setting> {
     };
     match task {
         Task::BottleToSink => vec![
-            s("demo-0", "bottle on the counter in front of the sink", 0, true, bottle([0.0, 0.0, 0.0], false, 0)),
-            s("demo-1", "bottle 3 cm to the left and 2 cm farther", 1, true, bottle([0.03, -0.02, 0.0], false, 0)),
-            s("ood-1", "bottle 5 cm right, 3 cm nearer, raised 3 cm on a cutting board", 2, false, bottle([-0.05, 0.03, 0.0], true, 0)),
-            s("ood-2", "bottle 6 cm left and 4 cm farther, a mug and a can beside it", 3, false, bottle([0.06, -0.04, 0.0], false, 2)),
-            s("ood-3", "bottle 4 cm right on a cutting board, mug, can and cereal box around", 4, false, bottle([-0.04, -0.02, 0.0], true, 3)),
+            s(
+                "demo-0",
+                "bottle on the counter in front of the sink",
+                0,
+                true,
+                bottle([0.0, 0.0, 0.0], false, 0),
+            ),
+            s(
+                "demo-1",
+                "bottle 3 cm to the left and 2 cm farther",
+                1,
+                true,
+                bottle([0.03, -0.02, 0.0], false, 0),
+            ),
+            s(
+                "ood-1",
+                "bottle 5 cm right, 3 cm nearer, raised 3 cm on a cutting board",
+                2,
+                false,
+                bottle([-0.05, 0.03, 0.0], true, 0),
+            ),
+            s(
+                "ood-2",
+                "bottle 6 cm left and 4 cm farther, a mug and a can beside it",
+                3,
+                false,
+                bottle([0.06, -0.04, 0.0], false, 2),
+            ),
+            s(
+                "ood-3",
+                "bottle 4 cm right on a cutting board, mug, can and cereal box around",
+                4,
+                false,
+                bottle([-0.04, -0.02, 0.0], true, 3),
+            ),
         ],
         Task::BottleFromSink => vec![
-            s("demo-0", "bottle standing in the middle of the sink", 0, true, bottle([0.0, 0.0, 0.0], false, 0)),
-            s("demo-1", "bottle 3 cm left and 2 cm nearer in the sink", 1, true, bottle([0.03, 0.02, 0.0], false, 0)),
-            s("ood-1", "bottle 7 cm right and 5 cm farther in the sink", 2, false, bottle([-0.07, -0.05, 0.0], false, 0)),
-            s("ood-2", "bottle 6 cm left and 4 cm nearer, a mug and a can beside the sink", 3, false, bottle([0.06, 0.04, 0.0], false, 2)),
-            s("ood-3", "bottle near the sink's near wall, clutter on the counter", 4, false, bottle([-0.03, 0.06, 0.0], false, 3)),
+            s(
+                "demo-0",
+                "bottle standing in the middle of the sink",
+                0,
+                true,
+                bottle([0.0, 0.0, 0.0], false, 0),
+            ),
+            s(
+                "demo-1",
+                "bottle 3 cm left and 2 cm nearer in the sink",
+                1,
+                true,
+                bottle([0.03, 0.02, 0.0], false, 0),
+            ),
+            s(
+                "ood-1",
+                "bottle 7 cm right and 5 cm farther in the sink",
+                2,
+                false,
+                bottle([-0.07, -0.05, 0.0], false, 0),
+            ),
+            s(
+                "ood-2",
+                "bottle 6 cm left and 4 cm nearer, a mug and a can beside the sink",
+                3,
+                false,
+                bottle([0.06, 0.04, 0.0], false, 2),
+            ),
+            s(
+                "ood-3",
+                "bottle near the sink's near wall, clutter on the counter",
+                4,
+                false,
+                bottle([-0.03, 0.06, 0.0], false, 3),
+            ),
         ],
         Task::OpenOven | Task::CloseOven => vec![
-            s("demo-0", "the black toaster oven", 0, true, oven(OvenModel::Black, [0.0, 0.0, 0.0], 0)),
-            s("demo-1", "the steel toaster oven, 2 cm farther back", 1, true, oven(OvenModel::Steel, [0.0, -0.02, 0.0], 0)),
-            s("ood-1", "unseen red oven, 5 cm left and 3 cm farther back", 2, false, oven(OvenModel::Red, [0.05, -0.03, 0.0], 0)),
-            s("ood-2", "unseen red oven raised 3 cm on a board, 4 cm right", 3, false, oven(OvenModel::Red, [-0.04, -0.02, 0.03], 0)),
-            s("ood-3", "unseen red oven 4 cm farther back among clutter", 4, false, oven(OvenModel::Red, [0.02, -0.04, 0.0], 3)),
+            s(
+                "demo-0",
+                "the black toaster oven",
+                0,
+                true,
+                oven(OvenModel::Black, [0.0, 0.0, 0.0], 0),
+            ),
+            s(
+                "demo-1",
+                "the steel toaster oven, 2 cm farther back",
+                1,
+                true,
+                oven(OvenModel::Steel, [0.0, -0.02, 0.0], 0),
+            ),
+            s(
+                "ood-1",
+                "unseen red oven, 5 cm left and 3 cm farther back",
+                2,
+                false,
+                oven(OvenModel::Red, [0.05, -0.03, 0.0], 0),
+            ),
+            s(
+                "ood-2",
+                "unseen red oven raised 3 cm on a board, 4 cm right",
+                3,
+                false,
+                oven(OvenModel::Red, [-0.04, -0.02, 0.03], 0),
+            ),
+            s(
+                "ood-3",
+                "unseen red oven 4 cm farther back among clutter",
+                4,
+                false,
+                oven(OvenModel::Red, [0.02, -0.04, 0.0], 3),
+            ),
         ],
     }
 }
@@ -287,11 +449,16 @@ impl StateIds {
         let bodyid = m.geom_bodyid();
         let ngeom = bodyid.len();
         let of_body = |prefix: &str| -> HashSet<usize> {
-            (0..ngeom).filter(|&g| body_name(bodyid[g] as usize).starts_with(prefix)).collect()
+            (0..ngeom)
+                .filter(|&g| body_name(bodyid[g] as usize).starts_with(prefix))
+                .collect()
         };
-        let robot_geoms: HashSet<usize> =
-            (0..ngeom).filter(|&g| rootid[bodyid[g] as usize] as usize == base).collect();
-        let named = |prefix: &str| -> HashSet<usize> { (0..ngeom).filter(|&g| geom_name(g).starts_with(prefix)).collect() };
+        let robot_geoms: HashSet<usize> = (0..ngeom)
+            .filter(|&g| rootid[bodyid[g] as usize] as usize == base)
+            .collect();
+        let named = |prefix: &str| -> HashSet<usize> {
+            (0..ngeom).filter(|&g| geom_name(g).starts_with(prefix)).collect()
+        };
         let bottle_body = m.name_to_id(MjtObjBase::mjOBJ_BODY, "bottle");
         let mut left = of_body("link_gripper_finger_left");
         left.extend(of_body("link_gripper_fingertip_left"));
@@ -302,7 +469,9 @@ impl StateIds {
         Ok(Self {
             bottle_body,
             bottle_geoms: named("bottle"),
-            door_geoms: (0..ngeom).filter(|&g| geom_name(g).starts_with("oven_") && geom_name(g) != "oven_body").collect(),
+            door_geoms: (0..ngeom)
+                .filter(|&g| geom_name(g).starts_with("oven_") && geom_name(g) != "oven_body")
+                .collect(),
             handle_geom: id_of(m, MjtObjBase::mjOBJ_GEOM, "geom", "oven_handle")?,
             handle_body: id_of(m, MjtObjBase::mjOBJ_BODY, "body", "oven_handle")?,
             counter_geoms: named("counter_"),
@@ -405,13 +574,24 @@ pub struct TaskMonitor {
 const CLEARANCE: f64 = 0.03;
 
 impl TaskMonitor {
-    pub(crate) fn new(state: TaskState, kitchen: &Kitchen, data: &super::world::Data, ids: &StateIds) -> Self {
+    pub(crate) fn new(
+        state: TaskState,
+        kitchen: &Kitchen,
+        data: &super::world::Data,
+        ids: &StateIds,
+    ) -> Self {
         let truth = Truth::read(data, ids);
         let start_bottom = truth.bottle_base.map(|b| b[2]).unwrap_or(0.0);
         let sink = &kitchen.sink;
         let centre = kitchen.to_base([sink.centre[0], sink.centre[1], 0.0]);
         let kitchen_sink = ([centre[0], centre[1]], sink.inner, sink.floor_z());
-        Self { state, kitchen_sink, start_bottom, pick: PickPlaceScorer::new(), oven: OvenScorer::new() }
+        Self {
+            state,
+            kitchen_sink,
+            start_bottom,
+            pick: PickPlaceScorer::new(),
+            oven: OvenScorer::new(),
+        }
     }
 
     pub(crate) fn observe(&mut self, data: &super::world::Data, ids: &StateIds) {
@@ -429,7 +609,9 @@ impl TaskMonitor {
                 let in_sink_footprint = (base[0] - centre[0]).abs() < inner[0] / 2.0
                     && (base[1] - centre[1]).abs() < inner[1] / 2.0;
                 let at_target = match target {
-                    PlaceTarget::InSink => in_sink_footprint && base[2] < COUNTER_TOP && base[2] >= floor - 0.01,
+                    PlaceTarget::InSink => {
+                        in_sink_footprint && base[2] < COUNTER_TOP && base[2] >= floor - 0.01
+                    }
                     PlaceTarget::OnCounter => {
                         let margin = BOTTLE_RADIUS + 0.01;
                         let clear_of_sink = (base[0] - centre[0]).abs() > inner[0] / 2.0 + margin
@@ -445,7 +627,8 @@ impl TaskMonitor {
                 let axis_distance = {
                     // Distance from the grasp centre to the bottle's axis segment.
                     let d = [g[0] - base[0], g[1] - base[1], g[2] - base[2]];
-                    let along = (d[0] * up[0] + d[1] * up[1] + d[2] * up[2]).clamp(0.0, super::scene::BOTTLE_HEIGHT);
+                    let along =
+                        (d[0] * up[0] + d[1] * up[1] + d[2] * up[2]).clamp(0.0, super::scene::BOTTLE_HEIGHT);
                     let p = [d[0] - along * up[0], d[1] - along * up[1], d[2] - along * up[2]];
                     (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()
                 };

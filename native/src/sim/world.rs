@@ -96,12 +96,23 @@ pub struct SimKitchen {
 fn joint_qpos(model: &MjModel, name: &str) -> Result<usize, SimError> {
     let id = model
         .name_to_id(MjtObjBase::mjOBJ_JOINT, name)
-        .ok_or_else(|| SimError::Missing { kind: "joint", name: name.to_owned() })?;
+        .ok_or_else(|| SimError::Missing {
+            kind: "joint",
+            name: name.to_owned(),
+        })?;
     Ok(model.jnt_qposadr()[id] as usize)
 }
 
-pub(crate) fn id_of(model: &MjModel, kind: MjtObjBase, label: &'static str, name: &str) -> Result<usize, SimError> {
-    model.name_to_id(kind, name).ok_or_else(|| SimError::Missing { kind: label, name: name.to_owned() })
+pub(crate) fn id_of(
+    model: &MjModel,
+    kind: MjtObjBase,
+    label: &'static str,
+    name: &str,
+) -> Result<usize, SimError> {
+    model.name_to_id(kind, name).ok_or_else(|| SimError::Missing {
+        kind: label,
+        name: name.to_owned(),
+    })
 }
 
 fn isometry(position: [f64; 3], quaternion_wxyz: [f64; 4]) -> Isometry3<f64> {
@@ -154,7 +165,10 @@ impl SimKitchen {
                     joint_qpos(m, "joint_wrist_roll")?,
                 ],
                 finger: joint_qpos(m, "joint_gripper_finger_left")?,
-                head: [joint_qpos(m, "joint_head_pan")?, joint_qpos(m, "joint_head_tilt")?],
+                head: [
+                    joint_qpos(m, "joint_head_pan")?,
+                    joint_qpos(m, "joint_head_tilt")?,
+                ],
                 camera_body: id_of(m, MjtObjBase::mjOBJ_BODY, "body", "camera_color_optical_frame")?,
                 grasp_body: id_of(m, MjtObjBase::mjOBJ_BODY, "body", "link_grasp_center")?,
                 state: super::task::StateIds::new(m, joint_qpos)?,
@@ -187,8 +201,19 @@ impl SimKitchen {
                 qpos[door] = kitchen.oven.door_angle;
             }
         }
-        let mut sim =
-            Self { data, kitchen, kinematics, safety, ik: IkOptions::default(), rays, options, rng, ids, groups, monitor: None };
+        let mut sim = Self {
+            data,
+            kitchen,
+            kinematics,
+            safety,
+            ik: IkOptions::default(),
+            rays,
+            options,
+            rng,
+            ids,
+            groups,
+            monitor: None,
+        };
         sim.set_controls(&start.to_array());
         sim.data.forward();
         // Half a second for the bottle and the distractors to come to rest on their supports.
@@ -224,8 +249,43 @@ impl SimKitchen {
     /// The pairs of geoms in contact now, by name (for logs and for finding what is in the way).
     pub fn contact_names(&self) -> Vec<(String, String)> {
         let model = self.data.model();
-        let name = |g: i32| model.id_to_name(MjtObjBase::mjOBJ_GEOM, g as usize).unwrap_or("?").to_owned();
-        self.data.contact().iter().filter(|c| c.dist <= 0.001).map(|c| (name(c.geom[0]), name(c.geom[1]))).collect()
+        let name = |g: i32| {
+            model
+                .id_to_name(MjtObjBase::mjOBJ_GEOM, g as usize)
+                .unwrap_or("?")
+                .to_owned()
+        };
+        self.data
+            .contact()
+            .iter()
+            .filter(|c| c.dist <= 0.001)
+            .map(|c| (name(c.geom[0]), name(c.geom[1])))
+            .collect()
+    }
+
+    /// How many pixels of the head camera's frame each geom fills (for checking what the
+    /// camera sees).
+    pub fn geom_histogram(&mut self) -> Vec<(String, usize)> {
+        let b = self.ids.camera_body;
+        let position = self.data.xpos()[b];
+        let rotation = self.data.xmat()[b];
+        let groups = self.groups;
+        let counts = self.rays.geom_counts(&mut self.data, position, rotation, &groups);
+        let model = self.data.model();
+        let mut named: Vec<(String, usize)> = counts
+            .into_iter()
+            .map(|(g, n)| {
+                (
+                    model
+                        .id_to_name(MjtObjBase::mjOBJ_GEOM, g)
+                        .unwrap_or("?")
+                        .to_owned(),
+                    n,
+                )
+            })
+            .collect();
+        named.sort_by_key(|entry| std::cmp::Reverse(entry.1));
+        named
     }
 
     /// Simulated time, s.
@@ -280,7 +340,8 @@ impl SimKitchen {
         let position = self.data.xpos()[b];
         let rotation = self.data.xmat()[b];
         let groups = self.groups;
-        self.rays.render(&mut self.data, position, rotation, &groups, &mut self.rng)
+        self.rays
+            .render(&mut self.data, position, rotation, &groups, &mut self.rng)
     }
 }
 
@@ -291,7 +352,7 @@ impl JointDriver for SimKitchen {
 
     fn drive(&mut self, command: &SafeCommand) -> Result<Motion, RobotError> {
         let start = self.joint_values();
-        let goal = command.goal.to_array();
+        let goal = command.goal().to_array();
         let far = (0..8).any(|k| (goal[k] - start[k]).abs() > EXEC_TOLERANCE[k]);
         let waypoints = if far { WAYPOINTS } else { 1 };
         let dt = self.data.model().opt().timestep;
@@ -327,7 +388,12 @@ impl JointDriver for SimKitchen {
                 break;
             }
         }
-        Ok(Motion { reached, timed_out, seconds: self.data.time() - started, limited: false })
+        Ok(Motion {
+            reached,
+            timed_out,
+            seconds: self.data.time() - started,
+            limited: false,
+        })
     }
 }
 

@@ -240,7 +240,7 @@ fn write_png(
     write_synced(path, &bytes)
 }
 
-fn encode_png(
+pub(crate) fn encode_png(
     width: usize,
     height: usize,
     color: png::ColorType,

@@ -212,3 +212,36 @@ fn rendered_depth_of_a_known_box_unprojects_onto_its_surface() {
         );
     }
 }
+
+#[test]
+fn the_tiled_renderer_draws_what_mj_multiray_draws() {
+    let urdf = urdf();
+    for (task, name) in [(Task::BottleToSink, "ood-3"), (Task::CloseOven, "ood-2")] {
+        let s = setting(task, name).unwrap();
+        let mut sim = episode::simulate(&urdf, &s, SimOptions::default()).unwrap();
+        let fast = sim.render();
+        let reference = sim.render_reference();
+        let differing = fast
+            .depth
+            .iter()
+            .zip(&reference.depth)
+            .filter(|(a, b)| a != b)
+            .count();
+        let colour = fast
+            .rgb
+            .iter()
+            .zip(&reference.rgb)
+            .filter(|(a, b)| a.abs_diff(**b) > 1)
+            .count();
+        eprintln!("{task} {name}: {differing} depth and {colour} colour values differ");
+        // Rays through a geom's very edge may round either way.
+        assert!(
+            differing * 10_000 < fast.depth.len(),
+            "{task} {name}: {differing} depth pixels differ"
+        );
+        assert!(
+            colour * 10_000 < fast.rgb.len(),
+            "{task} {name}: {colour} colour values differ"
+        );
+    }
+}

@@ -343,6 +343,16 @@ impl SimKitchen {
         self.rays
             .render(&mut self.data, position, rotation, &groups, &mut self.rng)
     }
+
+    /// The same frame by `mj_multiRay` over every pixel (see [`RayTable::render_reference`]).
+    pub fn render_reference(&mut self) -> super::render::Frame {
+        let b = self.ids.camera_body;
+        let position = self.data.xpos()[b];
+        let rotation = self.data.xmat()[b];
+        let groups = self.groups;
+        self.rays
+            .render_reference(&mut self.data, position, rotation, &groups, &mut self.rng)
+    }
 }
 
 impl JointDriver for SimKitchen {

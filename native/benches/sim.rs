@@ -1,5 +1,7 @@
-//! The simulated kitchen's costs: a head-camera frame at 640 x 480 and 320 x 240, one physics
-//! step, and a whole expert episode (bottle to sink, 10 keyframes, frames at 640 x 480).
+//! The simulated kitchen's costs: a head-camera observation at 640 x 480 and 320 x 240 (the
+//! frame, its upright rotation, poses and joints), the frame alone by the tiled ray caster and
+//! by `mj_multiRay` (the peer it replaced), one physics step, and a whole expert episode
+//! (bottle to sink, 10 keyframes, frames at 640 x 480).
 //!
 //! `cargo bench --profile dev --workspace --bench sim`. MuJoCo runs single-threaded here, so
 //! every number is one core's.
@@ -27,6 +29,12 @@ fn bench(c: &mut Criterion) {
         });
     }
     let mut sim = episode::simulate(&urdf, &s, SimOptions::default()).expect("the kitchen builds");
+    group.bench_function("frame 640x480, tiled ray casting", |b| {
+        b.iter(|| black_box(sim.render()))
+    });
+    group.bench_function("frame 640x480, mj_multiRay", |b| {
+        b.iter(|| black_box(sim.render_reference()))
+    });
     group.bench_function("physics step", |b| b.iter(|| sim.step(1)));
     group.sample_size(10);
     group.bench_function("expert episode, bottle to sink", |b| {

@@ -3,6 +3,7 @@
 use crate::cli::{Variant, variant_of};
 use crate::device::{DeviceChoice, select};
 use crate::robot::Action;
+use crate::robot::kinematics::IkOptions;
 use crate::sim::episode::{self, EpisodeReport, ExpertPolicy, Policy};
 use crate::sim::render::CameraModel;
 use crate::sim::task::{Setting, Task, setting, settings};
@@ -71,6 +72,16 @@ pub struct SimArgs {
     /// 640 x 480 D435i).
     #[arg(long, default_value_t = 640)]
     pub width: usize,
+
+    /// A target the IK misses by more than this (m) is unreachable: the episode ends and the
+    /// robot does not move. With the base still the arm has 5 degrees of freedom, so most
+    /// 6-D targets are met only in a least-squares sense.
+    #[arg(long, default_value_t = 0.01)]
+    pub ik_position_tolerance: f64,
+
+    /// The same for the orientation, rad.
+    #[arg(long, default_value_t = 0.35)]
+    pub ik_angle_tolerance: f64,
 }
 
 impl SimArgs {
@@ -81,11 +92,25 @@ impl SimArgs {
         if !(32..=1280).contains(&self.width) {
             anyhow::bail!("--width must be between 32 and 1280 pixels, not {}", self.width);
         }
+        for (name, value) in [
+            ("--ik-position-tolerance", self.ik_position_tolerance),
+            ("--ik-angle-tolerance", self.ik_angle_tolerance),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                anyhow::bail!("{name} must be a positive number, not {value}");
+            }
+        }
         let mut camera = CameraModel::stretch_head().scaled(self.width);
         camera.depth_dropout = self.depth_dropout;
+        let ik = IkOptions {
+            position_tolerance: self.ik_position_tolerance,
+            angle_tolerance: self.ik_angle_tolerance,
+            ..IkOptions::default()
+        };
         Ok(SimOptions {
             camera,
             seed,
+            ik,
             ..SimOptions::default()
         })
     }

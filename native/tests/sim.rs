@@ -221,27 +221,11 @@ fn the_tiled_renderer_draws_what_mj_multiray_draws() {
         let mut sim = episode::simulate(&urdf, &s, SimOptions::default()).unwrap();
         let fast = sim.render();
         let reference = sim.render_reference();
-        let differing = fast
-            .depth
-            .iter()
-            .zip(&reference.depth)
-            .filter(|(a, b)| a != b)
-            .count();
-        let colour = fast
-            .rgb
-            .iter()
-            .zip(&reference.rgb)
-            .filter(|(a, b)| a.abs_diff(**b) > 1)
-            .count();
-        eprintln!("{task} {name}: {differing} depth and {colour} colour values differ");
-        // Rays through a geom's very edge may round either way.
+        // The culling only skips geoms a ray cannot meet, and the intersections are MuJoCo's:
+        // the frames are the same to the last bit.
         assert!(
-            differing * 10_000 < fast.depth.len(),
-            "{task} {name}: {differing} depth pixels differ"
-        );
-        assert!(
-            colour * 10_000 < fast.rgb.len(),
-            "{task} {name}: {colour} colour values differ"
+            fast == reference,
+            "{task} {name}: the tiled frame differs from mj_multiRay's"
         );
     }
 }

@@ -147,7 +147,9 @@ impl RayTable {
         let mut hit_geom: Vec<Option<usize>> = vec![None; pixels];
         let mut hit_distance = vec![0.0f64; pixels];
         let mut hit_normal = vec![[0.0f64; 3]; pixels];
-        let candidates = visible_geoms(data, groups, self.camera.max_depth * 1.5, &position);
+        let mut candidates = visible_geoms(data, groups, self.camera.max_depth * 1.5, &position);
+        // Nearest first, so that the nearest hit so far prunes the geoms behind it.
+        candidates.sort_by(|a, b| a.nearest(&position).total_cmp(&b.nearest(&position)));
         let mut survivors = Vec::with_capacity(candidates.len());
         for tile_v in (0..h).step_by(TILE) {
             for tile_u in (0..w).step_by(TILE) {
@@ -170,9 +172,17 @@ impl RayTable {
                         let ray = world[i];
                         let mut best = f64::INFINITY;
                         for g in &survivors {
+                            // A geom whose box the ray misses, or enters only beyond the
+                            // nearest hit so far, cannot be the one it sees.
+                            match g.box_entry(&position, &ray) {
+                                Some(entry) if entry <= best => {}
+                                _ => continue,
+                            }
                             let mut normal = [0.0; 3];
                             let d = g.intersect(data, &position, &ray, &mut normal);
-                            if d >= 0.0 && d < best {
+                            // Ties go to the lower geom id, as in mj_multiRay's id order.
+                            let nearer = d < best || (d == best && hit_geom[i].is_some_and(|h| g.id < h));
+                            if d >= 0.0 && nearer {
                                 best = d;
                                 hit_geom[i] = Some(g.id);
                                 hit_normal[i] = normal;
@@ -278,11 +288,25 @@ struct VisibleGeom {
     centre: [f64; 3],
     /// Bounding-sphere radius; infinite for planes.
     radius: f64,
+    /// Half extents of a box around the geom in its own frame (centred at `box_centre`), which
+    /// culls long flat slabs far better than their bounding spheres do.
+    half_extents: Option<[f64; 3]>,
+    box_centre: [f64; 3],
     size: [f64; 3],
     rotation: [f64; 9],
 }
 
 impl VisibleGeom {
+    /// A lower bound on the distance from `origin` to the geom (0 for planes).
+    fn nearest(&self, origin: &[f64; 3]) -> f64 {
+        if !self.radius.is_finite() {
+            return f64::INFINITY;
+        }
+        let c = &self.centre;
+        let d = ((c[0] - origin[0]).powi(2) + (c[1] - origin[1]).powi(2) + (c[2] - origin[2]).powi(2)).sqrt();
+        (d - self.radius).max(0.0)
+    }
+
     /// Whether the geom's bounding sphere reaches inside the tile's frustum.
     fn may_meet(&self, planes: &[[f64; 3]; 4], origin: &[f64; 3]) -> bool {
         if !self.radius.is_finite() {
@@ -296,6 +320,49 @@ impl VisibleGeom {
         planes
             .iter()
             .all(|n| n[0] * c[0] + n[1] * c[1] + n[2] * c[2] >= -self.radius)
+    }
+
+    /// Where the ray enters the geom's bounding box (slightly enlarged, so that a ray that
+    /// grazes the geom itself is never culled), in units of the ray: `None` if it misses,
+    /// `Some(0)` for a geom without a box.
+    fn box_entry(&self, pnt: &[f64; 3], vec: &[f64; 3]) -> Option<f64> {
+        let Some(h) = self.half_extents else {
+            return Some(0.0);
+        };
+        let r = &self.rotation;
+        let d = [
+            pnt[0] - self.box_centre[0],
+            pnt[1] - self.box_centre[1],
+            pnt[2] - self.box_centre[2],
+        ];
+        // The ray in the box's frame: rotate by R^T (R row-major, its columns the box axes).
+        let o = [
+            r[0] * d[0] + r[3] * d[1] + r[6] * d[2],
+            r[1] * d[0] + r[4] * d[1] + r[7] * d[2],
+            r[2] * d[0] + r[5] * d[1] + r[8] * d[2],
+        ];
+        let v = [
+            r[0] * vec[0] + r[3] * vec[1] + r[6] * vec[2],
+            r[1] * vec[0] + r[4] * vec[1] + r[7] * vec[2],
+            r[2] * vec[0] + r[5] * vec[1] + r[8] * vec[2],
+        ];
+        let (mut near, mut far) = (0.0f64, f64::INFINITY);
+        for k in 0..3 {
+            let half = h[k] * (1.0 + 1e-6) + 1e-6;
+            if v[k].abs() < 1e-12 {
+                if o[k].abs() > half {
+                    return None;
+                }
+                continue;
+            }
+            let (a, b) = ((-half - o[k]) / v[k], (half - o[k]) / v[k]);
+            near = near.max(a.min(b));
+            far = far.min(a.max(b));
+            if near > far {
+                return None;
+            }
+        }
+        Some(near)
     }
 
     /// Distance along the (unnormalised) ray to the geom, or a negative number for a miss.
@@ -338,6 +405,7 @@ fn visible_geoms(
     let xpos = data.geom_xpos();
     let xmat = data.geom_xmat();
     let rgba = model.geom_rgba();
+    let aabb = model.geom_aabb();
     let mut out = Vec::new();
     for id in 0..types.len() {
         let visible = usize::try_from(group[id])
@@ -373,13 +441,32 @@ fn visible_geoms(
         if radius.is_finite() && distance - radius > cutoff {
             continue;
         }
+        let r = xmat[id];
+        let sz = size[id];
+        let (half_extents, offset) = match kind {
+            MjtGeomBase::mjGEOM_BOX => (Some(sz), [0.0; 3]),
+            MjtGeomBase::mjGEOM_CYLINDER => (Some([sz[0], sz[0], sz[1]]), [0.0; 3]),
+            // A mesh's bounding box in its own frame.
+            MjtGeomBase::mjGEOM_MESH => {
+                let [ax, ay, az, hx, hy, hz] = aabb[id];
+                (Some([hx, hy, hz]), [ax, ay, az])
+            }
+            _ => (None, [0.0; 3]),
+        };
+        let box_centre = [
+            c[0] + r[0] * offset[0] + r[1] * offset[1] + r[2] * offset[2],
+            c[1] + r[3] * offset[0] + r[4] * offset[1] + r[5] * offset[2],
+            c[2] + r[6] * offset[0] + r[7] * offset[1] + r[8] * offset[2],
+        ];
         out.push(VisibleGeom {
             id,
             kind,
             centre: c,
             radius,
-            size: size[id],
-            rotation: xmat[id],
+            half_extents,
+            box_centre,
+            size: sz,
+            rotation: r,
         });
     }
     out

@@ -41,6 +41,8 @@ pub struct SimOptions {
     pub seed: u64,
     /// The longest a single command may run, simulated seconds (the original: 60 s).
     pub command_timeout: f64,
+    /// When a target counts as unreachable.
+    pub ik: IkOptions,
 }
 
 impl Default for SimOptions {
@@ -50,6 +52,7 @@ impl Default for SimOptions {
             orientation: ImageOrientation::RotatedClockwise,
             seed: 0,
             command_timeout: 60.0,
+            ik: IkOptions::default(),
         }
     }
 }
@@ -206,7 +209,7 @@ impl SimKitchen {
             kitchen,
             kinematics,
             safety,
-            ik: IkOptions::default(),
+            ik: options.ik,
             rays,
             options,
             rng,

@@ -16,7 +16,7 @@ use clap::{Args, Subcommand};
 use saner_shared::demo::Observation;
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{Abip, AbipConfig, act};
-use saner_shared::pipeline::CloudPipeline;
+use saner_shared::pipeline::{Augmentation, CloudPipeline};
 use saner_shared::rng::Rng;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -296,6 +296,8 @@ fn print_report(r: &EpisodeReport) {
 /// An ABIP policy acting in the simulator.
 struct AbipPolicy {
     policy: Abip,
+    /// The cloud pipeline the policy was trained with.
+    pipeline: CloudPipeline,
     device: burn::prelude::Device,
     rng: Rng,
 }
@@ -304,7 +306,7 @@ impl Policy for AbipPolicy {
     fn act(&mut self, context: &Observation, current: &Observation) -> anyhow::Result<Action> {
         let decision = act(
             &self.policy,
-            &CloudPipeline::default(),
+            &self.pipeline,
             &SamplingPlan::default(),
             context,
             current,
@@ -398,11 +400,24 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
     let mut abip = None;
     if !expert {
         let path = Path::new(&args.policy);
-        let (file, variant) = if path.is_dir() {
+        // A training folder says which variant it trained and with which clouds. As in the
+        // original system, whose test episodes ran the model in training mode, a policy
+        // trained with augmentation also acts with it.
+        let (file, variant, pipeline) = if path.is_dir() {
             let state = TrainingState::read(path)?;
-            (path.join(&state.policy), state.variant)
+            let pipeline = CloudPipeline {
+                current_voxel: state.current_voxel,
+                context_voxel: state.context_voxel,
+                augmentation: if state.augment {
+                    Augmentation::training()
+                } else {
+                    Augmentation::default()
+                },
+                ..CloudPipeline::default()
+            };
+            (path.join(&state.policy), state.variant, pipeline)
         } else {
-            (path.to_owned(), args.variant)
+            (path.to_owned(), args.variant, CloudPipeline::default())
         };
         let selected = select(args.device)?;
         let model = AbipConfig::new().init(variant_of(variant), &selected.device);
@@ -411,6 +426,7 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
         tracing::info!(policy = %file.display(), device = %selected.description, "evaluating");
         abip = Some(AbipPolicy {
             policy: model,
+            pipeline,
             device: selected.device,
             rng: Rng::seed_from_u64(0),
         });

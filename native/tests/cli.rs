@@ -341,3 +341,92 @@ fn sim_eval_scores_the_expert_and_explains_a_wrong_setting() {
     let text = stderr(&wrong);
     assert!(text.contains("ood-9") && text.contains("demo-0"), "{text}");
 }
+
+#[test]
+fn sim_names_a_missing_urdf_and_how_to_get_one() {
+    let out = saner(&[
+        "sim",
+        "show",
+        "--task",
+        "open-oven",
+        "--urdf",
+        "/nonexistent/stretch.urdf",
+    ]);
+    assert!(!out.status.success());
+    let text = stderr(&out);
+    assert!(
+        text.contains("/nonexistent/stretch.urdf") && text.contains("scripts/setup"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_policy_trained_on_the_simulators_demonstrations_runs_scored_episodes() {
+    let dir = std::env::temp_dir().join(format!("saner-cli-sim-train-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (demos, run, report) = (dir.join("demos"), dir.join("run"), dir.join("report.json"));
+    let (demos, run, report) = (
+        demos.to_str().unwrap(),
+        run.to_str().unwrap(),
+        report.to_str().unwrap(),
+    );
+    let small = ["--width", "160"];
+    let out = saner(
+        &[
+            &["sim", "demos", "--out", demos, "--task", "bottle-to-sink"][..],
+            &small,
+        ]
+        .concat(),
+    );
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    // One training step on coarse clouds: the policy is poor, the path is what is checked.
+    let out = saner(&[
+        "train",
+        "--demos",
+        demos,
+        "--out",
+        run,
+        "--steps",
+        "1",
+        "--current-voxel",
+        "0.05",
+        "--context-voxel",
+        "0.08",
+        "--device",
+        "ndarray",
+    ]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let out = saner(
+        &[
+            &[
+                "sim",
+                "eval",
+                "--policy",
+                run,
+                "--task",
+                "bottle-to-sink",
+                "--setting",
+                "demo-0",
+                "--trials",
+                "1",
+            ][..],
+            &["--device", "ndarray", "--report", report],
+            &small,
+        ]
+        .concat(),
+    );
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let episodes: serde_json::Value = serde_json::from_slice(&std::fs::read(report).unwrap()).unwrap();
+    let episode = &episodes[0];
+    assert_eq!(episode["task"], "bottle-to-sink");
+    let score = episode["score"].as_f64().unwrap();
+    assert!(
+        saner_shared::rubric::TIERS
+            .iter()
+            .any(|&t| (f64::from(t) - score).abs() < 1e-6)
+            || score == 0.0
+    );
+    let steps = episode["steps"].as_u64().unwrap();
+    assert!((1..=21).contains(&steps), "{episode}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -127,12 +127,13 @@ impl RayTable {
     /// Render from a camera at `position` with rotation `rotation` (row-major, columns the
     /// optical frame's axes in the world), seeing only the geom groups in `groups`.
     ///
-    /// The same frame as [`RayTable::render_reference`], three to four times faster:
+    /// The same frame as [`RayTable::render_reference`], bit for bit, in about half the time:
     /// `mj_multiRay` tests every geom against every ray, while a camera ray can only meet the
-    /// few geoms whose bounding spheres reach into its part of the view. The image is cut into
-    /// 16 x 16 pixel tiles, each tile's frustum culls the geoms, and each pixel's ray meets
-    /// only the survivors through MuJoCo's own intersection routines (`mju_rayGeom`,
-    /// `mj_rayMesh`), so hits and depths are MuJoCo's.
+    /// few geoms whose bounding boxes reach into its part of the view. The image is cut into
+    /// 16 x 16 pixel tiles, each tile's frustum culls the geoms, and each pixel's ray tries
+    /// the survivors nearest first, skipping a geom whose box it enters beyond the nearest
+    /// hit so far, through MuJoCo's own intersection routines (`mju_rayGeom`, `mj_rayMesh`),
+    /// so hits and depths are MuJoCo's.
     pub fn render(
         &self,
         data: &mut super::world::Data,

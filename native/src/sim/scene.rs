@@ -13,7 +13,7 @@
 //! bottom-hinged door.
 
 use crate::robot::urdf::{JointKind, Shape, Urdf};
-use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, UnitQuaternion};
 use std::fmt::Write as _;
 
 /// Height of the counter top above the floor.
@@ -758,10 +758,4 @@ fn oven_bodies(out: &mut String, kitchen: &Kitchen) {
         sy = DOOR_THICKNESS + HANDLE_STANDOFF / 2.0,
         sh = HANDLE_STANDOFF / 2.0,
     );
-}
-
-/// The rotation that takes `from` to `to` (both unit), for geoms placed along an axis.
-#[allow(dead_code)]
-fn rotation_between(from: Vector3<f64>, to: Vector3<f64>) -> UnitQuaternion<f64> {
-    UnitQuaternion::rotation_between(&from, &to).unwrap_or_else(UnitQuaternion::identity)
 }

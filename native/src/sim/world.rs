@@ -231,10 +231,7 @@ impl SimKitchen {
         &self.kitchen
     }
 
-    pub fn set_ik_options(&mut self, options: IkOptions) {
-        self.ik = options;
-    }
-
+    /// Replace the safety limits (a tighter workspace box for a crowded kitchen, say).
     pub fn set_safety(&mut self, safety: SafetyLimits) {
         self.safety = safety;
     }

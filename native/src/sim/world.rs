@@ -319,6 +319,20 @@ impl SimKitchen {
         }
     }
 
+    /// How often MuJoCo has found a bad position, velocity or acceleration and reset.
+    fn instability_count(&self) -> i64 {
+        use mujoco_rs::wrappers::MjtWarning;
+        let warnings = self.data.warning();
+        [
+            MjtWarning::mjWARN_BADQPOS,
+            MjtWarning::mjWARN_BADQVEL,
+            MjtWarning::mjWARN_BADQACC,
+        ]
+        .iter()
+        .map(|&w| i64::from(warnings[w as usize].number))
+        .sum()
+    }
+
     fn joint_values(&self) -> [f64; 8] {
         let q = self.data.qpos();
         let arm: f64 = self.ids.arm.iter().map(|&a| q[a]).sum();
@@ -361,6 +375,7 @@ impl JointDriver for SimKitchen {
     }
 
     fn drive(&mut self, command: &SafeCommand) -> Result<Motion, RobotError> {
+        let unstable_before = self.instability_count();
         let start = self.joint_values();
         let goal = command.goal().to_array();
         let far = (0..8).any(|k| (goal[k] - start[k]).abs() > EXEC_TOLERANCE[k]);
@@ -397,6 +412,13 @@ impl JointDriver for SimKitchen {
             if timed_out {
                 break;
             }
+        }
+        // MuJoCo resets a simulation whose state turned NaN or exploded and only counts a
+        // warning; a motion through such a reset must not pass for a real one.
+        if self.instability_count() > unstable_before {
+            return Err(RobotError::Driver(
+                "the physics became unstable during the motion and MuJoCo reset the simulation".into(),
+            ));
         }
         Ok(Motion {
             reached,
@@ -453,4 +475,31 @@ impl Robot for SimKitchen {
 /// An f64 isometry as the f32 [`Pose`] observations carry.
 pub fn to_pose(p: &Isometry3<f64>) -> Pose {
     nalgebra::convert(*p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::task::{Task, setting};
+
+    #[test]
+    fn a_motion_through_a_physics_reset_is_an_error_not_a_success() {
+        let urdf = crate::sim::load_urdf(None).unwrap();
+        let s = setting(Task::OpenOven, "demo-0").unwrap();
+        let options = SimOptions {
+            camera: CameraModel::stretch_head().scaled(64),
+            ..SimOptions::default()
+        };
+        let mut sim = crate::sim::episode::simulate(&urdf, &s, options).unwrap();
+        let mut goal = sim.joints();
+        goal.arm.lift -= 0.05;
+        assert!(sim.move_joints(&goal).is_ok(), "a plain motion works");
+        // A NaN velocity is what an exploding contact leaves behind; MuJoCo resets the state.
+        sim.data.qvel_mut()[0] = f64::NAN;
+        goal.arm.lift += 0.05;
+        match sim.move_joints(&goal) {
+            Err(RobotError::Driver(message)) => assert!(message.contains("unstable"), "{message}"),
+            other => panic!("expected an instability error, got {other:?}"),
+        }
+    }
 }

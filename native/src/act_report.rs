@@ -3,7 +3,7 @@
 use crate::cli::{ActArgs, Scene, variant_of};
 use crate::device::select;
 use crate::store::checkpoint::{load_module, save_module};
-use crate::train::TrainingState;
+use crate::train::PolicySource;
 use anyhow::Context;
 use saner_shared::camera::ImageOrientation;
 use saner_shared::model::batch::SamplingPlan;
@@ -17,11 +17,11 @@ use std::time::Instant;
 pub fn run(args: &ActArgs) -> anyhow::Result<()> {
     // A training folder names its newest checkpoint and the variant it trained.
     let (policy_file, variant) = match &args.policy {
-        Some(path) if path.is_dir() => {
-            let state = TrainingState::read(path)?;
-            (Some(path.join(&state.policy)), state.variant)
+        Some(path) => {
+            let source = PolicySource::resolve(path, args.variant)?;
+            (Some(source.file), source.variant)
         }
-        other => (other.clone(), args.variant),
+        None => (None, args.variant),
     };
     let variant = variant_of(variant);
     let (context, current) = match args.scene {

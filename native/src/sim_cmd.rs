@@ -10,13 +10,13 @@ use crate::sim::task::{Setting, Task, setting, settings};
 use crate::sim::world::SimOptions;
 use crate::store::checkpoint::load_module;
 use crate::store::keyframe_folder::write_demonstration;
-use crate::train::TrainingState;
+use crate::train::PolicySource;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use saner_shared::demo::Observation;
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{Abip, AbipConfig, act};
-use saner_shared::pipeline::{Augmentation, CloudPipeline};
+use saner_shared::pipeline::CloudPipeline;
 use saner_shared::rng::Rng;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -277,7 +277,7 @@ fn expert_episode(
 ) -> anyhow::Result<EpisodeReport> {
     let mut world = episode::simulate(urdf, s, sim.options(s.seed)?)?;
     let mut expert = ExpertPolicy::for_sim(&world, s.task)?;
-    let keyframes = episode::expert_plan(&world, s.task)?.keyframe_count();
+    let keyframes = expert.keyframe_count();
     Ok(episode::run_episode(&mut world, s, keyframes, &mut expert)?)
 }
 
@@ -342,11 +342,7 @@ fn show(args: &ShowArgs) -> anyhow::Result<()> {
         truth.door_angle,
         fmt(truth.handle)
     );
-    let sink = kitchen.to_base([
-        kitchen.sink.centre[0],
-        kitchen.sink.centre[1],
-        kitchen.sink.floor_z(),
-    ]);
+    let sink = kitchen.sink_floor_centre();
     println!("  sink basin floor centre at {} m", fmt(sink));
     for d in &kitchen.distractors {
         println!("  {} at {} m", d.name, fmt(kitchen.to_base(d.base)));
@@ -403,22 +399,11 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
         // A training folder says which variant it trained and with which clouds. As in the
         // original system, whose test episodes ran the model in training mode, a policy
         // trained with augmentation also acts with it.
-        let (file, variant, pipeline) = if path.is_dir() {
-            let state = TrainingState::read(path)?;
-            let pipeline = CloudPipeline {
-                current_voxel: state.current_voxel,
-                context_voxel: state.context_voxel,
-                augmentation: if state.augment {
-                    Augmentation::training()
-                } else {
-                    Augmentation::default()
-                },
-                ..CloudPipeline::default()
-            };
-            (path.join(&state.policy), state.variant, pipeline)
-        } else {
-            (path.to_owned(), args.variant, CloudPipeline::default())
-        };
+        let PolicySource {
+            file,
+            variant,
+            pipeline,
+        } = PolicySource::resolve(path, args.variant)?;
         let selected = select(args.device)?;
         let model = AbipConfig::new().init(variant_of(variant), &selected.device);
         let model =
@@ -431,22 +416,21 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
             rng: Rng::seed_from_u64(0),
         });
     }
-    let keyframes = episode::keyframe_count(&urdf, args.task)?;
     let mut reports = Vec::new();
     for s in &chosen {
         let mut scores = Vec::new();
         for trial in 0..args.trials {
             let trial_setting = s.trial(trial);
             let mut world = episode::simulate(&urdf, &trial_setting, args.sim.options(trial_setting.seed)?)?;
+            // N of the stopping rule: the keyframes of this setting's demonstration.
+            let mut expert = ExpertPolicy::for_sim(&world, s.task)?;
+            let keyframes = expert.keyframe_count();
             let report = match &mut abip {
                 Some(policy) => {
                     policy.rng = Rng::seed_from_u64(trial_setting.seed);
                     episode::run_episode(&mut world, &trial_setting, keyframes, policy)?
                 }
-                None => {
-                    let mut e = ExpertPolicy::for_sim(&world, s.task)?;
-                    episode::run_episode(&mut world, &trial_setting, keyframes, &mut e)?
-                }
+                None => episode::run_episode(&mut world, &trial_setting, keyframes, &mut expert)?,
             };
             print_report(&report);
             scores.push(report.score);

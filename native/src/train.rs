@@ -147,6 +147,49 @@ impl TrainingState {
         }
         Ok(state)
     }
+
+    /// The cloud pipeline this run trains with.
+    pub fn pipeline(&self) -> CloudPipeline {
+        CloudPipeline {
+            current_voxel: self.current_voxel,
+            context_voxel: self.context_voxel,
+            augmentation: if self.augment {
+                Augmentation::training()
+            } else {
+                Augmentation::default()
+            },
+            ..CloudPipeline::default()
+        }
+    }
+}
+
+/// Where a policy's weights are and how it was trained, from what a user passes as
+/// `--policy`: a training folder (its newest checkpoint, its variant and clouds) or a
+/// burnpack file (the variant the user names, the default clouds).
+#[derive(Debug, Clone)]
+pub struct PolicySource {
+    pub file: PathBuf,
+    pub variant: Variant,
+    pub pipeline: CloudPipeline,
+}
+
+impl PolicySource {
+    pub fn resolve(path: &Path, file_variant: Variant) -> anyhow::Result<Self> {
+        if path.is_dir() {
+            let state = TrainingState::read(path)?;
+            Ok(Self {
+                file: path.join(&state.policy),
+                variant: state.variant,
+                pipeline: state.pipeline(),
+            })
+        } else {
+            Ok(Self {
+                file: path.to_owned(),
+                variant: file_variant,
+                pipeline: CloudPipeline::default(),
+            })
+        }
+    }
 }
 
 fn load_demonstrations(args: &TrainArgs) -> anyhow::Result<(Vec<Demonstration>, String)> {
@@ -299,16 +342,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             position_error: None,
         },
     };
-    let pipeline = CloudPipeline {
-        current_voxel: state.current_voxel,
-        context_voxel: state.context_voxel,
-        augmentation: if state.augment {
-            Augmentation::training()
-        } else {
-            Augmentation::default()
-        },
-        ..CloudPipeline::default()
-    };
+    let pipeline = state.pipeline();
     // A resumed run draws fresh samples instead of replaying the ones it already saw.
     let mut replay = DemoReplay::new(
         &demos,

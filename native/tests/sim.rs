@@ -29,7 +29,7 @@ fn small_frames(seed: u64) -> SimOptions {
 fn expert_score(urdf: &Urdf, s: &Setting) -> episode::EpisodeReport {
     let mut sim = episode::simulate(urdf, s, small_frames(s.seed)).unwrap();
     let mut expert = ExpertPolicy::for_sim(&sim, s.task).unwrap();
-    let n = episode::expert_plan(&sim, s.task).unwrap().keyframe_count();
+    let n = expert.keyframe_count();
     episode::run_episode(&mut sim, s, n, &mut expert).unwrap()
 }
 

@@ -15,8 +15,6 @@ pub const TIERS: [f32; 5] = [0.2, 0.4, 0.6, 0.8, 1.0];
 pub struct PickPlaceMoment {
     /// Both fingers touch the object.
     pub both_fingers_touch: bool,
-    /// Any part of the robot touches the object.
-    pub robot_touches: bool,
     /// How far the object's lowest point is above where it started, m.
     pub raised_by: f64,
     /// The object rests in the intended place (in the sink, or on the counter out of it).
@@ -43,7 +41,6 @@ pub const LIFT_START: f64 = 0.005;
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PickPlaceScorer {
     best: f32,
-    grasped: bool,
     raised_in_grasp: bool,
 }
 
@@ -55,7 +52,6 @@ impl PickPlaceScorer {
     pub fn observe(&mut self, m: &PickPlaceMoment) {
         let mut tier = 0.0f32;
         if m.both_fingers_touch {
-            self.grasped = true;
             tier = 0.2;
             if m.raised_by > LIFT_START {
                 tier = 0.4;
@@ -160,7 +156,6 @@ mod tests {
     fn pick(both: bool, raised_by: f64) -> PickPlaceMoment {
         PickPlaceMoment {
             both_fingers_touch: both,
-            robot_touches: both,
             raised_by,
             ..Default::default()
         }
@@ -179,7 +174,6 @@ mod tests {
         assert_eq!(s.score(), 0.6, "raised");
         s.observe(&PickPlaceMoment {
             at_target: true,
-            robot_touches: true,
             ..Default::default()
         });
         assert_eq!(s.score(), 0.8, "placed, not disengaged");
@@ -201,7 +195,6 @@ mod tests {
         s.observe(&PickPlaceMoment {
             at_target: true,
             both_fingers_touch: true,
-            robot_touches: true,
             raised_by: 0.1,
             ..Default::default()
         });
@@ -219,7 +212,6 @@ mod tests {
         s.observe(&pick(true, 0.0));
         s.observe(&PickPlaceMoment {
             at_target: true,
-            robot_touches: true,
             ..Default::default()
         });
         assert_eq!(s.score(), 0.8);

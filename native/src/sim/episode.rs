@@ -68,17 +68,6 @@ pub fn simulate(urdf: &Urdf, setting: &Setting, options: SimOptions) -> Result<S
     )
 }
 
-/// Keyframes of the expert's demonstrations of `task` (the `N` of the stopping rule).
-pub fn keyframe_count(urdf: &Urdf, task: Task) -> Result<usize, EpisodeError> {
-    let settings = super::task::settings(task);
-    let setting = settings.first().ok_or(SimError::Missing {
-        kind: "setting",
-        name: task.to_string(),
-    })?;
-    let sim = simulate(urdf, setting, SimOptions::default())?;
-    Ok(expert_plan(&sim, task)?.keyframe_count())
-}
-
 /// The expert's plan for the simulation as it is now.
 pub fn expert_plan(sim: &SimKitchen, task: Task) -> Result<ExpertPlan, ExpertError> {
     expert::plan(task, sim.kitchen(), &sim.truth(), sim.kinematics())
@@ -142,6 +131,11 @@ impl ExpertPolicy {
 
     pub fn for_sim(sim: &SimKitchen, task: Task) -> Result<Self, ExpertError> {
         Ok(Self::new(expert_plan(sim, task)?))
+    }
+
+    /// Keyframes in the expert's demonstration of this episode: the `N` of the stopping rule.
+    pub fn keyframe_count(&self) -> usize {
+        self.plan.keyframe_count()
     }
 }
 

@@ -135,7 +135,7 @@ pub fn plan(
         Task::BottleToSink | Task::BottleFromSink => {
             let base = truth.bottle_base.ok_or(ExpertError::NoBottle(task))?;
             let sink = &kitchen.sink;
-            let sink_centre = kitchen.to_base([sink.centre[0], sink.centre[1], sink.floor_z()]);
+            let sink_centre = kitchen.sink_floor_centre();
             // Over the sink the gripper tips its nose down (SINK_PITCH) so that its body, which
             // trails 20 cm behind the grasp centre, stays above the counter's front edge.
             let (grasp_height, lift_by, place, place_bottom, grasp_pitch, place_pitch) =

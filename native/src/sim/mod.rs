@@ -9,6 +9,7 @@ pub mod scene;
 pub mod task;
 pub mod world;
 
+use crate::robot::urdf::Urdf;
 use std::path::PathBuf;
 
 /// Environment variable naming the Stretch URDF; the scripts point it at the SE3 dex-wrist +
@@ -29,7 +30,7 @@ pub fn urdf_path(given: Option<&std::path::Path>) -> PathBuf {
 }
 
 /// Read the robot's URDF, with an error that says where it looked and how to get it.
-pub fn load_urdf(given: Option<&std::path::Path>) -> anyhow::Result<robot_urdf::Urdf> {
+pub fn load_urdf(given: Option<&std::path::Path>) -> anyhow::Result<Urdf> {
     let path = urdf_path(given);
     if !path.is_file() {
         anyhow::bail!(
@@ -37,7 +38,5 @@ pub fn load_urdf(given: Option<&std::path::Path>) -> anyhow::Result<robot_urdf::
             path.display()
         );
     }
-    Ok(robot_urdf::Urdf::from_file(&path)?)
+    Ok(Urdf::from_file(&path)?)
 }
-
-use crate::robot::urdf as robot_urdf;

@@ -102,10 +102,9 @@ impl RayTable {
         groups: &[u8; 6],
     ) -> std::collections::BTreeMap<usize, usize> {
         let world = self.world_rays(&rotation);
-        let cutoff = self.camera.max_depth * 1.5;
-        let (geoms, _) = data.multi_ray(&position, &world, Some(groups), true, None, cutoff, None);
+        let hits = self.cast(data, position, &world, groups);
         let mut counts = std::collections::BTreeMap::new();
-        for g in geoms.into_iter().flatten() {
+        for g in hits.geom.into_iter().flatten() {
             *counts.entry(g).or_insert(0) += 1;
         }
         counts
@@ -124,16 +123,14 @@ impl RayTable {
             .collect()
     }
 
+    /// How far rays look: a little beyond the deepest reading (distance along an unnormalised
+    /// ray is z-depth, and the corner rays are about 1.4 times longer).
+    fn cutoff(&self) -> f64 {
+        self.camera.max_depth * 1.5
+    }
+
     /// Render from a camera at `position` with rotation `rotation` (row-major, columns the
     /// optical frame's axes in the world), seeing only the geom groups in `groups`.
-    ///
-    /// The same frame as [`RayTable::render_reference`], bit for bit, in about half the time:
-    /// `mj_multiRay` tests every geom against every ray, while a camera ray can only meet the
-    /// few geoms whose bounding boxes reach into its part of the view. The image is cut into
-    /// 16 x 16 pixel tiles, each tile's frustum culls the geoms, and each pixel's ray tries
-    /// the survivors nearest first, skipping a geom whose box it enters beyond the nearest
-    /// hit so far, through MuJoCo's own intersection routines (`mju_rayGeom`, `mj_rayMesh`),
-    /// so hits and depths are MuJoCo's.
     pub fn render(
         &self,
         data: &mut super::world::Data,
@@ -143,12 +140,63 @@ impl RayTable {
         rng: &mut Rng,
     ) -> Frame {
         let world = self.world_rays(&rotation);
+        let hits = self.cast(data, position, &world, groups);
+        self.shade(data, &world, &hits, rng)
+    }
+
+    /// The frame by `mj_multiRay` over every pixel: the straightforward way, kept as the
+    /// reference the faster [`RayTable::render`] is tested against.
+    pub fn render_reference(
+        &self,
+        data: &mut super::world::Data,
+        position: [f64; 3],
+        rotation: [f64; 9],
+        groups: &[u8; 6],
+        rng: &mut Rng,
+    ) -> Frame {
+        let world = self.world_rays(&rotation);
+        let mut normal = vec![[0.0; 3]; world.len()];
+        let (geom, distance) = data.multi_ray(
+            &position,
+            &world,
+            Some(groups),
+            true,
+            None,
+            self.cutoff(),
+            Some(&mut normal),
+        );
+        self.shade(
+            data,
+            &world,
+            &Hits {
+                geom,
+                distance,
+                normal,
+            },
+            rng,
+        )
+    }
+
+    /// What each ray meets: the same hits as `mj_multiRay`, bit for bit, in about half the
+    /// time. `mj_multiRay` tests every geom against every ray, while a camera ray can only
+    /// meet the few geoms whose bounding boxes reach into its part of the view. The image is
+    /// cut into 16 x 16 pixel tiles, each tile's frustum culls the geoms, and each pixel's ray
+    /// tries the survivors nearest first (see [`nearest_hit`]) through MuJoCo's own
+    /// intersection routines (`mju_rayGeom`, `mj_rayMesh`), so hits and depths are MuJoCo's.
+    fn cast(
+        &self,
+        data: &mut super::world::Data,
+        position: [f64; 3],
+        world: &[[f64; 3]],
+        groups: &[u8; 6],
+    ) -> Hits {
         let (w, h) = (self.camera.width, self.camera.height);
-        let pixels = w * h;
-        let mut hit_geom: Vec<Option<usize>> = vec![None; pixels];
-        let mut hit_distance = vec![0.0f64; pixels];
-        let mut hit_normal = vec![[0.0f64; 3]; pixels];
-        let mut candidates = visible_geoms(data, groups, self.camera.max_depth * 1.5, &position);
+        let mut hits = Hits {
+            geom: vec![None; w * h],
+            distance: vec![0.0; w * h],
+            normal: vec![[0.0; 3]; w * h],
+        };
+        let mut candidates = visible_geoms(data, groups, self.cutoff(), &position);
         // Nearest first, so that the nearest hit so far prunes the geoms behind it.
         candidates.sort_by(|a, b| a.nearest(&position).total_cmp(&b.nearest(&position)));
         let mut survivors = Vec::with_capacity(candidates.len());
@@ -164,79 +212,24 @@ impl RayTable {
                 let planes = frustum_planes(&corners);
                 survivors.clear();
                 survivors.extend(candidates.iter().filter(|g| g.may_meet(&planes, &position)));
-                if survivors.is_empty() {
-                    continue;
-                }
-                for v in tile_v..=v1 {
-                    for u in tile_u..=u1 {
-                        let i = v * w + u;
-                        let ray = world[i];
-                        let mut best = f64::INFINITY;
-                        for g in &survivors {
-                            // A geom whose box the ray misses, or enters only beyond the
-                            // nearest hit so far, cannot be the one it sees.
-                            match g.box_entry(&position, &ray) {
-                                Some(entry) if entry <= best => {}
-                                _ => continue,
-                            }
-                            let mut normal = [0.0; 3];
-                            let d = g.intersect(data, &position, &ray, &mut normal);
-                            // Ties go to the lower geom id, as in mj_multiRay's id order.
-                            let nearer = d < best || (d == best && hit_geom[i].is_some_and(|h| g.id < h));
-                            if d >= 0.0 && nearer {
-                                best = d;
-                                hit_geom[i] = Some(g.id);
-                                hit_normal[i] = normal;
-                            }
-                        }
-                        if best.is_finite() {
-                            hit_distance[i] = best;
-                        }
+                for i in (tile_v..=v1).flat_map(|v| (tile_u..=u1).map(move |u| v * w + u)) {
+                    if let Some((geom, distance, normal)) =
+                        nearest_hit(data, &survivors, &position, &world[i])
+                    {
+                        hits.geom[i] = Some(geom);
+                        hits.distance[i] = distance;
+                        hits.normal[i] = normal;
                     }
                 }
             }
         }
-        self.shade(data, &world, &hit_geom, &hit_distance, &hit_normal, rng)
-    }
-
-    /// The frame by `mj_multiRay` over every pixel: the straightforward way, kept as the
-    /// reference the faster [`RayTable::render`] is tested against.
-    pub fn render_reference(
-        &self,
-        data: &mut super::world::Data,
-        position: [f64; 3],
-        rotation: [f64; 9],
-        groups: &[u8; 6],
-        rng: &mut Rng,
-    ) -> Frame {
-        let world = self.world_rays(&rotation);
-        let mut normals = vec![[0.0; 3]; world.len()];
-        // Rays are cut off a little beyond the deepest reading (distance along an
-        // unnormalised ray is z-depth, and the corner rays are about 1.4 times longer).
-        let cutoff = self.camera.max_depth * 1.5;
-        let (geoms, distances) = data.multi_ray(
-            &position,
-            &world,
-            Some(groups),
-            true,
-            None,
-            cutoff,
-            Some(&mut normals),
-        );
-        self.shade(data, &world, &geoms, &distances, &normals, rng)
+        hits
     }
 
     /// Colour and depth from the hits: the geom's RGBA shaded by the angle to the camera,
     /// depth from the distance along the ray, then the sensor's dropout.
-    fn shade(
-        &self,
-        data: &super::world::Data,
-        world: &[[f64; 3]],
-        geoms: &[Option<usize>],
-        distances: &[f64],
-        normals: &[[f64; 3]],
-        rng: &mut Rng,
-    ) -> Frame {
+    fn shade(&self, data: &super::world::Data, world: &[[f64; 3]], hits: &Hits, rng: &mut Rng) -> Frame {
+        let (geoms, distances, normals) = (&hits.geom, &hits.distance, &hits.normal);
         let model = data.model();
         let geom_rgba = model.geom_rgba();
         let geom_matid = model.geom_matid();
@@ -276,6 +269,43 @@ impl RayTable {
         }
         Frame { rgb, depth }
     }
+}
+
+/// What each pixel's ray meets: the geom, the distance along the ray (z-depth) and the
+/// surface normal.
+#[derive(Debug, Clone)]
+struct Hits {
+    geom: Vec<Option<usize>>,
+    distance: Vec<f64>,
+    normal: Vec<[f64; 3]>,
+}
+
+/// The nearest of `geoms` (sorted nearest first) that `ray` meets: its id, the distance and the
+/// normal. A geom whose bounding box the ray misses, or enters only beyond the nearest hit so
+/// far, is not tried; ties go to the lower geom id, as in `mj_multiRay`'s id order.
+fn nearest_hit(
+    data: &mut super::world::Data,
+    geoms: &[&VisibleGeom],
+    origin: &[f64; 3],
+    ray: &[f64; 3],
+) -> Option<(usize, f64, [f64; 3])> {
+    let mut best: Option<(usize, f64, [f64; 3])> = None;
+    for g in geoms {
+        let limit = best.map_or(f64::INFINITY, |b| b.1);
+        if !g.box_entry(origin, ray).is_some_and(|entry| entry <= limit) {
+            continue;
+        }
+        let mut normal = [0.0; 3];
+        let d = g.intersect(data, origin, ray, &mut normal);
+        let nearer = match best {
+            None => true,
+            Some((id, distance, _)) => d < distance || (d == distance && g.id < id),
+        };
+        if d >= 0.0 && nearer {
+            best = Some((g.id, d, normal));
+        }
+    }
+    best
 }
 
 /// Pixels per side of a culling tile.

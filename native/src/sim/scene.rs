@@ -267,6 +267,12 @@ impl Kitchen {
     pub fn to_base(&self, p: [f64; 3]) -> [f64; 3] {
         [p[0] + self.offset[0], p[1] + self.offset[1], p[2]]
     }
+
+    /// The centre of the sink basin's floor, in the base frame.
+    pub fn sink_floor_centre(&self) -> [f64; 3] {
+        let sink = &self.sink;
+        self.to_base([sink.centre[0], sink.centre[1], sink.floor_z()])
+    }
 }
 
 fn fmt3(v: [f64; 3]) -> String {

@@ -4,7 +4,7 @@
 use super::scene::{
     BOTTLE_RADIUS, Bottle, COUNTER_BACK, COUNTER_FRONT, COUNTER_TOP, Distractor, Kitchen, Oven, Sink,
 };
-use super::world::{SimError, id_of};
+use super::world::{SimError, id_of, joint_qpos};
 use crate::robot::kinematics::{ArmJoints, StretchJoints};
 use mujoco_rs::prelude::*;
 use saner_shared::rng::Rng;
@@ -433,15 +433,12 @@ pub struct StateIds {
     gripper_geoms: HashSet<usize>,
     robot_geoms: HashSet<usize>,
     grasp_body: usize,
-    pub(crate) door_qpos: Option<usize>,
-    pub(crate) finger_right_qpos: Option<usize>,
+    pub(crate) door_qpos: usize,
+    pub(crate) finger_right_qpos: usize,
 }
 
 impl StateIds {
-    pub(crate) fn new(
-        m: &MjModel,
-        joint_qpos: fn(&MjModel, &str) -> Result<usize, SimError>,
-    ) -> Result<Self, SimError> {
+    pub(crate) fn new(m: &MjModel) -> Result<Self, SimError> {
         let geom_name = |g: usize| m.id_to_name(MjtObjBase::mjOBJ_GEOM, g).unwrap_or("");
         let body_name = |b: usize| m.id_to_name(MjtObjBase::mjOBJ_BODY, b).unwrap_or("");
         let base = id_of(m, MjtObjBase::mjOBJ_BODY, "body", "base_link")?;
@@ -480,8 +477,8 @@ impl StateIds {
             gripper_geoms: gripper,
             robot_geoms,
             grasp_body: id_of(m, MjtObjBase::mjOBJ_BODY, "body", "link_grasp_center")?,
-            door_qpos: Some(joint_qpos(m, "oven_door")?),
-            finger_right_qpos: Some(joint_qpos(m, "joint_gripper_finger_right")?),
+            door_qpos: joint_qpos(m, "oven_door")?,
+            finger_right_qpos: joint_qpos(m, "joint_gripper_finger_right")?,
         })
     }
 }
@@ -552,7 +549,7 @@ impl Truth {
         Truth {
             bottle_base,
             bottle_up,
-            door_angle: ids.door_qpos.map(|q| data.qpos()[q]).unwrap_or(0.0),
+            door_angle: data.qpos()[ids.door_qpos],
             handle: xpos[ids.handle_body],
             grasp_centre: xpos[ids.grasp_body],
             contacts: c,
@@ -582,9 +579,8 @@ impl TaskMonitor {
     ) -> Self {
         let truth = Truth::read(data, ids);
         let start_bottom = truth.bottle_base.map(|b| b[2]).unwrap_or(0.0);
-        let sink = &kitchen.sink;
-        let centre = kitchen.to_base([sink.centre[0], sink.centre[1], 0.0]);
-        let kitchen_sink = ([centre[0], centre[1]], sink.inner, sink.floor_z());
+        let [x, y, floor] = kitchen.sink_floor_centre();
+        let kitchen_sink = ([x, y], kitchen.sink.inner, floor);
         Self {
             state,
             kitchen_sink,
@@ -634,7 +630,6 @@ impl TaskMonitor {
                 };
                 self.pick.observe(&PickPlaceMoment {
                     both_fingers_touch: c.left_finger_bottle && c.right_finger_bottle,
-                    robot_touches: c.robot_bottle,
                     raised_by: bottom - self.start_bottom,
                     at_target,
                     hand_clear: !c.robot_bottle && axis_distance > BOTTLE_RADIUS + CLEARANCE,

@@ -96,7 +96,7 @@ pub struct SimKitchen {
     monitor: Option<TaskMonitor>,
 }
 
-fn joint_qpos(model: &MjModel, name: &str) -> Result<usize, SimError> {
+pub(crate) fn joint_qpos(model: &MjModel, name: &str) -> Result<usize, SimError> {
     let id = model
         .name_to_id(MjtObjBase::mjOBJ_JOINT, name)
         .ok_or_else(|| SimError::Missing {
@@ -174,7 +174,7 @@ impl SimKitchen {
                 ],
                 camera_body: id_of(m, MjtObjBase::mjOBJ_BODY, "body", "camera_color_optical_frame")?,
                 grasp_body: id_of(m, MjtObjBase::mjOBJ_BODY, "body", "link_grasp_center")?,
-                state: super::task::StateIds::new(m, joint_qpos)?,
+                state: super::task::StateIds::new(m)?,
             }
         };
         let mut data = MjData::new(model);
@@ -195,14 +195,10 @@ impl SimKitchen {
                 qpos[w] = v[2 + k];
             }
             qpos[ids.finger] = v[5];
-            if let Some(right) = ids.state.finger_right_qpos {
-                qpos[right] = v[5];
-            }
+            qpos[ids.state.finger_right_qpos] = v[5];
             qpos[ids.head[0]] = v[6];
             qpos[ids.head[1]] = v[7];
-            if let Some(door) = ids.state.door_qpos {
-                qpos[door] = kitchen.oven.door_angle;
-            }
+            qpos[ids.state.door_qpos] = kitchen.oven.door_angle;
         }
         let mut sim = Self {
             data,
@@ -229,11 +225,6 @@ impl SimKitchen {
 
     pub fn kitchen(&self) -> &Kitchen {
         &self.kitchen
-    }
-
-    /// Replace the safety limits (a tighter workspace box for a crowded kitchen, say).
-    pub fn set_safety(&mut self, safety: SafetyLimits) {
-        self.safety = safety;
     }
 
     /// The rubric score so far (the best behaviour seen), if a task is watched.
@@ -266,10 +257,7 @@ impl SimKitchen {
     /// How many pixels of the head camera's frame each geom fills (for checking what the
     /// camera sees).
     pub fn geom_histogram(&mut self) -> Vec<(String, usize)> {
-        let b = self.ids.camera_body;
-        let position = self.data.xpos()[b];
-        let rotation = self.data.xmat()[b];
-        let groups = self.groups;
+        let ((position, rotation), groups) = (self.camera_pose(), self.groups);
         let counts = self.rays.geom_counts(&mut self.data, position, rotation, &groups);
         let model = self.data.model();
         let mut named: Vec<(String, usize)> = counts
@@ -348,22 +336,22 @@ impl SimKitchen {
         ]
     }
 
+    /// The head camera's position and row-major rotation in the base frame.
+    fn camera_pose(&self) -> ([f64; 3], [f64; 9]) {
+        let b = self.ids.camera_body;
+        (self.data.xpos()[b], self.data.xmat()[b])
+    }
+
     /// Render the head camera now.
     pub fn render(&mut self) -> super::render::Frame {
-        let b = self.ids.camera_body;
-        let position = self.data.xpos()[b];
-        let rotation = self.data.xmat()[b];
-        let groups = self.groups;
+        let ((position, rotation), groups) = (self.camera_pose(), self.groups);
         self.rays
             .render(&mut self.data, position, rotation, &groups, &mut self.rng)
     }
 
     /// The same frame by `mj_multiRay` over every pixel (see [`RayTable::render_reference`]).
     pub fn render_reference(&mut self) -> super::render::Frame {
-        let b = self.ids.camera_body;
-        let position = self.data.xpos()[b];
-        let rotation = self.data.xmat()[b];
-        let groups = self.groups;
+        let ((position, rotation), groups) = (self.camera_pose(), self.groups);
         self.rays
             .render_reference(&mut self.data, position, rotation, &groups, &mut self.rng)
     }
@@ -385,6 +373,8 @@ impl JointDriver for SimKitchen {
         let deadline = started + self.options.command_timeout;
         let mut reached = false;
         let mut timed_out = false;
+        // Joints are looked at every 0.1 s of simulated time.
+        let check_every = (0.1 / dt).round().max(1.0) as usize;
         for w in 1..=waypoints {
             let t = w as f64 / waypoints as f64;
             let target: [f64; 8] = std::array::from_fn(|k| start[k] + (goal[k] - start[k]) * t);
@@ -392,7 +382,6 @@ impl JointDriver for SimKitchen {
             let last = w == waypoints;
             // Intermediate waypoints are passed through loosely; the last one must settle.
             let slack = if last { 1.0 } else { 5.0 };
-            let check_every = (0.1 / dt).round().max(1.0) as usize;
             let mut before = self.joint_values();
             loop {
                 self.step(check_every);

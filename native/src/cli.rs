@@ -1,7 +1,7 @@
 //! Command-line definitions and dispatch.
 
 use crate::device::DeviceChoice;
-use crate::{act_report, cloud_report, demos_cmd, sim_cmd, train};
+use crate::{act_report, cloud_report, demos_cmd, experiment, sim_cmd, train};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use saner_shared::model::AbipVariant;
 
@@ -41,6 +41,13 @@ pub enum Command {
     /// expert's demonstrations, evaluate a policy with the paper's rubric.
     #[command(subcommand)]
     Sim(sim_cmd::SimCommand),
+    /// The paper's experiments in the simulated kitchen (single task, ablations, sequential
+    /// tasks with CLEAR, SANER and EWC, EWC's error per λ), each writing a results folder.
+    #[command(subcommand)]
+    Experiment(experiment::ExperimentCommand),
+    /// Recompute the five continual-learning metrics from a file of R values and print the
+    /// paper-style table.
+    Metrics(experiment::MetricsArgs),
 }
 
 /// Where the frames come from.
@@ -154,5 +161,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => train::run(&args),
         Command::Demos(command) => demos_cmd::run(&command),
         Command::Sim(command) => sim_cmd::run(&command),
+        Command::Experiment(command) => experiment::run(&command),
+        Command::Metrics(args) => experiment::metrics(&args),
     }
 }

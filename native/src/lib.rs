@@ -8,6 +8,7 @@ pub mod cli;
 pub mod cloud_report;
 pub mod demos_cmd;
 pub mod device;
+pub mod experiment;
 pub mod robot;
 pub mod sim;
 pub mod sim_cmd;

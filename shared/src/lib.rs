@@ -10,6 +10,9 @@ pub mod demo;
 pub mod features;
 pub mod geometry;
 #[cfg(feature = "model")]
+pub mod learn;
+pub mod metrics;
+#[cfg(feature = "model")]
 pub mod model;
 pub mod pipeline;
 pub mod rng;

@@ -74,6 +74,16 @@ const BOTTLE_BASE: [f32; 3] = [0.12, -0.53, 0.9];
 /// The gripper's resting pose at the start of an episode, raised and back.
 const START_EE: [f32; 3] = [0.05, -0.30, 1.12];
 
+/// The bottle's radius: 7 cm across.
+const BOTTLE_RADIUS: f32 = 0.035;
+
+const OVEN_CENTRE: [f32; 3] = [0.42, -0.62, 1.035];
+const OVEN_COLOUR: [u8; 3] = [40, 40, 45];
+const HANDLE_COLOUR: [u8; 3] = [200, 200, 205];
+
+/// Where the gripper closes on the toaster oven's handle bar.
+const HANDLE: [f32; 3] = [0.42, -0.44, 1.11];
+
 /// The pre-grasp pose relative to the bottle's base: 13 cm in front of its axis, 10 cm up.
 const PRE_GRASP_FROM_BOTTLE: [f32; 3] = [0.0, 0.13, 0.10];
 
@@ -159,15 +169,15 @@ impl SyntheticKitchen {
             // Back wall.
             boxed([0.0, -1.0, 1.3], [2.0, 0.05, 1.3], [225, 225, 215]),
             // Toaster oven on the counter, door facing the robot, with a handle.
-            boxed([0.42, -0.62, 1.035], [0.22, 0.18, 0.135], [40, 40, 45]),
-            boxed([0.42, -0.435, 1.11], [0.15, 0.006, 0.008], [200, 200, 205]),
+            boxed(OVEN_CENTRE, [0.22, 0.18, 0.135], OVEN_COLOUR),
+            boxed([0.42, -0.435, 1.11], [0.15, 0.006, 0.008], HANDLE_COLOUR),
         ];
         // Bottle: a partly filled 0.5 l bottle, 7 cm across and 22 cm tall, on the counter in
         // front of the gripper.
         primitives.push(Primitive {
             shape: Shape::Cylinder {
                 base: shifted(bottle_base),
-                radius: 0.035,
+                radius: BOTTLE_RADIUS,
                 height: 0.22,
             },
             color: [40, 160, 70],
@@ -193,6 +203,60 @@ impl SyntheticKitchen {
             base_from_camera,
             depth_dropout: 0.02,
             seed,
+        }
+    }
+
+    /// The same kitchen without its toaster oven (body and handle): everything else in place.
+    pub fn without_oven(mut self) -> Self {
+        self.primitives
+            .retain(|p| p.color != OVEN_COLOUR && p.color != HANDLE_COLOUR);
+        self
+    }
+
+    /// A reach to grasp the toaster oven's horizontal handle, as three keyframes: the start,
+    /// half open in front of the handle with the wrist rolled a quarter turn, and closed hard
+    /// on it. Its name is `handle_reach`. It begins where the bottle reach begins and differs
+    /// from it in every part of the action (30 cm to the side, rolled, another grip), so the
+    /// two conflict on similar scenes.
+    pub fn handle_reach_demonstration(&self, orientation: ImageOrientation) -> Demonstration {
+        let rolled = |t: [f32; 3]| {
+            let roll = Pose::from_parts(
+                nalgebra::Translation3::identity(),
+                nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f32::consts::FRAC_PI_2),
+            );
+            approach_pose(t) * roll
+        };
+        let states = [
+            self.gripper_at(Moment::Start),
+            GripperState {
+                base_from_ee: rolled(offset(HANDLE, [0.0, 0.13, 0.0])),
+                opening: 0.05,
+            },
+            GripperState {
+                base_from_ee: rolled(HANDLE),
+                opening: -0.18,
+            },
+        ];
+        self.demonstration("handle_reach", &states, orientation)
+    }
+
+    fn demonstration(
+        &self,
+        task: &str,
+        states: &[GripperState],
+        orientation: ImageOrientation,
+    ) -> Demonstration {
+        Demonstration {
+            task: task.to_owned(),
+            keyframes: states
+                .iter()
+                .enumerate()
+                .map(|(i, state)| Keyframe {
+                    // Two seconds between keyframes, as a teleoperator might mark them.
+                    stamp_ns: i as u64 * 2_000_000_000,
+                    observation: self.render_with(state, i as u64, orientation),
+                })
+                .collect(),
         }
     }
 
@@ -253,18 +317,7 @@ impl SyntheticKitchen {
             self.gripper_at(Moment::Now),
             grasp,
         ];
-        Demonstration {
-            task: "bottle_reach".to_owned(),
-            keyframes: states
-                .iter()
-                .enumerate()
-                .map(|(i, state)| Keyframe {
-                    // Two seconds between keyframes, as a teleoperator might mark them.
-                    stamp_ns: i as u64 * 2_000_000_000,
-                    observation: self.render_with(state, i as u64, orientation),
-                })
-                .collect(),
-        }
+        self.demonstration("bottle_reach", &states, orientation)
     }
 
     /// `count` reach demonstrations, each with the bottle somewhere else on the counter.

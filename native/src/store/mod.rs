@@ -3,6 +3,7 @@
 
 pub mod checkpoint;
 pub mod keyframe_folder;
+pub mod library;
 
 use std::fs::{self, File};
 use std::io::{self, Write};

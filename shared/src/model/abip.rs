@@ -50,7 +50,7 @@ impl AbipVariant {
 
 /// The loss weights. They differ per learner (the paper's hyperparameter tables), so they
 /// are configuration, not constants.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct AbipLossWeights {
     /// "actor cost": scales the imitation terms.
     pub actor: f32,
@@ -129,6 +129,17 @@ pub struct AbipInput {
     pub mrp: CloudBatch,
     pub action: CloudBatch,
     pub gripper: Tensor<2>,
+}
+
+impl AbipInput {
+    /// The same input without autodiff, for an inference copy of a model (`model.valid()`).
+    pub fn inner(&self) -> Self {
+        Self {
+            mrp: self.mrp.inner(),
+            action: self.action.inner(),
+            gripper: self.gripper.clone().inner(),
+        }
+    }
 }
 
 /// What the policy predicts.

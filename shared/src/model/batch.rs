@@ -70,6 +70,26 @@ pub struct CloudBatch {
 }
 
 impl CloudBatch {
+    /// The same batch without autodiff.
+    pub fn inner(&self) -> Self {
+        let layer = |l: &SetAbstractionIndices| SetAbstractionIndices {
+            centres: l.centres.clone().inner(),
+            neighbours: l.neighbours.clone().inner(),
+            centre_mask: l.centre_mask.clone().inner(),
+            ..l.clone()
+        };
+        Self {
+            positions: self.positions.clone().inner(),
+            features: self.features.clone().inner(),
+            indices: APointNetIndices {
+                sa1: layer(&self.indices.sa1),
+                sa2: layer(&self.indices.sa2),
+            },
+            points: self.points.clone(),
+            centres: self.centres.clone(),
+        }
+    }
+
     /// Sample and pad `clouds`. FPS starts at a point drawn from `seed` per sample and layer
     /// (`FpsStart::Seeded`), so the same seed gives the same batch.
     pub fn new(

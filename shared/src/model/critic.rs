@@ -87,7 +87,7 @@ pub struct CriticOutput {
 }
 
 /// The critic's loss weights: the paper's "activation score cost" and "uncertainty cost".
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CriticLossWeights {
     pub score: f32,
     pub uncertainty: f32,

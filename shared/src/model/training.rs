@@ -2,12 +2,14 @@
 
 use super::abip::{Abip, AbipInput, AbipLossWeights, AbipTarget};
 use super::batch::{CloudBatch, SamplingPlan};
-use crate::demo::Transition;
-use crate::pipeline::{CloudPipeline, PipelineError};
+use super::critic::{Critic, CriticLossWeights};
+use crate::demo::{DemoAction, Transition};
+use crate::pipeline::{CloudPipeline, PipelineError, StreamClouds};
 use crate::rng::Rng;
 use crate::sampling::SamplingError;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
+use std::ops::Range;
 
 /// Why a batch could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -39,33 +41,93 @@ impl TrainingBatch {
         rng: &mut Rng,
         device: &Device,
     ) -> Result<Self, BatchError> {
+        let frames = PreparedFrames::new(transitions, pipeline, rng)?;
+        frames.batch(0..frames.len(), plan, rng.next_u64(), device)
+    }
+
+    /// The same batch without autodiff, for an inference copy of a model (`model.valid()`).
+    pub fn inner(&self) -> Self {
+        Self {
+            input: self.input.inner(),
+            target: AbipTarget {
+                position: self.target.position.clone().inner(),
+                quaternion: self.target.quaternion.clone().inner(),
+                gripper: self.target.gripper.clone().inner(),
+                completion: self.target.completion.clone().inner(),
+            },
+        }
+    }
+}
+
+/// Transitions turned into both streams' clouds and their targets, before sampling: a learner
+/// that trains the policy on some of a batch and the critic on all of it pipelines each frame
+/// once.
+#[derive(Debug, Clone)]
+pub struct PreparedFrames {
+    clouds: Vec<StreamClouds>,
+    gripper: Vec<f32>,
+    targets: Vec<DemoAction>,
+}
+
+impl PreparedFrames {
+    pub fn new(
+        transitions: &[Transition<'_>],
+        pipeline: &CloudPipeline,
+        rng: &mut Rng,
+    ) -> Result<Self, BatchError> {
         if transitions.is_empty() {
             return Err(BatchError::Empty);
         }
-        let mut mrp = Vec::with_capacity(transitions.len());
-        let mut action = Vec::with_capacity(transitions.len());
+        let mut clouds = Vec::with_capacity(transitions.len());
         for t in transitions {
-            let streams = pipeline.observation_clouds(t.context, t.current, rng)?;
-            mrp.push(streams.mrp);
-            action.push(streams.action);
+            clouds.push(pipeline.observation_clouds(t.context, t.current, rng)?);
         }
-        let n = transitions.len();
-        let column = |f: &dyn Fn(&Transition<'_>) -> Vec<f32>, width: usize| {
-            let values: Vec<f32> = transitions.iter().flat_map(f).collect();
+        Ok(Self {
+            clouds,
+            gripper: transitions.iter().map(|t| t.current.gripper).collect(),
+            targets: transitions.iter().map(|t| t.target).collect(),
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.clouds.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.clouds.is_empty()
+    }
+
+    /// Sample the frames in `range` into a batch on `device`; the same seed gives the same
+    /// sampling.
+    pub fn batch(
+        &self,
+        range: Range<usize>,
+        plan: &SamplingPlan,
+        seed: u64,
+        device: &Device,
+    ) -> Result<TrainingBatch, BatchError> {
+        let clouds = self.clouds.get(range.clone()).ok_or(BatchError::Empty)?;
+        if clouds.is_empty() {
+            return Err(BatchError::Empty);
+        }
+        let targets = &self.targets[range.clone()];
+        let n = clouds.len();
+        let column = |values: Vec<f32>, width: usize| {
             Tensor::<2>::from_data(TensorData::new(values, [n, width]), device)
         };
-        let seed = rng.next_u64();
-        Ok(Self {
+        let mrp: Vec<_> = clouds.iter().map(|c| &c.mrp).collect();
+        let action: Vec<_> = clouds.iter().map(|c| &c.action).collect();
+        Ok(TrainingBatch {
             input: AbipInput {
-                mrp: CloudBatch::new(&mrp.iter().collect::<Vec<_>>(), plan, seed, device)?,
-                action: CloudBatch::new(&action.iter().collect::<Vec<_>>(), plan, seed ^ 1, device)?,
-                gripper: column(&|t| vec![t.current.gripper], 1),
+                mrp: CloudBatch::new(&mrp, plan, seed, device)?,
+                action: CloudBatch::new(&action, plan, seed ^ 1, device)?,
+                gripper: column(self.gripper[range].to_vec(), 1),
             },
             target: AbipTarget {
-                position: column(&|t| t.target.position.to_vec(), 3),
-                quaternion: column(&|t| t.target.quaternion.to_vec(), 4),
-                gripper: column(&|t| vec![t.target.gripper], 1),
-                completion: column(&|t| vec![t.target.completion], 1),
+                position: column(targets.iter().flat_map(|t| t.position).collect(), 3),
+                quaternion: column(targets.iter().flat_map(|t| t.quaternion).collect(), 4),
+                gripper: column(targets.iter().map(|t| t.gripper).collect(), 1),
+                completion: column(targets.iter().map(|t| t.completion).collect(), 1),
             },
         })
     }
@@ -82,6 +144,8 @@ pub struct StepLosses {
     pub mrp_locality: f32,
     pub action_locality: f32,
     pub offset: f32,
+    /// An extra term a learner added (EWC's penalty), 0 without one.
+    pub penalty: f32,
 }
 
 /// Adam on one ABIP with one set of loss weights: the single-task trainer, and the policy
@@ -122,7 +186,22 @@ impl PolicyTrainer {
 
     /// One gradient step on `batch` (tensors on the model's autodiff device).
     pub fn step(&mut self, batch: &TrainingBatch) -> StepLosses {
-        let loss = self.model.forward(&batch.input).loss(&batch.target, self.weights);
+        self.step_with_penalty(batch, |_| None)
+    }
+
+    /// One gradient step with an extra term added to the loss (EWC's quadratic penalty),
+    /// computed from the model being trained so that its gradient reaches the weights.
+    pub fn step_with_penalty(
+        &mut self,
+        batch: &TrainingBatch,
+        penalty: impl FnOnce(&Abip) -> Option<Tensor<1>>,
+    ) -> StepLosses {
+        let mut loss = self.model.forward(&batch.input).loss(&batch.target, self.weights);
+        let extra = penalty(&self.model);
+        let penalty_value = extra.as_ref().map_or(0.0, |p| p.clone().into_scalar::<f32>());
+        if let Some(p) = extra {
+            loss.total = loss.total + p;
+        }
         let read = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
         let report = StepLosses {
             total: read(&loss.total),
@@ -133,6 +212,62 @@ impl PolicyTrainer {
             mrp_locality: read(&loss.mrp_locality),
             action_locality: read(&loss.action_locality),
             offset: read(&loss.offset),
+            penalty: penalty_value,
+        };
+        let grads = GradientsParams::from_grads(loss.total.backward(), &self.model);
+        self.model = self.optimiser.step(self.learning_rate, self.model.clone(), grads);
+        self.steps += 1;
+        report
+    }
+}
+
+/// The critic's losses of one step, read back.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CriticStepLosses {
+    pub total: f32,
+    pub score: f32,
+    pub uncertainty: f32,
+}
+
+/// Adam on one SANER critic.
+pub struct CriticTrainer {
+    pub model: Critic,
+    pub optimiser: ModuleOptimizer,
+    pub learning_rate: f64,
+    pub weights: CriticLossWeights,
+    pub steps: u64,
+}
+
+impl std::fmt::Debug for CriticTrainer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CriticTrainer")
+            .field("learning_rate", &self.learning_rate)
+            .field("weights", &self.weights)
+            .field("steps", &self.steps)
+            .finish_non_exhaustive()
+    }
+}
+
+impl CriticTrainer {
+    /// The paper's SANER critic: Adam at 1e-4, score cost 1000, uncertainty cost 100.
+    pub fn saner(model: Critic) -> Self {
+        Self {
+            model,
+            optimiser: AdamConfig::new().init(),
+            learning_rate: 1e-4,
+            weights: CriticLossWeights::SANER,
+            steps: 0,
+        }
+    }
+
+    /// One step towards `target` (`[batch, 1]`) on the action stream's clouds.
+    pub fn step(&mut self, cloud: &CloudBatch, gripper: Tensor<2>, target: Tensor<2>) -> CriticStepLosses {
+        let loss = self.model.forward(cloud, gripper).loss(target, self.weights);
+        let read = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
+        let report = CriticStepLosses {
+            total: read(&loss.total),
+            score: read(&loss.score),
+            uncertainty: read(&loss.uncertainty),
         };
         let grads = GradientsParams::from_grads(loss.total.backward(), &self.model);
         self.model = self.optimiser.step(self.learning_rate, self.model.clone(), grads);

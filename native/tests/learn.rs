@@ -1,0 +1,221 @@
+//! The skill library on disk and the metrics command.
+
+// Helpers here are test code too; clippy.toml only exempts #[test] functions themselves.
+#![allow(clippy::unwrap_used)]
+
+use burn::prelude::*;
+use saner_native::store::library;
+use saner_shared::camera::ImageOrientation;
+use saner_shared::learn::{
+    Clear, ClearConfig, ContinualLearner, DemoStore, LearnerRef, LearnerSettings, Networks, Saner,
+    SanerConfig, TaskStream,
+};
+use saner_shared::model::batch::SamplingPlan;
+use saner_shared::model::{APointNetConfig, AbipConfig, AbipVariant, CriticConfig};
+use saner_shared::pipeline::CloudPipeline;
+use saner_shared::rng::Rng;
+use saner_shared::synthetic::SyntheticKitchen;
+use std::path::PathBuf;
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("saner-learn-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[allow(deprecated)]
+fn device() -> Device {
+    Device::ndarray()
+}
+
+fn small() -> Networks {
+    let encoder = APointNetConfig::new()
+        .with_sa1(vec![8, 8, 8])
+        .with_sa2(vec![8, 8, 16])
+        .with_point_mlp(vec![16, 16, 16])
+        .with_attention_hidden(8);
+    Networks {
+        policy: AbipConfig::new()
+            .with_encoder(encoder.clone())
+            .with_head_hidden(8),
+        variant: AbipVariant::Full,
+        critic: CriticConfig::new().with_encoder(encoder).with_hidden(8),
+        seed: 4,
+    }
+}
+
+fn settings() -> LearnerSettings {
+    LearnerSettings {
+        pipeline: CloudPipeline {
+            current_voxel: 0.1,
+            context_voxel: 0.15,
+            ..CloudPipeline::default()
+        },
+        plan: SamplingPlan::default(),
+    }
+}
+
+fn store() -> DemoStore {
+    let mut store = DemoStore::new();
+    for d in SyntheticKitchen::reach_demonstrations(3, 2, ImageOrientation::RotatedClockwise) {
+        store.add(d).unwrap();
+    }
+    store
+}
+
+/// Every action the learner takes on the store's transitions, and its module choice.
+fn actions(learner: &mut dyn ContinualLearner, store: &DemoStore) -> Vec<(usize, [f32; 3], [f32; 4], f32)> {
+    store
+        .all_frames(0..store.len() as u32)
+        .into_iter()
+        .map(|f| {
+            let t = store.transition(f).unwrap();
+            let (module, _) = learner
+                .begin_episode(t.context, &mut Rng::seed_from_u64(1))
+                .unwrap();
+            let d = learner
+                .act(t.context, t.current, &mut Rng::seed_from_u64(2))
+                .unwrap();
+            let a = d.decision.action;
+            (module, a.position, a.quaternion, a.gripper)
+        })
+        .collect()
+}
+
+#[test]
+fn a_saner_library_saves_and_loads_whole() {
+    let device = device().autodiff();
+    let store = store();
+    let config = SanerConfig {
+        activation_every: 4,
+        replay_ratio: 1,
+        ..SanerConfig::default()
+    };
+    let mut saner = Saner::new(config, settings(), small(), &device);
+    let mut stream = TaskStream::new(vec![0, 1], 5);
+    let mut rng = Rng::seed_from_u64(6);
+    for _ in 0..3 {
+        saner
+            .train(&store, &stream.next_batch(&store, 4).unwrap(), &mut rng)
+            .unwrap();
+    }
+    // A second, frozen module with its own factors, as after a drift.
+    let mut second = saner.fresh_module();
+    second.frozen = true;
+    second.factors.upper_bound = 42.0;
+    second.source = Some(0);
+    saner.modules.push(second);
+
+    let dir = scratch("saner").join("library");
+    library::save(&saner, &dir).unwrap();
+    assert!(
+        library::save(&saner, &dir).is_err(),
+        "a library is never written over"
+    );
+    let mut loaded = library::load(&dir, &device).unwrap();
+    let LearnerRef::Saner(back) = loaded.state() else {
+        panic!("loaded as another method")
+    };
+    assert_eq!(back.state, saner.state);
+    assert_eq!(back.config, saner.config);
+    assert_eq!(back.modules.len(), 2);
+    for (a, b) in saner.modules.iter().zip(&back.modules) {
+        assert_eq!(
+            (a.frozen, a.factors, a.source, a.created_at),
+            (b.frozen, b.factors, b.source, b.created_at)
+        );
+        assert_eq!(a.replay, b.replay);
+        assert_eq!(a.policy.steps, b.policy.steps);
+    }
+    assert_eq!(actions(&mut saner, &store), actions(loaded.as_mut(), &store));
+    // It goes on training from where it was.
+    let before = loaded.timesteps();
+    loaded
+        .train(&store, &stream.next_batch(&store, 4).unwrap(), &mut rng)
+        .unwrap();
+    assert_eq!(loaded.timesteps(), before + 4);
+
+    // A damaged manifest is refused with the file named, and nothing else is touched.
+    let manifest = dir.join("library.json");
+    std::fs::write(&manifest, b"{\"format\": \"saner-skill-library\"").unwrap();
+    let err = format!("{:#}", library::load(&dir, &device).err().unwrap());
+    assert!(err.contains("library.json"), "{err}");
+    assert!(dir.join("module-0/policy.bpk").exists());
+}
+
+#[test]
+fn a_clear_library_saves_and_loads_whole() {
+    let device = device().autodiff();
+    let store = store();
+    let mut clear = Clear::new(
+        ClearConfig {
+            replay_ratio: 1,
+            ..ClearConfig::default()
+        },
+        settings(),
+        small(),
+        &device,
+    );
+    let mut stream = TaskStream::new(vec![0, 1], 5);
+    let mut rng = Rng::seed_from_u64(6);
+    for _ in 0..2 {
+        clear
+            .train(&store, &stream.next_batch(&store, 4).unwrap(), &mut rng)
+            .unwrap();
+    }
+    let dir = scratch("clear").join("library");
+    library::save(&clear, &dir).unwrap();
+    let mut loaded = library::load(&dir, &device).unwrap();
+    let LearnerRef::Clear(back) = loaded.state() else {
+        panic!("loaded as another method")
+    };
+    assert_eq!((back.timesteps, &back.replay), (clear.timesteps, &clear.replay));
+    assert_eq!(actions(&mut clear, &store), actions(loaded.as_mut(), &store));
+}
+
+#[test]
+fn metrics_recomputes_the_table_from_r_values() {
+    let dir = scratch("metrics");
+    let file = dir.join("scores.json");
+    std::fs::write(
+        &file,
+        br#"{"format": "saner-sequential-results", "version": 1,
+            "tasks": ["bottle-to-sink", "bottle-from-sink"],
+            "methods": [{"name": "robot", "single": [1.0, 0.8],
+                         "before": [null, 0.2], "after": [0.8, 0.6], "last": [0.4, 0.6]}]}"#,
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_saner"))
+        .args(["metrics", "--from"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // R_final 0.4, ΔR 0.8, ZSFT ---, -F -0.4, -I -0.2.
+    assert!(
+        text.contains("| bottle-to-sink | 1.00 | 0.40 | 0.80 | --- | -0.40 | -0.20 |"),
+        "{text}"
+    );
+    assert!(
+        text.contains("| bottle-from-sink | 0.80 | 0.60 | 0.40 | 0.20 | 0.00 | -0.20 |"),
+        "{text}"
+    );
+    std::fs::write(
+        &file,
+        b"{\"tasks\": [\"a\"], \"methods\": [{\"name\": \"x\", \"after\": [1, 2]}]}",
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_saner"))
+        .args(["metrics", "--from"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("scores.json") && err.contains("2 values for 1 tasks"),
+        "{err}"
+    );
+}

@@ -1,0 +1,175 @@
+use super::Networks;
+use super::{
+    ContinualLearner, DemoStore, FrameRef, LearnError, LearnerDecision, LearnerSettings, Method, ModuleScore,
+    Reservoir, StepReport, act_with, finite,
+};
+use crate::demo::Observation;
+use crate::model::{AbipLossWeights, PolicyTrainer, PreparedFrames};
+use crate::rng::Rng;
+use burn::optim::AdamConfig;
+use burn::prelude::*;
+
+/// CLEAR's settings: the paper's continual-learning table.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ClearConfig {
+    pub weights: AbipLossWeights,
+    pub learning_rate: f64,
+    /// New frames per step (the paper: 4).
+    pub batch: usize,
+    /// Replay frames per new frame (the paper: 6, so 4 new + 24 replay).
+    pub replay_ratio: usize,
+    /// The reservoir's size (the paper: 2,500).
+    pub replay_frames: usize,
+}
+
+impl Default for ClearConfig {
+    fn default() -> Self {
+        Self {
+            weights: AbipLossWeights::CLEAR,
+            learning_rate: 3e-4,
+            batch: 4,
+            replay_ratio: 6,
+            replay_frames: 2500,
+        }
+    }
+}
+
+/// CLEAR adapted to imitation (the paper's section 3.5): one ABIP trained on each new batch
+/// augmented with reservoir replay, the ABIP loss in place of V-trace and no cloning losses
+/// (the demonstrated actions already are the targets).
+#[derive(Debug)]
+pub struct Clear {
+    pub config: ClearConfig,
+    pub settings: LearnerSettings,
+    pub networks: Networks,
+    pub trainer: PolicyTrainer,
+    pub replay: Reservoir<FrameRef>,
+    pub timesteps: u64,
+    device: Device,
+}
+
+impl Clear {
+    /// A fresh learner with `networks`' policy (on an autodiff device).
+    pub fn new(config: ClearConfig, settings: LearnerSettings, networks: Networks, device: &Device) -> Self {
+        let policy = networks.policy(device);
+        let weights = policy.variant().weights(config.weights);
+        Self {
+            trainer: PolicyTrainer {
+                model: policy,
+                optimiser: AdamConfig::new().init(),
+                learning_rate: config.learning_rate,
+                weights,
+                steps: 0,
+            },
+            replay: Reservoir::new(config.replay_frames),
+            config,
+            settings,
+            networks,
+            timesteps: 0,
+            device: device.clone(),
+        }
+    }
+
+    /// A learner restored from its parts (the skill library's load).
+    pub fn from_parts(
+        config: ClearConfig,
+        settings: LearnerSettings,
+        networks: Networks,
+        trainer: PolicyTrainer,
+        replay: Reservoir<FrameRef>,
+        timesteps: u64,
+        device: &Device,
+    ) -> Self {
+        Self {
+            config,
+            settings,
+            networks,
+            trainer,
+            replay,
+            timesteps,
+            device: device.clone(),
+        }
+    }
+}
+
+impl ContinualLearner for Clear {
+    fn method(&self) -> Method {
+        Method::Clear
+    }
+
+    fn state(&self) -> super::LearnerRef<'_> {
+        super::LearnerRef::Clear(self)
+    }
+
+    fn timesteps(&self) -> u64 {
+        self.timesteps
+    }
+
+    fn module_count(&self) -> usize {
+        1
+    }
+
+    fn train(
+        &mut self,
+        store: &DemoStore,
+        new: &[FrameRef],
+        rng: &mut Rng,
+    ) -> Result<StepReport, LearnError> {
+        if new.is_empty() {
+            return Err(LearnError::NoFrames);
+        }
+        let mut frames = new.to_vec();
+        frames.extend(self.replay.sample(new.len() * self.config.replay_ratio, rng));
+        let transitions = store.transitions(&frames)?;
+        let prepared = PreparedFrames::new(&transitions, &self.settings.pipeline, rng)?;
+        let batch = prepared.batch(
+            0..prepared.len(),
+            &self.settings.plan,
+            rng.next_u64(),
+            &self.device,
+        )?;
+        let losses = self.trainer.step(&batch);
+        self.timesteps += new.len() as u64;
+        finite("CLEAR policy", losses.total, self.timesteps)?;
+        for &frame in new {
+            self.replay.offer(frame, rng);
+        }
+        Ok(StepReport {
+            timesteps: self.timesteps,
+            module: 0,
+            policy: Some(losses),
+            critic: None,
+            events: Vec::new(),
+        })
+    }
+
+    fn begin_episode(
+        &mut self,
+        _context: &Observation,
+        _rng: &mut Rng,
+    ) -> Result<(usize, Vec<ModuleScore>), LearnError> {
+        Ok((0, Vec::new()))
+    }
+
+    fn act(
+        &self,
+        context: &Observation,
+        current: &Observation,
+        rng: &mut Rng,
+    ) -> Result<LearnerDecision, LearnError> {
+        let device = self.device.clone().inner();
+        let decision = act_with(
+            &self.trainer.model.valid(),
+            &self.settings,
+            context,
+            current,
+            rng,
+            &device,
+        )?;
+        Ok(LearnerDecision {
+            decision,
+            module: 0,
+            scores: Vec::new(),
+        })
+    }
+}

@@ -1,0 +1,591 @@
+use super::{
+    ContinualLearner, DemoStore, FrameRef, LearnError, LearnEvent, LearnerDecision, LearnerSettings, Method,
+    ModuleScore, Networks, Reservoir, StepReport, act_with, finite,
+};
+use crate::demo::Observation;
+use crate::model::batch::CloudBatch;
+use crate::model::{
+    Abip, AbipLossWeights, Critic, CriticLossWeights, CriticTrainer, PolicyTrainer, PreparedFrames,
+    target_score,
+};
+use crate::rng::Rng;
+use burn::optim::AdamConfig;
+use burn::prelude::*;
+
+/// How much a drift event adds to a module's uncertainty factors.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FactorBump {
+    pub activation: f32,
+    pub upper_bound: f32,
+}
+
+/// SANER's settings. Defaults are the paper's continual-learning table; the fields marked
+/// "chosen" are where the paper is silent.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SanerConfig {
+    pub policy_weights: AbipLossWeights,
+    pub critic_weights: CriticLossWeights,
+    pub policy_learning_rate: f64,
+    pub critic_learning_rate: f64,
+    /// New frames per step (4).
+    pub batch: usize,
+    /// Replay frames per new frame in the critic's batch (6).
+    pub replay_ratio: usize,
+    /// Reservoir frames per module (625).
+    pub replay_frames: usize,
+    /// Timesteps between activations (150).
+    pub activation_every: u64,
+    /// Forward passes each critic computation is averaged over (5).
+    pub critic_passes: usize,
+    /// k_act (1.0), the lower bound's scale (1.0) and the upper bound's (2.0).
+    pub activation_scale: f32,
+    pub lower_bound_scale: f32,
+    pub upper_bound_scale: f32,
+    /// k_s (act 0, ub 100) and k_n (act 100, ub 5).
+    pub source_bump: FactorBump,
+    pub new_bump: FactorBump,
+    /// γ_act (0.99) and γ_ub (0.995), per timestep of activation.
+    pub activation_decay: f32,
+    pub upper_bound_decay: f32,
+    /// The chance per activation that the active module exchanges samples (0.1).
+    pub exchange_probability: f32,
+    /// Chosen: frames swapped with each other module per exchange. The paper says "a few"; one
+    /// batch's worth (4) is 0.6 % of a 625-frame buffer, enough for a critic to meet another
+    /// task's frames without diluting its own.
+    pub exchange_samples: usize,
+    /// Chosen: the most modules the ensemble grows to. The paper creates four for four tasks
+    /// and does not say; the original SANE allowed 16 and merged beyond. Eight leaves room for
+    /// twice the paper's tasks; beyond it drift is logged and no module is created (SANER's
+    /// paper names no merging).
+    pub max_modules: usize,
+    /// Chosen: a new module starts with a copy of its source's replay frames (the original
+    /// SANE's `create_adds_replay`), so its critic learns from the start that its policy does
+    /// badly on the earlier tasks.
+    pub copy_replay_on_create: bool,
+}
+
+impl Default for SanerConfig {
+    fn default() -> Self {
+        Self {
+            policy_weights: AbipLossWeights::SANER,
+            critic_weights: CriticLossWeights::SANER,
+            policy_learning_rate: 3e-4,
+            critic_learning_rate: 1e-4,
+            batch: 4,
+            replay_ratio: 6,
+            replay_frames: 625,
+            activation_every: 150,
+            critic_passes: 5,
+            activation_scale: 1.0,
+            lower_bound_scale: 1.0,
+            upper_bound_scale: 2.0,
+            source_bump: FactorBump {
+                activation: 0.0,
+                upper_bound: 100.0,
+            },
+            new_bump: FactorBump {
+                activation: 100.0,
+                upper_bound: 5.0,
+            },
+            activation_decay: 0.99,
+            upper_bound_decay: 0.995,
+            exchange_probability: 0.1,
+            exchange_samples: 4,
+            max_modules: 8,
+            copy_replay_on_create: true,
+        }
+    }
+}
+
+/// The multiplicative uncertainty factors `f` of `u' = (1 + f) u`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct UncertaintyFactors {
+    pub activation: f32,
+    pub upper_bound: f32,
+}
+
+/// A module's last known good state: policy and critic as they were at the anchor's last
+/// update.
+#[derive(Debug, Clone)]
+pub struct Anchor {
+    pub policy: Abip,
+    pub critic: Critic,
+    /// Timestep of the update.
+    pub timestep: u64,
+}
+
+/// One skill module: an ABIP policy, its critic, its anchor and its replay.
+#[derive(Debug)]
+pub struct SanerModule {
+    pub policy: PolicyTrainer,
+    pub critic: CriticTrainer,
+    pub anchor: Anchor,
+    /// A frozen policy no longer trains; its critic still does while it is active.
+    pub frozen: bool,
+    pub factors: UncertaintyFactors,
+    pub replay: Reservoir<FrameRef>,
+    pub created_at: u64,
+    /// The module it was copied from.
+    pub source: Option<usize>,
+    /// Timesteps trained while active.
+    pub active_timesteps: u64,
+}
+
+impl SanerModule {
+    fn fresh(config: &SanerConfig, policy: Abip, critic: Critic) -> Self {
+        let anchor = Anchor {
+            policy: policy.clone(),
+            critic: critic.clone(),
+            timestep: 0,
+        };
+        let weights = policy.variant().weights(config.policy_weights);
+        Self {
+            policy: PolicyTrainer {
+                model: policy,
+                optimiser: AdamConfig::new().init(),
+                learning_rate: config.policy_learning_rate,
+                weights,
+                steps: 0,
+            },
+            critic: CriticTrainer {
+                model: critic,
+                optimiser: AdamConfig::new().init(),
+                learning_rate: config.critic_learning_rate,
+                weights: config.critic_weights,
+                steps: 0,
+            },
+            anchor,
+            frozen: false,
+            factors: UncertaintyFactors::default(),
+            replay: Reservoir::new(config.replay_frames),
+            created_at: 0,
+            source: None,
+            active_timesteps: 0,
+        }
+    }
+
+    /// A copy that goes on learning: weights, optimiser states, the anchor and (if asked)
+    /// the replay frames.
+    fn duplicate(&self, config: &SanerConfig, source: usize, timestep: u64) -> Self {
+        Self {
+            policy: PolicyTrainer {
+                model: self.policy.model.clone(),
+                optimiser: self.policy.optimiser.clone(),
+                learning_rate: self.policy.learning_rate,
+                weights: self.policy.weights,
+                steps: self.policy.steps,
+            },
+            critic: CriticTrainer {
+                model: self.critic.model.clone(),
+                optimiser: self.critic.optimiser.clone(),
+                learning_rate: self.critic.learning_rate,
+                weights: self.critic.weights,
+                steps: self.critic.steps,
+            },
+            anchor: Anchor {
+                policy: self.policy.model.clone(),
+                critic: self.critic.model.clone(),
+                timestep,
+            },
+            frozen: false,
+            factors: UncertaintyFactors::default(),
+            replay: if config.copy_replay_on_create {
+                self.replay.clone()
+            } else {
+                Reservoir::new(config.replay_frames)
+            },
+            created_at: timestep,
+            source: Some(source),
+            active_timesteps: 0,
+        }
+    }
+}
+
+/// Where the schedule stands.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct SanerState {
+    pub timesteps: u64,
+    /// The module being trained, once the first step has run.
+    pub active: Option<usize>,
+    /// Timestep at which the next activation happens.
+    pub next_activation: u64,
+    /// Timesteps the active module has trained in this activation period.
+    pub period_timesteps: u64,
+    /// The module chosen for the current evaluation episode.
+    pub episode_module: Option<usize>,
+}
+
+/// SANER (the paper's section 3): an ensemble of ABIP modules that picks, anchors, creates and
+/// freezes modules by itself.
+///
+/// Every [`SanerConfig::activation_every`] timesteps:
+/// 1. the active module's factors decay by γ^n for the n timesteps it trained;
+/// 2. drift check on it, with a fresh frame: v and |u| from its critic, v_anchor from its
+///    anchor's critic, each averaged over 5 passes. v_anchor < v - |u|: the anchor moves to the
+///    module's current state. v_anchor > v + 2 (1 + f_ub) |u| (the anchor expected better
+///    than the module now manages even allowing for its uncertainty): a copy of the module
+///    goes on learning as a new module (f_act += 100, f_ub += 5) and the module itself goes
+///    back to its anchor, policy and critic, with its policy frozen (f_ub += 100, so it does
+///    not fire again at once). Inferred: the paper says the clone's source is reset and frozen
+///    only implicitly ("once a module is cloned, we reset both ... Furthermore, we freeze the
+///    policy"); resetting the source keeps the old skill as it was last known to work, while
+///    the copy adapts to the new one.
+/// 3. activation, with another fresh frame: every module's critic, averaged over the same 5
+///    clouds, gives `v + k_act (1 + f_act) |u|`; the highest wins.
+/// 4. with probability 0.1, the winner swaps a few replay frames with each other module.
+///
+/// Each step trains the active module: its policy (unless frozen) on the new frames only,
+/// with SANER's loss weights; its critic on the new frames plus 6 replay frames each, towards
+/// the target score of the (just updated) policy's predictions. The new frames then enter the
+/// active module's reservoir.
+#[derive(Debug)]
+pub struct Saner {
+    pub config: SanerConfig,
+    pub settings: LearnerSettings,
+    pub modules: Vec<SanerModule>,
+    pub state: SanerState,
+    pub networks: Networks,
+    device: Device,
+}
+
+/// The mean score and mean |uncertainty| over a batch of passes.
+fn mean_score(critic: &Critic, cloud: &CloudBatch, gripper: &Tensor<2>) -> Result<(f32, f32), LearnError> {
+    let out = critic.forward(cloud, gripper.clone());
+    let read = |t: Tensor<2>| -> Result<f32, LearnError> {
+        let v: Vec<f32> = t
+            .into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .map_err(|e| crate::model::BatchError::Readback(format!("{e:?}")))?;
+        Ok(v.iter().sum::<f32>() / v.len().max(1) as f32)
+    };
+    Ok((read(out.score)?, read(out.uncertainty.abs())?))
+}
+
+impl Saner {
+    /// A learner with no module yet; the first training step creates one from `make_policy` and
+    /// `make_critic` (on `device`, an autodiff device).
+    pub fn new(config: SanerConfig, settings: LearnerSettings, networks: Networks, device: &Device) -> Self {
+        Self {
+            config,
+            settings,
+            modules: Vec::new(),
+            state: SanerState::default(),
+            networks,
+            device: device.clone(),
+        }
+    }
+
+    /// A learner restored from its parts (the skill library's load).
+    pub fn from_parts(
+        config: SanerConfig,
+        settings: LearnerSettings,
+        modules: Vec<SanerModule>,
+        state: SanerState,
+        networks: Networks,
+        device: &Device,
+    ) -> Self {
+        Self {
+            config,
+            settings,
+            modules,
+            state,
+            networks,
+            device: device.clone(),
+        }
+    }
+
+    /// A fresh module as the first training step makes it (also the template a load fills).
+    pub fn fresh_module(&self) -> SanerModule {
+        SanerModule::fresh(
+            &self.config,
+            self.networks.policy(&self.device),
+            self.networks.critic(&self.device),
+        )
+    }
+
+    /// The critic's input for `passes` independent clouds of one observation (each with its own
+    /// grid-pool picks, augmentation draws and FPS start), on the inference device.
+    fn passes(
+        &self,
+        context: &Observation,
+        current: &Observation,
+        rng: &mut Rng,
+    ) -> Result<(CloudBatch, Tensor<2>), LearnError> {
+        let passes = self.config.critic_passes.max(1);
+        let mut clouds = Vec::with_capacity(passes);
+        for _ in 0..passes {
+            clouds.push(
+                self.settings
+                    .pipeline
+                    .observation_clouds(context, current, rng)
+                    .map_err(crate::model::BatchError::from)?,
+            );
+        }
+        let action: Vec<_> = clouds.iter().map(|c| &c.action).collect();
+        let device = self.device.clone().inner();
+        let cloud = CloudBatch::new(&action, &self.settings.plan, rng.next_u64(), &device)
+            .map_err(crate::model::BatchError::from)?;
+        let gripper = Tensor::<2>::full([passes, 1], current.gripper, &device);
+        Ok((cloud, gripper))
+    }
+
+    /// Every module's activation score on one observation.
+    pub fn scores(
+        &self,
+        context: &Observation,
+        current: &Observation,
+        rng: &mut Rng,
+    ) -> Result<Vec<ModuleScore>, LearnError> {
+        let (cloud, gripper) = self.passes(context, current, rng)?;
+        self.modules
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let (score, uncertainty) = mean_score(&m.critic.model.valid(), &cloud, &gripper)?;
+                Ok(ModuleScore {
+                    module: i,
+                    score,
+                    uncertainty,
+                    activation: score
+                        + self.config.activation_scale * (1.0 + m.factors.activation) * uncertainty,
+                })
+            })
+            .collect()
+    }
+
+    fn best(scores: &[ModuleScore]) -> usize {
+        scores
+            .iter()
+            .max_by(|a, b| a.activation.total_cmp(&b.activation))
+            .map_or(0, |s| s.module)
+    }
+
+    /// End of an activation period for `active`: decay its factors, then check for drift on
+    /// `frame`.
+    fn end_period(
+        &mut self,
+        active: usize,
+        store: &DemoStore,
+        frame: FrameRef,
+        rng: &mut Rng,
+    ) -> Result<Option<LearnEvent>, LearnError> {
+        let n = self.state.period_timesteps as i32;
+        let timestep = self.state.timesteps;
+        {
+            let f = &mut self.modules[active].factors;
+            f.activation *= self.config.activation_decay.powi(n);
+            f.upper_bound *= self.config.upper_bound_decay.powi(n);
+        }
+        let t = store.transition(frame)?;
+        let (cloud, gripper) = self.passes(t.context, t.current, rng)?;
+        let module = &self.modules[active];
+        let (v, u) = mean_score(&module.critic.model.valid(), &cloud, &gripper)?;
+        let (v_anchor, _) = mean_score(&module.anchor.critic.valid(), &cloud, &gripper)?;
+        let lower = v - self.config.lower_bound_scale * u;
+        let upper = v + self.config.upper_bound_scale * (1.0 + module.factors.upper_bound) * u;
+        if v_anchor < lower {
+            let m = &mut self.modules[active];
+            m.anchor = Anchor {
+                policy: m.policy.model.clone(),
+                critic: m.critic.model.clone(),
+                timestep,
+            };
+            return Ok(Some(LearnEvent::AnchorUpdated {
+                timestep,
+                module: active,
+                score: v,
+                anchor_score: v_anchor,
+            }));
+        }
+        if v_anchor > upper {
+            if self.modules.len() >= self.config.max_modules {
+                return Ok(Some(LearnEvent::CreationRefused {
+                    timestep,
+                    module: active,
+                }));
+            }
+            let mut new = self.modules[active].duplicate(&self.config, active, timestep);
+            new.factors.activation += self.config.new_bump.activation;
+            new.factors.upper_bound += self.config.new_bump.upper_bound;
+            let source = &mut self.modules[active];
+            source.policy.model = source.anchor.policy.clone();
+            source.critic.model = source.anchor.critic.clone();
+            source.frozen = true;
+            source.factors.activation += self.config.source_bump.activation;
+            source.factors.upper_bound += self.config.source_bump.upper_bound;
+            self.modules.push(new);
+            return Ok(Some(LearnEvent::Created {
+                timestep,
+                source: active,
+                module: self.modules.len() - 1,
+                score: v,
+                anchor_score: v_anchor,
+            }));
+        }
+        Ok(None)
+    }
+
+    /// The activation at a period boundary, with its sample exchange.
+    fn activate(
+        &mut self,
+        store: &DemoStore,
+        frame: FrameRef,
+        rng: &mut Rng,
+        events: &mut Vec<LearnEvent>,
+    ) -> Result<usize, LearnError> {
+        let t = store.transition(frame)?;
+        let scores = self.scores(t.context, t.current, rng)?;
+        let active = Self::best(&scores);
+        events.push(LearnEvent::Activated {
+            timestep: self.state.timesteps,
+            module: active,
+            scores,
+        });
+        if self.modules.len() > 1 && rng.next_f32() < self.config.exchange_probability {
+            let mut samples = 0;
+            let (count, n) = (self.config.exchange_samples, self.modules.len());
+            for other in (0..n).filter(|&o| o != active) {
+                let (a, b) = if active < other {
+                    let (lo, hi) = self.modules.split_at_mut(other);
+                    (&mut lo[active].replay, &mut hi[0].replay)
+                } else {
+                    let (lo, hi) = self.modules.split_at_mut(active);
+                    (&mut hi[0].replay, &mut lo[other].replay)
+                };
+                samples += Reservoir::exchange(a, b, count, rng);
+            }
+            events.push(LearnEvent::Exchanged {
+                timestep: self.state.timesteps,
+                module: active,
+                samples,
+            });
+        }
+        self.state.active = Some(active);
+        self.state.next_activation = self.state.timesteps + self.config.activation_every.max(1);
+        self.state.period_timesteps = 0;
+        Ok(active)
+    }
+}
+
+impl ContinualLearner for Saner {
+    fn method(&self) -> Method {
+        Method::Saner
+    }
+
+    fn state(&self) -> super::LearnerRef<'_> {
+        super::LearnerRef::Saner(self)
+    }
+
+    fn timesteps(&self) -> u64 {
+        self.state.timesteps
+    }
+
+    fn module_count(&self) -> usize {
+        self.modules.len()
+    }
+
+    fn train(
+        &mut self,
+        store: &DemoStore,
+        new: &[FrameRef],
+        rng: &mut Rng,
+    ) -> Result<StepReport, LearnError> {
+        let (first, last) = match (new.first(), new.last()) {
+            (Some(&f), Some(&l)) => (f, l),
+            _ => return Err(LearnError::NoFrames),
+        };
+        let mut events = Vec::new();
+        if self.modules.is_empty() {
+            let module = self.fresh_module();
+            self.modules.push(module);
+        }
+        if self.state.active.is_none() || self.state.timesteps >= self.state.next_activation {
+            if let Some(active) = self.state.active
+                && let Some(event) = self.end_period(active, store, first, rng)?
+            {
+                events.push(event);
+            }
+            self.activate(store, last, rng, &mut events)?;
+        }
+        let active = self.state.active.unwrap_or(0);
+        let module = &mut self.modules[active];
+
+        let mut frames = new.to_vec();
+        frames.extend(module.replay.sample(new.len() * self.config.replay_ratio, rng));
+        let transitions = store.transitions(&frames)?;
+        let prepared = PreparedFrames::new(&transitions, &self.settings.pipeline, rng)?;
+        let seed = rng.next_u64();
+        let policy = if module.frozen {
+            None
+        } else {
+            let batch = prepared.batch(0..new.len(), &self.settings.plan, seed, &self.device)?;
+            let losses = module.policy.step(&batch);
+            finite("SANER policy", losses.total, self.state.timesteps)?;
+            Some(losses)
+        };
+        let critic_batch = prepared.batch(0..prepared.len(), &self.settings.plan, seed ^ 2, &self.device)?;
+        let inference = critic_batch.inner();
+        let prediction = module.policy.model.valid().forward(&inference.input);
+        let target = target_score(&prediction, &inference.target).autodiff();
+        let critic = module.critic.step(
+            &critic_batch.input.action,
+            critic_batch.input.gripper.clone(),
+            target,
+        );
+        finite("SANER critic", critic.total, self.state.timesteps)?;
+        for &frame in new {
+            module.replay.offer(frame, rng);
+        }
+        module.active_timesteps += new.len() as u64;
+        self.state.timesteps += new.len() as u64;
+        self.state.period_timesteps += new.len() as u64;
+        Ok(StepReport {
+            timesteps: self.state.timesteps,
+            module: active,
+            policy,
+            critic: Some(critic),
+            events,
+        })
+    }
+
+    fn begin_episode(
+        &mut self,
+        context: &Observation,
+        rng: &mut Rng,
+    ) -> Result<(usize, Vec<ModuleScore>), LearnError> {
+        if self.modules.is_empty() {
+            return Err(LearnError::Untrained);
+        }
+        let scores = self.scores(context, context, rng)?;
+        let module = Self::best(&scores);
+        self.state.episode_module = Some(module);
+        Ok((module, scores))
+    }
+
+    fn act(
+        &self,
+        context: &Observation,
+        current: &Observation,
+        rng: &mut Rng,
+    ) -> Result<LearnerDecision, LearnError> {
+        let module = self
+            .state
+            .episode_module
+            .or(self.state.active)
+            .ok_or(LearnError::Untrained)?;
+        let policy = &self
+            .modules
+            .get(module)
+            .ok_or(LearnError::Untrained)?
+            .policy
+            .model;
+        let device = self.device.clone().inner();
+        let decision = act_with(&policy.valid(), &self.settings, context, current, rng, &device)?;
+        Ok(LearnerDecision {
+            decision,
+            module,
+            scores: Vec::new(),
+        })
+    }
+}

@@ -1,0 +1,404 @@
+//! The learners on a small synthetic stream of two conflicting tasks: the same kitchen, one
+//! object different (the toaster oven is there or not), and actions 30 cm apart (reach the bottle,
+//! reach the oven's handle), as the paper's bottle and oven tasks share one kitchen.
+
+use super::*;
+use crate::camera::ImageOrientation;
+use crate::model::batch::SamplingPlan;
+use crate::model::test_device;
+use crate::model::{APointNetConfig, Abip, AbipConfig, AbipVariant, CriticConfig};
+use crate::synthetic::SyntheticKitchen;
+use burn::prelude::*;
+
+/// A tenth of the paper's widths: the behaviour under test does not depend on capacity, and
+/// CI runs this on ndarray.
+fn small_encoder() -> APointNetConfig {
+    APointNetConfig::new()
+        .with_sa1(vec![16, 16, 16])
+        .with_sa2(vec![16, 16, 32])
+        .with_point_mlp(vec![32, 32, 32])
+        .with_attention_hidden(16)
+}
+
+fn small_networks() -> Networks {
+    Networks {
+        policy: AbipConfig::new()
+            .with_encoder(small_encoder())
+            .with_head_hidden(16),
+        variant: AbipVariant::Full,
+        critic: CriticConfig::new().with_encoder(small_encoder()).with_hidden(16),
+        seed: 31,
+    }
+}
+
+/// Coarse voxels, a sparse end-effector lattice and 16 neighbours: about 150 points a frame.
+fn settings() -> LearnerSettings {
+    let mut plan = SamplingPlan::default();
+    for layer in &mut plan.layers {
+        layer.neighbours = 16;
+    }
+    LearnerSettings {
+        pipeline: CloudPipeline {
+            current_voxel: 0.1,
+            context_voxel: 0.15,
+            prism: crate::cloud::EndEffectorPrism {
+                insertion_spacing: 0.04,
+                ..crate::cloud::EndEffectorPrism::default()
+            },
+            ..CloudPipeline::default()
+        },
+        plan,
+    }
+}
+
+/// Two demonstrations of each task; task A (reach the bottle, in the kitchen without its oven)
+/// is demos 0 and 1 of the store, task B (reach the oven's handle) 2 and 3.
+fn two_tasks() -> DemoStore {
+    let o = ImageOrientation::RotatedClockwise;
+    let mut store = DemoStore::new();
+    for (seed, shift) in [(1, [0.0, 0.0]), (2, [-0.04, 0.03])] {
+        store
+            .add(
+                SyntheticKitchen::with_bottle_shift(seed, shift)
+                    .without_oven()
+                    .reach_demonstration(o),
+            )
+            .unwrap();
+    }
+    for seed in [3, 4] {
+        store
+            .add(SyntheticKitchen::new(seed).handle_reach_demonstration(o))
+            .unwrap();
+    }
+    store
+}
+
+fn train_for(
+    learner: &mut dyn ContinualLearner,
+    store: &DemoStore,
+    demos: Vec<u32>,
+    steps: usize,
+    seed: u64,
+) -> Vec<LearnEvent> {
+    let mut stream = TaskStream::new(demos, seed);
+    let mut rng = Rng::seed_from_u64(seed ^ 0xabc);
+    let mut events = Vec::new();
+    for _ in 0..steps {
+        let batch = stream.next_batch(store, 4).unwrap();
+        events.extend(learner.train(store, &batch, &mut rng).unwrap().events);
+    }
+    events
+}
+
+fn log_events(task: &str, events: &[LearnEvent]) {
+    for e in events {
+        match e {
+            LearnEvent::Activated {
+                timestep,
+                module,
+                scores,
+            } => eprintln!(
+                "{task} {timestep}: activate {module}: {}",
+                scores
+                    .iter()
+                    .map(|s| format!("[v {:.2} u {:.2} a {:.2}]", s.score, s.uncertainty, s.activation))
+                    .collect::<String>()
+            ),
+            other => eprintln!("{task} {other:?}"),
+        }
+    }
+}
+
+fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
+    (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f32>().sqrt()
+}
+
+/// The positions `policy` outputs on every transition of `demos`, without augmentation.
+fn policy_positions(policy: &Abip, store: &DemoStore, demos: &[u32]) -> Vec<[f32; 3]> {
+    let device = test_device();
+    let mut rng = Rng::seed_from_u64(99);
+    store
+        .all_frames(demos.iter().copied())
+        .into_iter()
+        .map(|f| {
+            let t = store.transition(f).unwrap();
+            act_with(
+                &policy.valid(),
+                &settings(),
+                t.context,
+                t.current,
+                &mut rng,
+                &device,
+            )
+            .unwrap()
+            .action
+            .position
+        })
+        .collect()
+}
+
+fn largest_move(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| distance(*x, *y)).fold(0.0, f32::max)
+}
+
+fn created(events: &[LearnEvent]) -> usize {
+    events
+        .iter()
+        .filter(|e| matches!(e, LearnEvent::Created { .. }))
+        .count()
+}
+
+#[test]
+fn saner_creates_a_module_at_the_switch_and_freezes_the_first_skill_while_clear_forgets() {
+    let device = test_device().autodiff();
+    device.seed(21);
+    let store = two_tasks();
+    let config = SanerConfig {
+        // The paper's tasks are 10,000 timesteps, activations 150 apart, and the new module's
+        // activation bonus (f_act, decaying by 0.99 a timestep) fades within the first few
+        // percent of a task. These tasks are 400 and 320 timesteps: activations are 16 apart
+        // and f_act decays by 0.97.
+        activation_every: 16,
+        activation_decay: 0.97,
+        policy_learning_rate: 3e-3,
+        critic_learning_rate: 2e-3,
+        replay_ratio: 1,
+        ..SanerConfig::default()
+    };
+    let mut saner = Saner::new(config, settings(), small_networks(), &device);
+    let a = train_for(&mut saner, &store, vec![0, 1], 100, 1);
+    log_events("A", &a);
+    assert_eq!(created(&a), 0, "no module is created within the first task");
+    assert_eq!(saner.module_count(), 1);
+    assert!(a.iter().any(|e| matches!(e, LearnEvent::AnchorUpdated { .. })));
+
+    // The second task, step by step, to catch the first module as it is frozen.
+    let mut stream = TaskStream::new(vec![2, 3], 2);
+    let mut rng = Rng::seed_from_u64(2 ^ 0xabc);
+    let mut b = Vec::new();
+    let mut at_creation = None;
+    for _ in 0..80 {
+        let batch = stream.next_batch(&store, 4).unwrap();
+        let report = saner.train(&store, &batch, &mut rng).unwrap();
+        if created(&report.events) > 0 && at_creation.is_none() {
+            at_creation = Some(policy_positions(&saner.modules[0].policy.model, &store, &[0, 1]));
+        }
+        b.extend(report.events);
+    }
+    log_events("B", &b);
+    assert_eq!(
+        created(&b),
+        1,
+        "drift in the second task creates one module, once"
+    );
+    let (when, source) = b
+        .iter()
+        .find_map(|e| match e {
+            LearnEvent::Created { timestep, source, .. } => Some((*timestep, *source)),
+            _ => None,
+        })
+        .unwrap();
+    assert!(when >= 400, "created at timestep {when}, within the first task");
+    assert_eq!(source, 0);
+    assert!(saner.modules[0].frozen && !saner.modules[1].frozen);
+    assert_eq!(saner.modules[1].source, Some(0));
+    // Frozen: the first module's outputs on task A are exactly what they were when it was
+    // frozen, after 80 more steps of task B; they are its anchor's.
+    let frozen_at = at_creation.unwrap();
+    let now = policy_positions(&saner.modules[0].policy.model, &store, &[0, 1]);
+    assert!(largest_move(&frozen_at, &now) < 1e-6, "{frozen_at:?} -> {now:?}");
+    let anchor = policy_positions(&saner.modules[0].anchor.policy, &store, &[0, 1]);
+    assert!(largest_move(&anchor, &now) < 1e-6);
+    // Each task's episodes start in the module of that task: SANER picks on the first
+    // observation, as at evaluation.
+    let chosen = |demos: &[u32], saner: &mut Saner| -> Vec<usize> {
+        demos
+            .iter()
+            .map(|&d| {
+                let t = store.transition(FrameRef { demo: d, step: 0 }).unwrap();
+                let (m, scores) = saner
+                    .begin_episode(t.context, &mut Rng::seed_from_u64(5))
+                    .unwrap();
+                eprintln!("demo {d} picks module {m}: {scores:?}");
+                m
+            })
+            .collect()
+    };
+    assert_eq!(
+        chosen(&[0, 1], &mut saner),
+        [0, 0],
+        "task A's observations activate module 0"
+    );
+    assert_eq!(
+        chosen(&[2, 3], &mut saner),
+        [1, 1],
+        "task B's observations activate module 1"
+    );
+    // The new module learned task B: it moved away from the frozen one.
+    let learner = policy_positions(&saner.modules[1].policy.model, &store, &[0, 1]);
+    let saner_new = largest_move(&now, &learner);
+    assert!(saner_new > 0.02, "the new module moved only {saner_new} m");
+
+    // CLEAR on the same stream: its one network is pulled towards task B.
+    let mut clear = Clear::new(
+        ClearConfig {
+            learning_rate: 3e-3,
+            replay_ratio: 1,
+            ..ClearConfig::default()
+        },
+        settings(),
+        small_networks(),
+        &device,
+    );
+    train_for(&mut clear, &store, vec![0, 1], 100, 1);
+    let clear_before = policy_positions(&clear.trainer.model, &store, &[0, 1]);
+    train_for(&mut clear, &store, vec![2, 3], 80, 2);
+    let clear_after = policy_positions(&clear.trainer.model, &store, &[0, 1]);
+    let clear_drift = largest_move(&clear_before, &clear_after);
+    eprintln!("CLEAR's task-A outputs moved by up to {clear_drift} m; SANER's frozen module by 0");
+    assert!(
+        clear_drift > 0.01,
+        "CLEAR's task-A output moved only {clear_drift} m"
+    );
+}
+
+#[test]
+fn ewc_penalty_is_zero_before_the_minimum_and_grows_with_distance_after() {
+    let device = test_device().autodiff();
+    device.seed(8);
+    let store = two_tasks();
+    let config = EwcConfig {
+        min_frames: 8,
+        fisher_batches: 2,
+        lambda: 1e3,
+        ..EwcConfig::default()
+    };
+    let mut ewc = Ewc::new(config, settings(), small_networks(), &device);
+    let no_task = train_for(&mut ewc, &store, vec![0, 1], 2, 1);
+    assert!(no_task.is_empty());
+    assert!(
+        ewc.penalty(&ewc.trainer.model).is_none(),
+        "no finished task, no penalty"
+    );
+    let events = ewc.end_task(&store, &mut Rng::seed_from_u64(3)).unwrap();
+    assert!(matches!(
+        events[..],
+        [LearnEvent::TaskConsolidated { task: 0, .. }]
+    ));
+    assert_eq!(ewc.task_timesteps, 0);
+    // Before min_frames of the new task: no penalty, even though there is a finished task.
+    let mut rng = Rng::seed_from_u64(4);
+    let mut stream = TaskStream::new(vec![2, 3], 9);
+    let report = ewc
+        .train(&store, &stream.next_batch(&store, 4).unwrap(), &mut rng)
+        .unwrap();
+    assert_eq!(report.policy.unwrap().penalty, 0.0);
+    assert!(ewc.penalty(&ewc.trainer.model).is_none());
+    let report = ewc
+        .train(&store, &stream.next_batch(&store, 4).unwrap(), &mut rng)
+        .unwrap();
+    assert_eq!(
+        report.policy.unwrap().penalty,
+        0.0,
+        "8 frames seen only after this step"
+    );
+    // From now on it applies, and it measures the distance from θ*.
+    let at_optimum = {
+        let mut m = ewc.trainer.model.clone();
+        m = load_optimum(m, &ewc.tasks[0]);
+        ewc.penalty(&m).unwrap().into_scalar::<f32>()
+    };
+    assert!(at_optimum.abs() < 1e-6, "penalty at θ* is {at_optimum}");
+    let now = ewc.penalty(&ewc.trainer.model).unwrap().into_scalar::<f32>();
+    assert!(now > 0.0);
+    let report = ewc
+        .train(&store, &stream.next_batch(&store, 4).unwrap(), &mut rng)
+        .unwrap();
+    assert!(report.policy.unwrap().penalty > 0.0);
+    // Moving further from θ* along the same direction raises it quadratically.
+    let far = scaled_from_optimum(ewc.trainer.model.clone(), &ewc.tasks[0], 3.0);
+    let near = scaled_from_optimum(ewc.trainer.model.clone(), &ewc.tasks[0], 1.0);
+    let (far, near) = (
+        ewc.penalty(&far).unwrap().into_scalar::<f32>(),
+        ewc.penalty(&near).unwrap().into_scalar::<f32>(),
+    );
+    assert!(near > 0.0);
+    assert!(
+        (far / near - 9.0).abs() < 0.05,
+        "3x the distance gives {far} / {near}"
+    );
+}
+
+/// `model` with every parameter moved to θ* + s (θ - θ*).
+fn scaled_from_optimum(model: Abip, task: &EwcTask, s: f32) -> Abip {
+    struct Scale<'a> {
+        task: &'a EwcTask,
+        s: f32,
+    }
+    impl burn::module::ModuleMapper for Scale<'_> {
+        fn map_float<const D: usize>(
+            &mut self,
+            param: burn::module::Param<Tensor<D>>,
+        ) -> burn::module::Param<Tensor<D>> {
+            let id = param.id;
+            let Some(o) = self.task.optimum.iter().find(|p| p.id == id) else {
+                return param;
+            };
+            let s = self.s;
+            let o = o.value.clone();
+            param.map(move |t| {
+                let shape = t.shape();
+                let theta = o.clone().reshape(shape);
+                (theta.clone() + (t - theta) * s).detach().require_grad()
+            })
+        }
+    }
+    model.map(&mut Scale { task, s })
+}
+
+fn load_optimum(model: Abip, task: &EwcTask) -> Abip {
+    scaled_from_optimum(model, task, 0.0)
+}
+
+#[test]
+fn clear_replays_its_reservoir_and_the_stream_draws_every_transition() {
+    let device = test_device().autodiff();
+    device.seed(3);
+    let store = two_tasks();
+    let mut stream = TaskStream::new(vec![0, 1], 4);
+    let mut seen = std::collections::HashSet::new();
+    for _ in 0..50 {
+        for f in stream.next_batch(&store, 4).unwrap() {
+            assert!(f.demo <= 1 && f.step <= 1, "{f:?}");
+            seen.insert(f);
+        }
+    }
+    assert_eq!(seen.len(), 4, "two demonstrations of two transitions each");
+    let mut clear = Clear::new(
+        ClearConfig {
+            replay_frames: 6,
+            ..ClearConfig::default()
+        },
+        settings(),
+        small_networks(),
+        &device,
+    );
+    let mut rng = Rng::seed_from_u64(1);
+    let r = clear
+        .train(&store, &stream.next_batch(&store, 4).unwrap(), &mut rng)
+        .unwrap();
+    assert_eq!((r.timesteps, clear.replay.len()), (4, 4));
+    clear
+        .train(&store, &stream.next_batch(&store, 4).unwrap(), &mut rng)
+        .unwrap();
+    assert_eq!((clear.replay.len(), clear.replay.offered()), (6, 8));
+    assert!(matches!(
+        clear.train(&store, &[], &mut rng),
+        Err(LearnError::NoFrames)
+    ));
+    let bad = [FrameRef { demo: 9, step: 0 }];
+    assert!(matches!(
+        clear.train(&store, &bad, &mut rng),
+        Err(LearnError::Stream(StreamError::UnknownFrame { demo: 9, .. }))
+    ));
+}

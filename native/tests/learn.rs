@@ -136,8 +136,18 @@ fn a_saner_library_saves_and_loads_whole() {
         .unwrap();
     assert_eq!(loaded.timesteps(), before + 4);
 
-    // A damaged manifest is refused with the file named, and nothing else is touched.
+    // A manifest naming a module that is not there is refused, not a panic later.
     let manifest = dir.join("library.json");
+    let mut value: serde_json::Value = serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
+    value["saner"][1]["active"] = serde_json::json!(9);
+    std::fs::write(&manifest, serde_json::to_vec(&value).unwrap()).unwrap();
+    let err = format!("{:#}", library::load(&dir, &device).err().unwrap());
+    assert!(
+        err.contains("inconsistent") && err.contains("active module is 9 of 2"),
+        "{err}"
+    );
+
+    // A damaged manifest is refused with the file named, and nothing else is touched.
     std::fs::write(&manifest, b"{\"format\": \"saner-skill-library\"").unwrap();
     let err = format!("{:#}", library::load(&dir, &device).err().unwrap());
     assert!(err.contains("library.json"), "{err}");

@@ -164,6 +164,9 @@ impl Profile {
         }
     }
 
+    /// EWC with this profile's learning rate; its frames per task (4,000) and before the
+    /// penalty (2,000) keep their share of a shorter task, and the quick profile averages 20
+    /// batches into the Fisher instead of 100.
     pub fn ewc_config(&self, lambda: f32) -> EwcConfig {
         let c = self.compression().min(1.0);
         let paper = EwcConfig::default();

@@ -13,7 +13,10 @@
 //! The folder is written whole under a temporary name and renamed into place, so a crash
 //! leaves no half library under `DIR`. The replay buffers hold references into the
 //! demonstrations the learner was trained on (`demonstrations` in the manifest says which);
-//! loading needs those demonstrations in the same order to go on training, not to act. EWC's
+//! loading needs those demonstrations in the same order to go on training, not to act. Of the
+//! cloud pipeline only the voxel sizes, the lattice spacing and whether augmentation is on are
+//! stored: the sampling plan, depth crop, prism boxes and augmentation strengths are the
+//! defaults every Saner command uses, and a library from other settings loads with these. EWC's
 //! consolidated tasks (θ* and the Fisher diagonal) are not saved yet: saving an EWC learner is
 //! refused with a clear error.
 
@@ -301,9 +304,11 @@ pub fn load(dir: &Path, device: &Device) -> anyhow::Result<Box<dyn ContinualLear
                     active_timesteps: s.active_timesteps,
                 });
             }
-            Ok(Box::new(Saner::from_parts(
-                config, settings, loaded, state, networks, device,
-            )))
+            let saner = Saner::from_parts(config, settings, loaded, state, networks, device);
+            saner
+                .validate()
+                .with_context(|| format!("{} is inconsistent", path.display()))?;
+            Ok(Box::new(saner))
         }
         ("CLEAR", _, Some((config, steps, learning_rate, replay))) => {
             let policy = load_module(networks.policy(device), &dir.join("policy.bpk"))?;

@@ -179,7 +179,10 @@ impl Ewc {
     /// θ* and the Fisher diagonal from the current task's buffer.
     fn consolidate(&mut self, store: &DemoStore, rng: &mut Rng) -> Result<EwcTask, LearnError> {
         let frames: Vec<FrameRef> = self.buffer.iter().copied().collect();
-        let mut sums: Option<Vec<ParamVector>> = None;
+        // Keyed by parameter: a batch that leaves a parameter without a gradient must not
+        // shift the others.
+        let mut sums: HashMap<ParamId, Tensor<1>> = HashMap::new();
+        let mut order: Vec<ParamId> = Vec::new();
         let batches = self.config.fisher_batches.max(1);
         for _ in 0..batches {
             let picks: Vec<FrameRef> = (0..self.config.batch)
@@ -210,31 +213,26 @@ impl Ewc {
                 },
             );
             let grads = loss.total.backward();
-            let squared: Vec<ParamVector> = gradient_vectors(&self.trainer.model, &grads)
-                .into_iter()
-                .map(|g| ParamVector {
-                    id: g.id,
-                    value: g.value.clone() * g.value,
-                })
-                .collect();
-            sums = Some(match sums {
-                None => squared,
-                Some(sums) => sums
-                    .into_iter()
-                    .zip(squared)
-                    .map(|(a, b)| ParamVector {
-                        id: a.id,
-                        value: a.value + b.value,
-                    })
-                    .collect(),
-            });
+            for g in gradient_vectors(&self.trainer.model, &grads) {
+                let squared = g.value.clone() * g.value;
+                match sums.remove(&g.id) {
+                    Some(sum) => {
+                        sums.insert(g.id, sum + squared);
+                    }
+                    None => {
+                        order.push(g.id);
+                        sums.insert(g.id, squared);
+                    }
+                }
+            }
         }
-        let fisher: Vec<ParamVector> = sums
-            .unwrap_or_default()
+        let fisher: Vec<ParamVector> = order
             .into_iter()
-            .map(|s| ParamVector {
-                id: s.id,
-                value: (s.value / batches as f32).detach().autodiff(),
+            .filter_map(|id| {
+                sums.remove(&id).map(|s| ParamVector {
+                    id,
+                    value: (s / batches as f32).detach().autodiff(),
+                })
             })
             .collect();
         let optimum: HashMap<ParamId, Tensor<1>> = parameter_vectors(&self.trainer.model)

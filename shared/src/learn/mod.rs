@@ -103,6 +103,8 @@ pub enum LearnError {
     },
     #[error("the learner has no module yet: it must train before it can act")]
     Untrained,
+    #[error("inconsistent learner state: {0}")]
+    BadState(String),
 }
 
 /// One module's critic on one observation, averaged over the passes.
@@ -172,7 +174,8 @@ pub struct StepReport {
 pub struct LearnerDecision {
     pub decision: Decision,
     pub module: usize,
-    /// Every module's critic score at the episode's start (empty for single-network learners).
+    /// Scores behind the choice, when this call made one; empty otherwise (SANER chooses in
+    /// `begin_episode`, which returns them).
     pub scores: Vec<ModuleScore>,
 }
 

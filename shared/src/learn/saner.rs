@@ -164,7 +164,8 @@ impl SanerModule {
         }
     }
 
-    /// A copy that goes on learning: weights, optimiser states, the anchor and (if asked)
+    /// A copy that goes on learning: the current weights and optimiser states, an anchor at
+    /// those current weights (as SANE's `duplicate` sets `new.prototype := src`), and (if asked)
     /// the replay frames.
     fn duplicate(&self, config: &SanerConfig, source: usize, timestep: u64) -> Self {
         Self {
@@ -343,15 +344,61 @@ impl Saner {
             .enumerate()
             .map(|(i, m)| {
                 let (score, uncertainty) = mean_score(&m.critic.model.valid(), &cloud, &gripper)?;
+                let f_act = self.decayed_factors(i).activation;
                 Ok(ModuleScore {
                     module: i,
                     score,
                     uncertainty,
-                    activation: score
-                        + self.config.activation_scale * (1.0 + m.factors.activation) * uncertainty,
+                    activation: score + self.config.activation_scale * (1.0 + f_act) * uncertainty,
                 })
             })
             .collect()
+    }
+
+    /// Module `i`'s factors with the decay it is owed for the activation period in progress
+    /// (applied for good when the period ends): a module created in a task's last period must
+    /// not carry its whole new-module bonus into the next evaluation.
+    pub fn decayed_factors(&self, i: usize) -> UncertaintyFactors {
+        let Some(m) = self.modules.get(i) else {
+            return UncertaintyFactors::default();
+        };
+        if self.state.active != Some(i) {
+            return m.factors;
+        }
+        let n = self.state.period_timesteps as f32;
+        UncertaintyFactors {
+            activation: m.factors.activation * self.config.activation_decay.powf(n),
+            upper_bound: m.factors.upper_bound * self.config.upper_bound_decay.powf(n),
+        }
+    }
+
+    /// Check a restored state against its modules (a library file is outside data).
+    pub fn validate(&self) -> Result<(), LearnError> {
+        let n = self.modules.len();
+        for (what, index) in [
+            ("active", self.state.active),
+            ("episode", self.state.episode_module),
+        ] {
+            if let Some(i) = index
+                && i >= n
+            {
+                return Err(LearnError::BadState(format!("the {what} module is {i} of {n}")));
+            }
+        }
+        for (i, m) in self.modules.iter().enumerate() {
+            if m.source.is_some_and(|s| s >= n) {
+                return Err(LearnError::BadState(format!(
+                    "module {i}'s source is past the {n} modules"
+                )));
+            }
+            let f = m.factors;
+            if !(f.activation.is_finite() && f.upper_bound.is_finite()) {
+                return Err(LearnError::BadState(format!(
+                    "module {i}'s factors are not finite"
+                )));
+            }
+        }
+        Ok(())
     }
 
     fn best(scores: &[ModuleScore]) -> usize {
@@ -370,13 +417,9 @@ impl Saner {
         frame: FrameRef,
         rng: &mut Rng,
     ) -> Result<Option<LearnEvent>, LearnError> {
-        let n = self.state.period_timesteps as i32;
         let timestep = self.state.timesteps;
-        {
-            let f = &mut self.modules[active].factors;
-            f.activation *= self.config.activation_decay.powi(n);
-            f.upper_bound *= self.config.upper_bound_decay.powi(n);
-        }
+        self.modules[active].factors = self.decayed_factors(active);
+        self.state.period_timesteps = 0;
         let t = store.transition(frame)?;
         let (cloud, gripper) = self.passes(t.context, t.current, rng)?;
         let module = &self.modules[active];
@@ -408,6 +451,8 @@ impl Saner {
             let mut new = self.modules[active].duplicate(&self.config, active, timestep);
             new.factors.activation += self.config.new_bump.activation;
             new.factors.upper_bound += self.config.new_bump.upper_bound;
+            // The source's Adam moments are kept: its policy is frozen and never steps again,
+            // and its critic's moments re-adapt within a few steps of its next activation.
             let source = &mut self.modules[active];
             source.policy.model = source.anchor.policy.clone();
             source.critic.model = source.anchor.critic.clone();
@@ -549,6 +594,9 @@ impl ContinualLearner for Saner {
         })
     }
 
+    /// Every critic once on the episode's first observation. The 5 passes vary the pooling
+    /// picks, FPS starts and augmentation as in training: the averaging exists for exactly
+    /// that noise, and the critics learned their scores under it.
     fn begin_episode(
         &mut self,
         context: &Observation,

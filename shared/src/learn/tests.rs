@@ -198,7 +198,10 @@ fn saner_creates_a_module_at_the_switch_and_freezes_the_first_skill_while_clear_
             _ => None,
         })
         .unwrap();
-    assert!(when >= 400, "created at timestep {when}, within the first task");
+    assert!(
+        when >= 400,
+        "created at timestep {when}, before the switch at 400"
+    );
     assert_eq!(source, 0);
     assert!(saner.modules[0].frozen && !saner.modules[1].frozen);
     assert_eq!(saner.modules[1].source, Some(0));

@@ -214,6 +214,11 @@ impl PolicyTrainer {
             offset: read(&loss.offset),
             penalty: penalty_value,
         };
+        // A non-finite loss would write NaN into every weight: leave them as they were and
+        // let the caller report it.
+        if !report.total.is_finite() {
+            return report;
+        }
         let grads = GradientsParams::from_grads(loss.total.backward(), &self.model);
         self.model = self.optimiser.step(self.learning_rate, self.model.clone(), grads);
         self.steps += 1;
@@ -269,6 +274,9 @@ impl CriticTrainer {
             score: read(&loss.score),
             uncertainty: read(&loss.uncertainty),
         };
+        if !report.total.is_finite() {
+            return report;
+        }
         let grads = GradientsParams::from_grads(loss.total.backward(), &self.model);
         self.model = self.optimiser.step(self.learning_rate, self.model.clone(), grads);
         self.steps += 1;

@@ -166,7 +166,7 @@ pub fn module_activity(
         // With `rows` labels over a range `rows` wide, plotters picks a tick step of exactly 1.
         let row_label = |v: &f64| on_integer(*v).map(|r| format!("module {r}")).unwrap_or_default();
         mesh(&mut chart)
-            .x_desc("step (black tick: module created)")
+            .x_desc("timestep (black tick: module created)")
             .y_labels(rows)
             .y_label_formatter(&row_label)
             .disable_y_mesh()

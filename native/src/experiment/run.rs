@@ -693,7 +693,7 @@ pub fn sequential(args: &SequentialArgs) -> anyhow::Result<()> {
                 &mut log,
             )?;
             if method == MethodChoice::Ewc {
-                let mut rng = Rng::seed_from_u64(args.common.seed ^ 0xe3c);
+                let mut rng = Rng::seed_from_u64(args.common.seed ^ 0xe3c).fork(i as u64);
                 log.events.extend(learner.end_task(&store, &mut rng)?);
             }
             m.train_seconds += t0.elapsed().as_secs_f64();
@@ -774,6 +774,14 @@ fn read_single(path: &Path, tasks: &[Task]) -> anyhow::Result<Vec<Option<f64>>> 
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let single: SingleResults = serde_json::from_slice(&bytes)
         .with_context(|| format!("{} is not a single-task results file", path.display()))?;
+    if single.format != "saner-single-results" || single.version > 1 {
+        bail!(
+            "{}: format {:?} version {}; --single takes a `saner experiment single` results.json",
+            path.display(),
+            single.format,
+            single.version
+        );
+    }
     Ok(tasks
         .iter()
         .map(|t| single.tasks.iter().find(|r| r.task == *t).map(|r| r.ood.mean))

@@ -1,10 +1,10 @@
 use super::Networks;
 use super::{
-    ContinualLearner, DemoStore, FrameRef, LearnError, LearnerDecision, LearnerSettings, Method, ModuleScore,
-    Reservoir, StepReport, act_with, finite,
+    ContinualLearner, DemoStore, FrameRef, LearnError, LearnerDecision, LearnerSettings, Method, Reservoir,
+    StepReport, finite, single_network_decision, training_batch,
 };
 use crate::demo::Observation;
-use crate::model::{AbipLossWeights, PolicyTrainer, PreparedFrames};
+use crate::model::{AbipLossWeights, PolicyTrainer};
 use crate::rng::Rng;
 use burn::optim::AdamConfig;
 use burn::prelude::*;
@@ -120,14 +120,7 @@ impl ContinualLearner for Clear {
         }
         let mut frames = new.to_vec();
         frames.extend(self.replay.sample(new.len() * self.config.replay_ratio, rng));
-        let transitions = store.transitions(&frames)?;
-        let prepared = PreparedFrames::new(&transitions, &self.settings.pipeline, rng)?;
-        let batch = prepared.batch(
-            0..prepared.len(),
-            &self.settings.plan,
-            rng.next_u64(),
-            &self.device,
-        )?;
+        let batch = training_batch(store, &frames, &self.settings, rng, &self.device)?;
         let losses = self.trainer.step(&batch);
         self.timesteps += new.len() as u64;
         finite("CLEAR policy", losses.total, self.timesteps)?;
@@ -143,33 +136,19 @@ impl ContinualLearner for Clear {
         })
     }
 
-    fn begin_episode(
-        &mut self,
-        _context: &Observation,
-        _rng: &mut Rng,
-    ) -> Result<(usize, Vec<ModuleScore>), LearnError> {
-        Ok((0, Vec::new()))
-    }
-
     fn act(
         &self,
         context: &Observation,
         current: &Observation,
         rng: &mut Rng,
     ) -> Result<LearnerDecision, LearnError> {
-        let device = self.device.clone().inner();
-        let decision = act_with(
-            &self.trainer.model.valid(),
+        single_network_decision(
+            &self.trainer.model,
             &self.settings,
             context,
             current,
             rng,
-            &device,
-        )?;
-        Ok(LearnerDecision {
-            decision,
-            module: 0,
-            scores: Vec::new(),
-        })
+            &self.device,
+        )
     }
 }

@@ -1,10 +1,10 @@
 use super::Networks;
 use super::{
     ContinualLearner, DemoStore, FrameRef, LearnError, LearnEvent, LearnerDecision, LearnerSettings, Method,
-    ModuleScore, StepReport, act_with, finite,
+    StepReport, finite, single_network_decision, training_batch,
 };
 use crate::demo::Observation;
-use crate::model::{Abip, AbipLossWeights, PolicyTrainer, PreparedFrames};
+use crate::model::{Abip, AbipLossWeights, PolicyTrainer};
 use crate::rng::Rng;
 use burn::module::{ModuleVisitor, Param, ParamId};
 use burn::optim::AdamConfig;
@@ -195,14 +195,7 @@ impl Ewc {
             if picks.is_empty() {
                 break;
             }
-            let transitions = store.transitions(&picks)?;
-            let prepared = PreparedFrames::new(&transitions, &self.settings.pipeline, rng)?;
-            let batch = prepared.batch(
-                0..prepared.len(),
-                &self.settings.plan,
-                rng.next_u64(),
-                &self.device,
-            )?;
+            let batch = training_batch(store, &picks, &self.settings, rng, &self.device)?;
             let loss = self.trainer.model.forward(&batch.input).loss(
                 &batch.target,
                 AbipLossWeights {
@@ -284,14 +277,7 @@ impl ContinualLearner for Ewc {
         if new.is_empty() {
             return Err(LearnError::NoFrames);
         }
-        let transitions = store.transitions(new)?;
-        let prepared = PreparedFrames::new(&transitions, &self.settings.pipeline, rng)?;
-        let batch = prepared.batch(
-            0..prepared.len(),
-            &self.settings.plan,
-            rng.next_u64(),
-            &self.device,
-        )?;
+        let batch = training_batch(store, new, &self.settings, rng, &self.device)?;
         let (tasks, config, task_timesteps) = (&self.tasks, &self.config, self.task_timesteps);
         let losses = self
             .trainer
@@ -316,34 +302,20 @@ impl ContinualLearner for Ewc {
         })
     }
 
-    fn begin_episode(
-        &mut self,
-        _context: &Observation,
-        _rng: &mut Rng,
-    ) -> Result<(usize, Vec<ModuleScore>), LearnError> {
-        Ok((0, Vec::new()))
-    }
-
     fn act(
         &self,
         context: &Observation,
         current: &Observation,
         rng: &mut Rng,
     ) -> Result<LearnerDecision, LearnError> {
-        let device = self.device.clone().inner();
-        let decision = act_with(
-            &self.trainer.model.valid(),
+        single_network_decision(
+            &self.trainer.model,
             &self.settings,
             context,
             current,
             rng,
-            &device,
-        )?;
-        Ok(LearnerDecision {
-            decision,
-            module: 0,
-            scores: Vec::new(),
-        })
+            &self.device,
+        )
     }
 
     fn end_task(&mut self, store: &DemoStore, rng: &mut Rng) -> Result<Vec<LearnEvent>, LearnError> {

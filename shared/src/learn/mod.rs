@@ -205,12 +205,15 @@ pub trait ContinualLearner {
     -> Result<StepReport, LearnError>;
 
     /// An episode begins with `context`: choose the module that will act in it (SANER runs
-    /// every critic once per episode). Returns the choice and the scores behind it.
+    /// every critic once per episode). Returns the choice and the scores behind it; a learner
+    /// with one network has nothing to choose.
     fn begin_episode(
         &mut self,
-        context: &Observation,
-        rng: &mut Rng,
-    ) -> Result<(usize, Vec<ModuleScore>), LearnError>;
+        _context: &Observation,
+        _rng: &mut Rng,
+    ) -> Result<(usize, Vec<ModuleScore>), LearnError> {
+        Ok((0, Vec::new()))
+    }
 
     /// Act on `current` in the episode that began at `context`, with the module
     /// [`Self::begin_episode`] chose (without augmentation).
@@ -278,6 +281,42 @@ fn finite(what: &'static str, value: f32, timestep: u64) -> Result<(), LearnErro
             timestep,
         })
     }
+}
+
+/// The frames' transitions through the learner's cloud pipeline, sampled into one batch.
+fn training_batch(
+    store: &DemoStore,
+    frames: &[FrameRef],
+    settings: &LearnerSettings,
+    rng: &mut Rng,
+    device: &burn::prelude::Device,
+) -> Result<crate::model::TrainingBatch, LearnError> {
+    let prepared = crate::model::PreparedFrames::new(&store.transitions(frames)?, &settings.pipeline, rng)?;
+    Ok(prepared.batch(0..prepared.len(), &settings.plan, rng.next_u64(), device)?)
+}
+
+/// The decision of a learner with one network: its policy, no choice of module.
+fn single_network_decision(
+    policy: &Abip,
+    settings: &LearnerSettings,
+    context: &Observation,
+    current: &Observation,
+    rng: &mut Rng,
+    device: &burn::prelude::Device,
+) -> Result<LearnerDecision, LearnError> {
+    let device = device.clone().inner();
+    Ok(LearnerDecision {
+        decision: act_with(
+            &burn::module::Module::valid(policy),
+            settings,
+            context,
+            current,
+            rng,
+            &device,
+        )?,
+        module: 0,
+        scores: Vec::new(),
+    })
 }
 
 /// Act with `policy` on one observation without augmentation.

@@ -186,7 +186,7 @@ mod tests {
         assert!(close(m[3].r_final, 0.87) && close(m[3].delta_r, 0.20) && close(m[3].zsft, 0.67));
         assert!(close(m[3].recall, 0.0) && close(m[3].plasticity, -0.13));
         // Averages: 0.42, 0.20, 0.26 (over three tasks), 0.017, and -0.43 (the paper prints
-        // -0.44 from its rounded cells).
+        // -0.44 from its rounded cells, and R_i 0.84 where the fifteenths give 0.833).
         let avg = average(&m);
         assert!(close(avg.r_final, 0.4167) && close(avg.delta_r, 0.2) && close(avg.zsft, 0.2667));
         assert!(close(avg.recall, 0.0167) && close(avg.plasticity, -0.4333));
@@ -199,7 +199,7 @@ mod tests {
             "{table}"
         );
         assert!(
-            table.contains("| **Average** | 0.84 | 0.42 | 0.20 | 0.27 | 0.02 | -0.43 |"),
+            table.contains("| **Average** | 0.83 | 0.42 | 0.20 | 0.27 | 0.02 | -0.43 |"),
             "{table}"
         );
     }

@@ -876,6 +876,35 @@ fn sequential_plots(
             )
         })
         .collect();
+    for m in &results.methods {
+        let per_task = SequentialScores {
+            single: m.single.clone(),
+            untrained: m.untrained.clone(),
+            before: m.before.clone(),
+            after: m.after.clone(),
+            last: m.last.clone(),
+        }
+        .metrics();
+        let series = |f: fn(&saner_shared::metrics::TaskMetrics) -> Option<f64>| {
+            per_task.iter().map(f).collect::<Vec<_>>()
+        };
+        let groups = vec![
+            ("R_final".to_owned(), series(|t| t.r_final)),
+            ("ΔR".to_owned(), series(|t| t.delta_r)),
+            ("ZSFT".to_owned(), series(|t| t.zsft)),
+            ("−F".to_owned(), series(|t| t.recall)),
+            ("−I".to_owned(), series(|t| t.plasticity)),
+        ];
+        if let Err(e) = plots::grouped_bars(
+            &out.join(format!("metrics-{}.svg", m.name.to_lowercase())),
+            &format!("{}: the five metrics per task", m.name),
+            "score",
+            &results.tasks,
+            &groups,
+        ) {
+            tracing::warn!(error = %e, "no per-task metrics plot");
+        }
+    }
     if let Err(e) = plots::grouped_bars(
         &out.join("metrics.svg"),
         "The five metrics, averaged over the tasks",

@@ -8,18 +8,19 @@ use crate::sim::episode::{self, Policy};
 use crate::sim::task::{Setting, Task, settings};
 use crate::sim_cmd::SimArgs;
 use crate::store::write_atomically;
+use crate::train::position_errors;
 use anyhow::{Context, bail};
 use burn::prelude::*;
 use clap::ValueEnum;
 use saner_shared::cloud::EndEffectorPrism;
-use saner_shared::demo::{Observation, all_transitions};
+use saner_shared::demo::{Demonstration, Observation};
 use saner_shared::learn::{
     Clear, ClearConfig, ContinualLearner, DemoStore, Ewc, EwcConfig, LearnEvent, LearnerSettings, Networks,
     Saner, SanerConfig, StepReport, TaskStream,
 };
 use saner_shared::metrics::{SequentialScores, average, markdown_table};
 use saner_shared::model::batch::SamplingPlan;
-use saner_shared::model::{AbipVariant, act};
+use saner_shared::model::AbipVariant;
 use saner_shared::pipeline::{Augmentation, CloudPipeline};
 use saner_shared::rng::Rng;
 use serde::{Deserialize, Serialize};
@@ -404,23 +405,24 @@ fn one() -> u32 {
 
 const RESULTS_FORMAT: &str = "saner-sequential-results";
 
+impl MethodResults {
+    pub fn scores(&self) -> SequentialScores {
+        SequentialScores {
+            single: self.single.clone(),
+            untrained: self.untrained.clone(),
+            before: self.before.clone(),
+            after: self.after.clone(),
+            last: self.last.clone(),
+        }
+    }
+}
+
 impl SequentialResults {
     pub fn table(&self) -> String {
         let methods: Vec<(String, SequentialScores)> = self
             .methods
             .iter()
-            .map(|m| {
-                (
-                    m.name.clone(),
-                    SequentialScores {
-                        single: m.single.clone(),
-                        untrained: m.untrained.clone(),
-                        before: m.before.clone(),
-                        after: m.after.clone(),
-                        last: m.last.clone(),
-                    },
-                )
-            })
+            .map(|m| (m.name.clone(), m.scores()))
             .collect();
         markdown_table(&self.tasks, &methods)
     }
@@ -860,16 +862,7 @@ fn sequential_plots(
         .methods
         .iter()
         .map(|m| {
-            let a = average(
-                &SequentialScores {
-                    single: m.single.clone(),
-                    untrained: m.untrained.clone(),
-                    before: m.before.clone(),
-                    after: m.after.clone(),
-                    last: m.last.clone(),
-                }
-                .metrics(),
-            );
+            let a = average(&m.scores().metrics());
             (
                 m.name.clone(),
                 vec![a.r_final, a.delta_r, a.zsft, a.recall, a.plasticity],
@@ -877,14 +870,7 @@ fn sequential_plots(
         })
         .collect();
     for m in &results.methods {
-        let per_task = SequentialScores {
-            single: m.single.clone(),
-            untrained: m.untrained.clone(),
-            before: m.before.clone(),
-            after: m.after.clone(),
-            last: m.last.clone(),
-        }
-        .metrics();
+        let per_task = m.scores().metrics();
         let series = |f: fn(&saner_shared::metrics::TaskMetrics) -> Option<f64>| {
             per_task.iter().map(f).collect::<Vec<_>>()
         };
@@ -1123,43 +1109,6 @@ pub fn ablations(args: &CommonArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Mean position error (m) of `learner` over every transition of `demos`, without augmentation.
-fn demo_error(
-    learner: &Ewc,
-    store: &DemoStore,
-    demos: &[u32],
-    seed: u64,
-    device: &Device,
-) -> anyhow::Result<f64> {
-    let pipeline = CloudPipeline {
-        augmentation: Augmentation::default(),
-        ..learner.settings.pipeline
-    };
-    let policy = learner.trainer.model.valid();
-    let mut rng = Rng::seed_from_u64(seed);
-    let chosen: Vec<_> = demos
-        .iter()
-        .filter_map(|&d| store.demonstrations().get(d as usize).cloned())
-        .collect();
-    let mut errors = Vec::new();
-    for t in all_transitions(&chosen) {
-        let d = act(
-            &policy,
-            &pipeline,
-            &learner.settings.plan,
-            t.context,
-            t.current,
-            &mut rng,
-            device,
-        )?;
-        let (p, q) = (d.action.position, t.target.position);
-        errors.push(f64::from(
-            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt(),
-        ));
-    }
-    Ok(errors.iter().sum::<f64>() / errors.len().max(1) as f64)
-}
-
 pub fn ewc(args: &EwcArgs) -> anyhow::Result<()> {
     let profile = Profile::from_args(&args.common)?;
     let out = out_dir(&args.common, "ewc")?;
@@ -1170,6 +1119,27 @@ pub fn ewc(args: &EwcArgs) -> anyhow::Result<()> {
     let inference = selected.device.clone();
     let tasks = Task::ALL.to_vec();
     let (store, ids) = prepare_demos(&urdf, &sim, &tasks)?;
+    // Each task's demonstrations once, for the error measured again and again below.
+    let task_demos: Vec<Vec<Demonstration>> = ids
+        .iter()
+        .map(|task| {
+            task.iter()
+                .filter_map(|&d| store.demonstrations().get(d as usize).cloned())
+                .collect()
+        })
+        .collect();
+    // Mean position error (cm) of the EWC policy over every transition of task j's
+    // demonstrations, without augmentation.
+    let demo_error = |ewc: &Ewc, j: usize| -> anyhow::Result<f64> {
+        let (mean, _) = position_errors(
+            &ewc.trainer.model.valid(),
+            &task_demos[j],
+            &ewc.settings.pipeline,
+            args.common.seed,
+            &inference,
+        )?;
+        Ok(f64::from(mean) * 100.0)
+    };
     let mut curves: Vec<serde_json::Value> = Vec::new();
     for &lambda in &args.lambdas {
         let networks = Networks::paper(AbipVariant::Full, args.common.seed);
@@ -1198,8 +1168,8 @@ pub fn ewc(args: &EwcArgs) -> anyhow::Result<()> {
             while done < profile.steps_per_task {
                 if ewc.timesteps.is_multiple_of(args.eval_every.max(4)) {
                     for (j, s) in series.iter_mut().enumerate() {
-                        let e = demo_error(&ewc, &store, &ids[j], args.common.seed, &inference)?;
-                        s.points.push((ewc.timesteps as f64, e * 100.0));
+                        let e = demo_error(&ewc, j)?;
+                        s.points.push((ewc.timesteps as f64, e));
                     }
                 }
                 let frames = stream.next_batch(&store, 4)?;
@@ -1212,8 +1182,8 @@ pub fn ewc(args: &EwcArgs) -> anyhow::Result<()> {
         }
         bar.finish_and_clear();
         for (j, s) in series.iter_mut().enumerate() {
-            let e = demo_error(&ewc, &store, &ids[j], args.common.seed, &inference)?;
-            s.points.push((ewc.timesteps as f64, e * 100.0));
+            let e = demo_error(&ewc, j)?;
+            s.points.push((ewc.timesteps as f64, e));
         }
         plots::line_chart(
             &out.join(format!("ewc-lambda-{lambda:e}.svg")),

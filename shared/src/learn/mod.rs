@@ -291,8 +291,14 @@ fn training_batch(
     rng: &mut Rng,
     device: &burn::prelude::Device,
 ) -> Result<crate::model::TrainingBatch, LearnError> {
-    let prepared = crate::model::PreparedFrames::new(&store.transitions(frames)?, &settings.pipeline, rng)?;
-    Ok(prepared.batch(0..prepared.len(), &settings.plan, rng.next_u64(), device)?)
+    let transitions = store.transitions(frames)?;
+    Ok(crate::model::TrainingBatch::new(
+        &transitions,
+        &settings.pipeline,
+        &settings.plan,
+        rng,
+        device,
+    )?)
 }
 
 /// The decision of a learner with one network: its policy, no choice of module.

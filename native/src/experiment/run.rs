@@ -19,8 +19,8 @@ use saner_shared::learn::{
     Saner, SanerConfig, StepReport, TaskStream,
 };
 use saner_shared::metrics::{SequentialScores, average, markdown_table};
-use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::AbipVariant;
+use saner_shared::model::batch::SamplingPlan;
 use saner_shared::pipeline::{Augmentation, CloudPipeline};
 use saner_shared::rng::Rng;
 use serde::{Deserialize, Serialize};

@@ -25,3 +25,5 @@ export SANER_DEPS="${SANER_DEPS:-$SANER_ROOT/.deps}"
 export MUJOCO_DYNAMIC_LINK_DIR="$SANER_DEPS/mujoco-lib"
 export LD_LIBRARY_PATH="$MUJOCO_DYNAMIC_LINK_DIR${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
 export SANER_STRETCH_URDF="${SANER_STRETCH_URDF:-$SANER_DEPS/python/stretch_urdf/SE3/stretch_description_SE3_eoa_wrist_dw3_tool_sg3.urdf}"
+# The Python readers the tests compare against (scripts/setup installs them).
+export SANER_PYTHONPATH="${SANER_PYTHONPATH:-$SANER_DEPS/pytools}"

@@ -1,7 +1,7 @@
 //! Command-line definitions and dispatch.
 
 use crate::device::DeviceChoice;
-use crate::{act_report, cloud_report, demos_cmd, experiment, sim_cmd, train};
+use crate::{act_report, cloud_report, demos_cmd, experiment, library_train, sim_cmd, train};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use saner_shared::model::AbipVariant;
 
@@ -30,10 +30,14 @@ pub enum Command {
     /// --policy, or freshly initialised from --seed (untrained: its action is meaningless,
     /// but the run shows the whole path from frames to action).
     Act(ActArgs),
-    /// Train an ABIP policy on one task's demonstrations (single-task, the paper's Table 1
+    /// Teach a skill library its tasks one after another (SANER or CLEAR), from one folder of
+    /// demonstrations per task, with no task id. A generation is saved every --save-every
+    /// updates, and --resume continues a run exactly where its newest generation stands.
+    Train(library_train::TrainArgs),
+    /// Train one ABIP policy on one task's demonstrations (single-task, the paper's Table 1
     /// setting): Adam, batch 4, the single-task loss weights. Checkpoints go to --out and a run
-    /// continues with --resume.
-    Train(train::TrainArgs),
+    /// continues with --resume; `saner act --policy` runs the result.
+    TrainPolicy(train::TrainArgs),
     /// Write and list demonstration folders.
     #[command(subcommand)]
     Demos(demos_cmd::DemosCommand),
@@ -132,7 +136,7 @@ pub struct ActArgs {
     pub seed: u64,
 
     /// Load the policy from this burnpack file (as --save-policy writes it), or from a
-    /// `saner train` output folder (its newest checkpoint, with its variant).
+    /// `saner train-policy` output folder (its newest checkpoint, with its variant).
     #[arg(long, value_name = "FILE|DIR")]
     pub policy: Option<std::path::PathBuf>,
 
@@ -158,7 +162,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Cloud(args) => cloud_report::run(&args),
         Command::Act(args) => act_report::run(&args),
-        Command::Train(args) => train::run(&args),
+        Command::Train(args) => library_train::run(&args),
+        Command::TrainPolicy(args) => train::run(&args),
         Command::Demos(command) => demos_cmd::run(&command),
         Command::Sim(command) => sim_cmd::run(&command),
         Command::Experiment(command) => experiment::run(&command),

@@ -1,22 +1,50 @@
-//! `saner demos`: demonstration folders on disk.
+//! `saner demos`: demonstrations on disk, each a recording (a ROS 2 bag with its labels beside
+//! it) or a keyframe folder.
 
-use crate::store::keyframe_folder::{read_demonstrations, write_demonstration};
-use anyhow::Context;
+use crate::robot::kinematics::StretchKinematics;
+use crate::robot::urdf::Urdf;
+use crate::store::demonstrations::{self, DemoKind};
+use crate::store::keyframe_folder::write_demonstration;
+use crate::store::labels::{current_user, now_utc, read_labels, write_labels};
+use crate::store::original_demos::read_original_demos;
+use crate::store::recording::summarize;
+use anyhow::{Context, bail};
 use clap::{Args, Subcommand};
 use saner_shared::camera::ImageOrientation;
+use saner_shared::labels::{Labels, Verdict};
 use saner_shared::synthetic::SyntheticKitchen;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Debug, Subcommand)]
 pub enum DemosCommand {
-    /// Write synthetic bottle-reach demonstrations (three keyframes each, the bottle
-    /// elsewhere on the counter in each) as keyframe folders under DIR.
+    /// Write synthetic bottle-reach demonstrations (three keyframes each, the bottle elsewhere
+    /// on the counter in each) as recordings under DIR.
     Synth(SynthArgs),
-    /// List the demonstrations under DIR: task, keyframes, image size.
+    /// List the demonstrations under DIR: kind, task, keyframes, verdict, who labelled them.
     List {
         #[arg(value_name = "DIR")]
         dir: PathBuf,
     },
+    /// Show one demonstration: its topics and frames, its keyframes and its labels' history.
+    Show {
+        #[arg(value_name = "DEMO")]
+        demo: PathBuf,
+    },
+    /// Import demonstrations into recordings under --out: the original system's HDF5 keyframe
+    /// files (`*key_frames*.h5`, found recursively in a folder; one recording per trial), or
+    /// keyframe folders.
+    Import(ImportArgs),
+    /// Export a demonstration's keyframes as a keyframe folder (PNG images and demo.json).
+    Export {
+        #[arg(value_name = "DEMO")]
+        demo: PathBuf,
+        /// The keyframe folder to write; it must not exist.
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+    },
+    /// Label a recording: name its task, mark or unmark keyframes, accept or reject it. The
+    /// labels file is replaced whole; the recording is never touched.
+    Label(LabelArgs),
 }
 
 #[derive(Debug, Args)]
@@ -32,39 +60,342 @@ pub struct SynthArgs {
     pub seed: u64,
 }
 
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// HDF5 files, folders to search for `*key_frames*.h5`, or keyframe folders.
+    #[arg(value_name = "SOURCE", required = true)]
+    pub sources: Vec<PathBuf>,
+
+    /// The folder the recordings go into (created if absent).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+
+    /// The task's name; without it, the file's `task_name`, else the folder naming convention
+    /// `<task_name>/<collection>/demo_*.h5`.
+    #[arg(long)]
+    pub task: Option<String>,
+
+    /// The robot's URDF, for the end effector's pose from the joints. Default:
+    /// $SANER_STRETCH_URDF.
+    #[arg(long, value_name = "FILE")]
+    pub urdf: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct LabelArgs {
+    #[arg(value_name = "DEMO")]
+    pub demo: PathBuf,
+
+    /// Name the task.
+    #[arg(long)]
+    pub task: Option<String>,
+
+    /// Mark the frame with this stamp (ns, as `saner demos show` lists them) as a keyframe.
+    #[arg(long = "keyframe", value_name = "NS")]
+    pub keyframes: Vec<u64>,
+
+    /// Unmark the keyframe with this stamp.
+    #[arg(long = "unmark", value_name = "NS")]
+    pub unmark: Vec<u64>,
+
+    #[arg(long, conflicts_with = "reject")]
+    pub accept: bool,
+
+    #[arg(long)]
+    pub reject: bool,
+
+    /// Who is labelling. Default: $SANER_USER, else the login name.
+    #[arg(long)]
+    pub by: Option<String>,
+}
+
 pub fn run(command: &DemosCommand) -> anyhow::Result<()> {
     match command {
-        DemosCommand::Synth(args) => {
-            let demos = SyntheticKitchen::reach_demonstrations(
-                args.seed,
-                args.count,
-                ImageOrientation::RotatedClockwise,
+        DemosCommand::Synth(args) => synth(args),
+        DemosCommand::List { dir } => list(dir),
+        DemosCommand::Show { demo } => show(demo),
+        DemosCommand::Import(args) => import(args),
+        DemosCommand::Export { demo, out } => {
+            let (d, _) = demonstrations::read(demo)?;
+            write_demonstration(out, &d).with_context(|| format!("writing {}", out.display()))?;
+            println!(
+                "{}: {} keyframes of {:?}",
+                out.display(),
+                d.keyframes.len(),
+                d.task
             );
-            for (i, demo) in demos.iter().enumerate() {
-                let folder = args.dir.join(format!("{}-{i:03}", demo.task));
-                write_demonstration(&folder, demo)
-                    .with_context(|| format!("writing {}", folder.display()))?;
-                println!("{}: {} keyframes", folder.display(), demo.keyframes.len());
-            }
             Ok(())
         }
-        DemosCommand::List { dir } => {
-            let demos = read_demonstrations(dir)?;
-            for (folder, demo) in &demos {
-                let size = demo
-                    .keyframes
-                    .first()
-                    .map(|k| format!("{}x{}", k.observation.width, k.observation.height))
-                    .unwrap_or_default();
+        DemosCommand::Label(args) => label(args),
+    }
+}
+
+fn synth(args: &SynthArgs) -> anyhow::Result<()> {
+    let demos =
+        SyntheticKitchen::reach_demonstrations(args.seed, args.count, ImageOrientation::RotatedClockwise);
+    std::fs::create_dir_all(&args.dir).with_context(|| format!("creating {}", args.dir.display()))?;
+    for (i, demo) in demos.iter().enumerate() {
+        let folder = args.dir.join(format!("{}-{i:03}", demo.task));
+        demonstrations::write_recorded(
+            &folder,
+            demo,
+            Verdict::Accepted,
+            "synthesised by saner demos synth",
+        )
+        .with_context(|| format!("writing {}", folder.display()))?;
+        println!("{}: {} keyframes", folder.display(), demo.keyframes.len());
+    }
+    Ok(())
+}
+
+fn describe(labels: Option<&Labels>) -> String {
+    match labels {
+        None => "unlabelled".to_owned(),
+        Some(l) => {
+            let verdict = match l.verdict {
+                Verdict::Pending => "pending",
+                Verdict::Accepted => "accepted",
+                Verdict::Rejected => "rejected",
+            };
+            match l.last_change() {
+                Some(c) => format!("{verdict} (last: {} by {} at {})", c.what, c.by, c.at),
+                None => verdict.to_owned(),
+            }
+        }
+    }
+}
+
+fn list(dir: &Path) -> anyhow::Result<()> {
+    let found = demonstrations::find(dir)?;
+    for (path, kind) in &found {
+        match kind {
+            DemoKind::Recording => {
+                let labels = read_labels(path)?;
+                let summary = summarize(path)?;
+                let keyframes = labels
+                    .as_ref()
+                    .filter(|l| !l.keyframes.is_empty())
+                    .map_or(summary.keyframe_marks.len(), |l| l.keyframes.len());
+                let task = labels
+                    .as_ref()
+                    .and_then(|l| l.task.clone())
+                    .unwrap_or_else(|| "-".to_owned());
                 println!(
-                    "{}: task {}, {} keyframes, {size}",
-                    folder.display(),
+                    "{}: recording, task {task}, {keyframes} keyframes of {} frames, {}",
+                    path.display(),
+                    summary.frame_count,
+                    describe(labels.as_ref())
+                );
+            }
+            DemoKind::KeyframeFolder => {
+                let (demo, _) = demonstrations::read(path)?;
+                println!(
+                    "{}: keyframe folder, task {}, {} keyframes",
+                    path.display(),
                     demo.task,
                     demo.keyframes.len()
                 );
             }
-            println!("{} demonstrations", demos.len());
-            Ok(())
         }
     }
+    println!("{} demonstrations", found.len());
+    Ok(())
+}
+
+fn show(demo: &Path) -> anyhow::Result<()> {
+    match demonstrations::kind_of(demo) {
+        Some(DemoKind::Recording) => {
+            let summary = summarize(demo)?;
+            println!("{}: a recording (ROS 2 bag, MCAP)", demo.display());
+            for t in &summary.topics {
+                println!("  {} [{}]: {} messages", t.name, t.type_name, t.message_count);
+            }
+            if let (Some(first), Some(last)) = (summary.first_ns, summary.last_ns) {
+                println!(
+                    "  {} frames over {:.2} s, from {first} ns",
+                    summary.frame_count,
+                    (last - first) as f64 * 1e-9
+                );
+            }
+            println!("  keyframes marked while recording: {:?}", summary.keyframe_marks);
+            match read_labels(demo)? {
+                None => println!("  no labels"),
+                Some(l) => {
+                    println!("  task: {}", l.task.as_deref().unwrap_or("-"));
+                    println!("  keyframes: {:?}", l.keyframes);
+                    println!("  verdict: {}", describe(Some(&l)));
+                    for c in &l.history {
+                        println!("    {} {}: {}", c.at, c.by, c.what);
+                    }
+                }
+            }
+        }
+        Some(DemoKind::KeyframeFolder) => {
+            let (d, _) = demonstrations::read(demo)?;
+            println!("{}: a keyframe folder, task {}", demo.display(), d.task);
+            for k in &d.keyframes {
+                let o = &k.observation;
+                println!(
+                    "  {} ns: {}x{}, gripper {:.3}",
+                    k.stamp_ns, o.width, o.height, o.gripper
+                );
+            }
+        }
+        None => bail!("{} is not a demonstration", demo.display()),
+    }
+    Ok(())
+}
+
+fn label(args: &LabelArgs) -> anyhow::Result<()> {
+    let demo = &args.demo;
+    if demonstrations::kind_of(demo) != Some(DemoKind::Recording) {
+        bail!(
+            "{} is not a recording; only recordings carry labels",
+            demo.display()
+        );
+    }
+    let by = args.by.clone().unwrap_or_else(current_user);
+    let at = now_utc();
+    let summary = summarize(demo)?;
+    let mut labels = match read_labels(demo)? {
+        Some(l) => l,
+        None => Labels::new(None, summary.keyframe_marks.clone(), &by, &at)?,
+    };
+    let mut changes = Vec::new();
+    if let Some(task) = &args.task {
+        labels.task = Some(task.clone());
+        changes.push(format!("task {task}"));
+    }
+    if !args.keyframes.is_empty() || !args.unmark.is_empty() {
+        // A keyframe must be a frame of the recording: check against the stamps it holds.
+        let recording = crate::store::recording::read_recording(demo)?;
+        for &stamp in &args.keyframes {
+            if !recording.frames.iter().any(|f| f.stamp_ns == stamp) {
+                bail!("{}: no frame has the stamp {stamp} ns", demo.display());
+            }
+        }
+        labels.keyframes.extend(&args.keyframes);
+        labels.keyframes.retain(|k| !args.unmark.contains(k));
+        labels.keyframes.sort_unstable();
+        labels.keyframes.dedup();
+        changes.push(format!("keyframes +{:?} -{:?}", args.keyframes, args.unmark));
+    }
+    if args.accept {
+        labels.verdict = Verdict::Accepted;
+        changes.push("accepted".to_owned());
+    }
+    if args.reject {
+        labels.verdict = Verdict::Rejected;
+        changes.push("rejected".to_owned());
+    }
+    if changes.is_empty() {
+        bail!("nothing to change: give --task, --keyframe, --unmark, --accept or --reject");
+    }
+    labels.record(&by, &at, &changes.join(", "))?;
+    write_labels(demo, &labels)?;
+    println!("{}: {}", demo.display(), describe(Some(&labels)));
+    Ok(())
+}
+
+/// The `*key_frames*.h5` files under `path` (or `path` itself), as the original loader picks
+/// them: the name contains "key_frames", ends in .h5, and is not an "aggregated" file.
+fn keyframe_files(path: &Path, out: &mut Vec<PathBuf>) -> anyhow::Result<()> {
+    if path.is_file() {
+        out.push(path.to_owned());
+        return Ok(());
+    }
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(path)
+        .with_context(|| format!("listing {}", path.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    entries.sort();
+    for p in entries {
+        let name = p
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if p.is_dir() {
+            keyframe_files(&p, out)?;
+        } else if name.contains("key_frames") && name.ends_with(".h5") && !name.contains("aggregated") {
+            out.push(p);
+        }
+    }
+    Ok(())
+}
+
+/// The task a file's folders name: `<task_name>/<collection>/file.h5`.
+fn task_from_path(file: &Path) -> Option<String> {
+    let collection = file.parent()?;
+    let task = collection
+        .parent()?
+        .file_name()?
+        .to_string_lossy()
+        .replace('_', "-");
+    collection
+        .file_name()?
+        .to_string_lossy()
+        .bytes()
+        .all(|b| b.is_ascii_digit())
+        .then_some(task)
+}
+
+fn import(args: &ImportArgs) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let mut written = 0;
+    for source in &args.sources {
+        if demonstrations::kind_of(source) == Some(DemoKind::KeyframeFolder) {
+            let (mut demo, _) = demonstrations::read(source)?;
+            if let Some(task) = &args.task {
+                demo.task = task.clone();
+            }
+            let name = source.file_name().context("a keyframe folder has a name")?;
+            let target = args.out.join(name);
+            let what = format!("imported from {}", source.display());
+            demonstrations::write_recorded(&target, &demo, Verdict::Pending, &what)
+                .with_context(|| format!("writing {}", target.display()))?;
+            println!("{}: {} keyframes", target.display(), demo.keyframes.len());
+            written += 1;
+            continue;
+        }
+        let mut files = Vec::new();
+        keyframe_files(source, &mut files)?;
+        if files.is_empty() {
+            bail!("{} holds no *key_frames*.h5 file", source.display());
+        }
+        let urdf_path = match &args.urdf {
+            Some(p) => p.clone(),
+            None => PathBuf::from(std::env::var("SANER_STRETCH_URDF").context(
+                "the end effector's pose needs the robot's URDF: pass --urdf or set SANER_STRETCH_URDF",
+            )?),
+        };
+        let kinematics = StretchKinematics::from_urdf(&Urdf::from_file(&urdf_path)?)?;
+        for file in files {
+            let trials = read_original_demos(&file, &kinematics)?;
+            let stem = file
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "demo".to_owned());
+            for trial in trials {
+                let task = args
+                    .task
+                    .clone()
+                    .or_else(|| trial.task.clone())
+                    .or_else(|| task_from_path(&file))
+                    .unwrap_or_default();
+                let target = args.out.join(format!("{stem}-trial{}", trial.name));
+                let what = format!("imported from {} trial {}", file.display(), trial.name);
+                demonstrations::write_recorded(&target, &trial.demonstration(&task), Verdict::Pending, &what)
+                    .with_context(|| format!("writing {}", target.display()))?;
+                println!(
+                    "{}: {} keyframes, task {}",
+                    target.display(),
+                    trial.keyframes.len(),
+                    if task.is_empty() { "unnamed" } else { &task }
+                );
+                written += 1;
+            }
+        }
+    }
+    println!("{written} recordings written to {}", args.out.display());
+    Ok(())
 }

@@ -9,6 +9,7 @@ pub mod cloud_report;
 pub mod demos_cmd;
 pub mod device;
 pub mod experiment;
+pub mod library_train;
 pub mod robot;
 pub mod sim;
 pub mod sim_cmd;

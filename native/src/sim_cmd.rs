@@ -136,7 +136,7 @@ pub struct DemosArgs {
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// A policy: a `saner train` output folder (its newest checkpoint and variant) or a
+    /// A policy: a `saner train-policy` output folder (its newest checkpoint and variant) or a
     /// burnpack file; or `expert` for the scripted expert.
     #[arg(long, value_name = "DIR|FILE|expert")]
     pub policy: String,

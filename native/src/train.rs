@@ -1,4 +1,4 @@
-//! `saner train`: single-task ABIP training from demonstrations, with checkpoints that
+//! `saner train-policy`: single-task ABIP training from demonstrations, with checkpoints that
 //! survive a crash and a run that can be resumed.
 //!
 //! The output folder holds one complete generation at any moment:

@@ -170,7 +170,7 @@ fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
     // Coarse voxels keep each step to a fraction of a second on a CPU.
     let train = |steps: &str, extra: &[&str]| {
         let mut args = vec![
-            "train",
+            "train-policy",
             "--demos",
             demos_arg,
             "--out",
@@ -241,7 +241,7 @@ fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
 
     let other = dir.join("other");
     let out = saner(&[
-        "train",
+        "train-policy",
         "--demos",
         dir.join("absent").to_str().expect("utf-8"),
         "--out",
@@ -381,7 +381,7 @@ fn a_policy_trained_on_the_simulators_demonstrations_runs_scored_episodes() {
     assert!(out.status.success(), "stderr:\n{}", stderr(&out));
     // One training step on coarse clouds: the policy is poor, the path is what is checked.
     let out = saner(&[
-        "train",
+        "train-policy",
         "--demos",
         demos,
         "--out",

@@ -9,6 +9,8 @@ pub mod cloud;
 pub mod demo;
 pub mod features;
 pub mod geometry;
+pub mod hdf5;
+pub mod labels;
 #[cfg(feature = "model")]
 pub mod learn;
 pub mod metrics;
@@ -16,6 +18,7 @@ pub mod metrics;
 pub mod model;
 pub mod pipeline;
 pub mod rng;
+pub mod ros;
 pub mod rubric;
 pub mod sampling;
 pub mod synthetic;

@@ -27,6 +27,18 @@ impl Rng {
         }
     }
 
+    /// The generator's whole state, so a saved training run can continue the very sequence
+    /// it was drawing instead of reseeding.
+    pub fn state(&self) -> [u64; 4] {
+        self.state
+    }
+
+    /// A generator continuing from a saved [`Rng::state`]; `None` for the all-zero state,
+    /// which xoshiro can never reach and never leaves.
+    pub fn from_state(state: [u64; 4]) -> Option<Self> {
+        (state != [0; 4]).then_some(Self { state })
+    }
+
     /// An independent generator for a sub-task, so that adding draws in one stage does not
     /// shift the numbers every later stage sees.
     pub fn fork(&mut self, stream: u64) -> Self {
@@ -96,6 +108,19 @@ impl Rng {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_saved_state_continues_the_same_sequence() {
+        let mut a = Rng::seed_from_u64(11);
+        for _ in 0..5 {
+            a.next_u64();
+        }
+        let mut b = Rng::from_state(a.state()).unwrap();
+        let sa: Vec<u64> = (0..16).map(|_| a.next_u64()).collect();
+        let sb: Vec<u64> = (0..16).map(|_| b.next_u64()).collect();
+        assert_eq!(sa, sb);
+        assert!(Rng::from_state([0; 4]).is_none(), "the all-zero state is refused");
+    }
 
     #[test]
     fn same_seed_same_sequence_different_seed_different_sequence() {

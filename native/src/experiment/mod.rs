@@ -16,6 +16,7 @@ mod run;
 
 pub use run::{
     EvalRecord, Evaluation, Evaluator, MethodResults, Profile, ProfileName, SequentialResults, prepare_demos,
+    progress,
 };
 
 use crate::device::DeviceChoice;

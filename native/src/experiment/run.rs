@@ -225,7 +225,7 @@ pub fn prepare_demos(
     Ok((store, ids))
 }
 
-fn progress(len: u64, message: &str) -> indicatif::ProgressBar {
+pub fn progress(len: u64, message: &str) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(len);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{msg:40} {bar:30} {pos}/{len} {elapsed_precise} eta {eta}")

@@ -24,9 +24,10 @@ use std::path::{Path, PathBuf};
 
 /// The `format` value of every `demo.json`.
 pub const FORMAT: &str = "saner-keyframe-demo";
+/// The manifest file of a keyframe folder.
+pub const MANIFEST: &str = "demo.json";
 /// The newest `version` this build reads and the one it writes.
 pub const VERSION: u32 = 1;
-const MANIFEST: &str = "demo.json";
 
 /// Why a demonstration could not be read or written.
 #[derive(Debug, thiserror::Error)]

@@ -2,23 +2,34 @@
 //! started again, or moved to the robot's computer.
 //!
 //! ```text
-//! DIR/
-//!   library.json        method, settings, schedule state, per module: factors, flags,
-//!                       replay references (demonstration index, keyframe) with their keys
-//!   module-<i>/policy.bpk, critic.bpk, anchor-policy.bpk, anchor-critic.bpk,
-//!             policy-optimiser.bpk, critic-optimiser.bpk          (SANER)
-//!   policy.bpk, policy-optimiser.bpk                             (CLEAR)
+//! LIB/
+//!   CURRENT                  "gen-000000000600": the newest complete generation
+//!   gen-000000000600/        a generation: the learner after 600 timesteps
+//!     library.json           method, settings, schedule state, per module: factors, flags,
+//!                            step counters, replay references (demonstration, keyframe) with
+//!                            their keys; the demonstrations they refer to; the training run's
+//!                            position and generator states; a length and CRC-32 per file
+//!     library.json.crc32     the CRC-32 of library.json, so a damaged manifest is caught
+//!     module-<i>/policy.bpk, critic.bpk, anchor-policy.bpk, anchor-critic.bpk,
+//!               policy-optimiser.bpk, critic-optimiser.bpk              (SANER)
+//!     policy.bpk, policy-optimiser.bpk                                 (CLEAR)
+//!   gen-000000000450/        the generation before, kept as a spare
 //! ```
 //!
-//! The folder is written whole under a temporary name and renamed into place, so a crash
-//! leaves no half library under `DIR`. The replay buffers hold references into the
-//! demonstrations the learner was trained on (`demonstrations` in the manifest says which);
-//! loading needs those demonstrations in the same order to go on training, not to act. Of the
-//! cloud pipeline only the voxel sizes, the lattice spacing and whether augmentation is on are
-//! stored: the sampling plan, depth crop, prism boxes and augmentation strengths are the
-//! defaults every Saner command uses, and a library from other settings loads with these. EWC's
-//! consolidated tasks (θ* and the Fisher diagonal) are not saved yet: saving an EWC learner is
-//! refused with a clear error.
+//! A generation is written whole as `.gen-….partial` and renamed into place, and only then
+//! does `CURRENT` move to it (replaced atomically); older generations than the previous one are
+//! removed after that. A crash at any moment leaves `CURRENT` naming a complete generation
+//! (or, before the first pointer is written, one complete generation that loading falls back
+//! to). A library written before generations existed (a folder with `library.json` at its top)
+//! still loads.
+//!
+//! The replay buffers hold references into the demonstrations the learner was trained on
+//! (`demonstrations` in the manifest says which); loading needs those demonstrations in the
+//! same order to go on training, not to act. Of the cloud pipeline only the voxel sizes, the
+//! lattice spacing and whether augmentation is on are stored: the sampling plan, depth crop,
+//! prism boxes and augmentation strengths are the defaults every Saner command uses, and a
+//! library from other settings loads with these. EWC's consolidated tasks (θ* and the Fisher
+//! diagonal) are not saved yet: saving an EWC learner is refused with a clear error.
 
 use crate::store::checkpoint::{load_module, load_optimiser, save_module, save_optimiser};
 use crate::store::write_atomically;
@@ -33,10 +44,16 @@ use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipConfig, AbipVariant, CriticConfig, CriticTrainer, PolicyTrainer};
 use saner_shared::pipeline::{Augmentation, CloudPipeline};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
 const FORMAT: &str = "saner-skill-library";
-const VERSION: u32 = 1;
+/// 2 added generations, file checksums, the demonstrations and the training run.
+const VERSION: u32 = 2;
+pub const POINTER: &str = "CURRENT";
+const MANIFEST: &str = "library.json";
+const MANIFEST_CHECKSUM: &str = "library.json.crc32";
+const GENERATION_PREFIX: &str = "gen-";
 
 #[derive(Debug, Serialize, Deserialize)]
 struct PipelineSettings {
@@ -95,6 +112,48 @@ struct Manifest {
     timesteps: u64,
     saner: Option<(SanerConfig, SanerState, Vec<ModuleState>)>,
     clear: Option<(ClearConfig, u64, f64, ReplayState)>,
+    /// Every weight file of the generation: its length and CRC-32, checked on load.
+    #[serde(default)]
+    files: BTreeMap<String, FileSeal>,
+    /// The demonstrations the replay references index, in order.
+    #[serde(default)]
+    demonstrations: Vec<DemoSource>,
+    /// Where the training run that wrote this generation stands (the `train` command's own
+    /// record; the library only carries it).
+    #[serde(default)]
+    run: Option<serde_json::Value>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+struct FileSeal {
+    bytes: u64,
+    crc32: u32,
+}
+
+/// One demonstration a library was trained on: where it was read from, its task and its
+/// length, so that a resumed run can check it is given the same ones.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DemoSource {
+    pub source: String,
+    pub task: String,
+    pub keyframes: usize,
+}
+
+/// What [`write_generation`] stores beside the learner.
+#[derive(Debug, Clone, Default)]
+pub struct GenerationExtras {
+    pub demonstrations: Vec<DemoSource>,
+    pub run: Option<serde_json::Value>,
+}
+
+/// A library read back: the learner, which generation it came from, and what was stored
+/// beside it.
+pub struct LoadedLibrary {
+    pub learner: Box<dyn ContinualLearner>,
+    /// The generation's folder (the library folder itself for a library without generations).
+    pub generation: PathBuf,
+    pub demonstrations: Vec<DemoSource>,
+    pub run: Option<serde_json::Value>,
 }
 
 fn variant_name(v: AbipVariant) -> &'static str {
@@ -147,40 +206,28 @@ fn learner_settings(p: &PipelineSettings) -> LearnerSettings {
     }
 }
 
-/// Save `learner` as the library `dir`, which must not exist yet.
-pub fn save(learner: &dyn ContinualLearner, dir: &Path) -> anyhow::Result<()> {
-    if dir.exists() {
-        bail!(
-            "{} already exists; a library is never written over",
-            dir.display()
-        );
-    }
-    let name = dir
-        .file_name()
-        .context("a library folder has a name")?
-        .to_string_lossy()
-        .into_owned();
-    let parent = dir
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let partial = parent.join(format!(".{name}.partial"));
-    if partial.exists() {
-        std::fs::remove_dir_all(&partial).with_context(|| format!("removing {}", partial.display()))?;
-    }
-    std::fs::create_dir_all(&partial).with_context(|| format!("creating {}", partial.display()))?;
-    let manifest = match learner.state() {
+/// The library's manifest and weight files for `learner`, written into `folder` (which exists
+/// and is empty); returns the manifest's bytes.
+fn write_learner(
+    learner: &dyn ContinualLearner,
+    folder: &Path,
+    extras: &GenerationExtras,
+) -> anyhow::Result<Vec<u8>> {
+    let mut written: Vec<String> = Vec::new();
+    let mut manifest = match learner.state() {
         LearnerRef::Saner(s) => {
             let mut modules = Vec::new();
             for (i, m) in s.modules.iter().enumerate() {
-                let d = partial.join(format!("module-{i}"));
-                std::fs::create_dir_all(&d)?;
+                let name = format!("module-{i}");
+                let d = folder.join(&name);
+                std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
                 save_module(m.policy.model.clone(), &d.join("policy.bpk"))?;
                 save_module(m.critic.model.clone(), &d.join("critic.bpk"))?;
                 save_module(m.anchor.policy.clone(), &d.join("anchor-policy.bpk"))?;
                 save_module(m.anchor.critic.clone(), &d.join("anchor-critic.bpk"))?;
                 save_optimiser(&m.policy.optimiser, &d.join("policy-optimiser.bpk"))?;
                 save_optimiser(&m.critic.optimiser, &d.join("critic-optimiser.bpk"))?;
+                written.extend(SANER_MODULE_FILES.iter().map(|f| format!("{name}/{f}")));
                 modules.push(ModuleState {
                     frozen: m.frozen,
                     factors: m.factors,
@@ -207,11 +254,15 @@ pub fn save(learner: &dyn ContinualLearner, dir: &Path) -> anyhow::Result<()> {
                 timesteps: s.state.timesteps,
                 saner: Some((s.config, s.state, modules)),
                 clear: None,
+                files: BTreeMap::new(),
+                demonstrations: extras.demonstrations.clone(),
+                run: extras.run.clone(),
             }
         }
         LearnerRef::Clear(c) => {
-            save_module(c.trainer.model.clone(), &partial.join("policy.bpk"))?;
-            save_optimiser(&c.trainer.optimiser, &partial.join("policy-optimiser.bpk"))?;
+            save_module(c.trainer.model.clone(), &folder.join("policy.bpk"))?;
+            save_optimiser(&c.trainer.optimiser, &folder.join("policy-optimiser.bpk"))?;
+            written.extend(CLEAR_FILES.iter().map(|f| (*f).to_owned()));
             Manifest {
                 format: FORMAT.to_owned(),
                 version: VERSION,
@@ -229,25 +280,259 @@ pub fn save(learner: &dyn ContinualLearner, dir: &Path) -> anyhow::Result<()> {
                     c.trainer.learning_rate,
                     ReplayState::of(&c.replay),
                 )),
+                files: BTreeMap::new(),
+                demonstrations: extras.demonstrations.clone(),
+                run: extras.run.clone(),
             }
         }
         LearnerRef::Ewc(_) => {
             bail!("saving an EWC learner is not supported yet (its consolidated tasks are not stored)")
         }
     };
-    write_atomically(
-        &partial.join("library.json"),
-        &serde_json::to_vec_pretty(&manifest)?,
+    for name in written {
+        // Read back what was written: the seal is of the bytes on disk, not in memory.
+        let path = folder.join(&name);
+        let bytes = std::fs::read(&path).with_context(|| format!("reading back {}", path.display()))?;
+        manifest.files.insert(name, FileSeal::of(&bytes));
+    }
+    let bytes = serde_json::to_vec_pretty(&manifest)?;
+    write_file(&folder.join(MANIFEST), &bytes)?;
+    write_file(
+        &folder.join(MANIFEST_CHECKSUM),
+        format!("{:08x}\n", crc32fast::hash(&bytes)).as_bytes(),
     )?;
-    std::fs::rename(&partial, dir).with_context(|| format!("moving the library into {}", dir.display()))?;
+    Ok(bytes)
+}
+
+const SANER_MODULE_FILES: [&str; 6] = [
+    "policy.bpk",
+    "critic.bpk",
+    "anchor-policy.bpk",
+    "anchor-critic.bpk",
+    "policy-optimiser.bpk",
+    "critic-optimiser.bpk",
+];
+const CLEAR_FILES: [&str; 2] = ["policy.bpk", "policy-optimiser.bpk"];
+
+impl FileSeal {
+    fn of(bytes: &[u8]) -> Self {
+        Self {
+            bytes: bytes.len() as u64,
+            crc32: crc32fast::hash(bytes),
+        }
+    }
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    write_atomically(path, bytes).with_context(|| format!("writing {}", path.display()))
+}
+
+/// The name of the generation holding a learner after `timesteps`.
+fn generation_name(timesteps: u64) -> String {
+    format!("{GENERATION_PREFIX}{timesteps:012}")
+}
+
+fn is_generation_name(name: &str) -> bool {
+    name.strip_prefix(GENERATION_PREFIX)
+        .is_some_and(|digits| !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// The complete generations in `dir`, oldest first.
+pub fn generations(dir: &Path) -> anyhow::Result<Vec<String>> {
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))? {
+        let entry = entry.with_context(|| format!("listing {}", dir.display()))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if is_generation_name(&name) && entry.path().is_dir() {
+            names.push(name);
+        }
+    }
+    names.sort();
+    Ok(names)
+}
+
+/// The generation `CURRENT` names, if the pointer is there.
+fn pointed_generation(dir: &Path) -> anyhow::Result<Option<String>> {
+    let pointer = dir.join(POINTER);
+    match std::fs::read(&pointer) {
+        Ok(bytes) => {
+            let name = String::from_utf8(bytes)
+                .ok()
+                .map(|s| s.trim().to_owned())
+                .filter(|s| is_generation_name(s))
+                .with_context(|| {
+                    format!(
+                        "{} does not name a generation (expected a line like \"gen-000000000600\")",
+                        pointer.display()
+                    )
+                })?;
+            Ok(Some(name))
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(e).with_context(|| format!("reading {}", pointer.display())),
+    }
+}
+
+/// Write `learner` as a new generation of the library `dir` (created if absent) and point
+/// `CURRENT` at it; then remove generations older than the one before. A generation of the
+/// same timesteps as the current one is not written again (the learner has not changed).
+/// Returns the generation's folder.
+pub fn write_generation(
+    dir: &Path,
+    learner: &dyn ContinualLearner,
+    extras: &GenerationExtras,
+) -> anyhow::Result<PathBuf> {
+    if dir.join(MANIFEST).exists() {
+        bail!(
+            "{} is a library from before generations; save into a new folder",
+            dir.display()
+        );
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let name = generation_name(learner.timesteps());
+    let folder = dir.join(&name);
+    let current = pointed_generation(dir)?;
+    if current.as_deref() == Some(name.as_str()) && folder.is_dir() {
+        return Ok(folder);
+    }
+    let partial = dir.join(format!(".{name}.partial"));
+    if partial.exists() {
+        // Left by a run that died while writing it: never complete, never pointed at.
+        std::fs::remove_dir_all(&partial).with_context(|| format!("removing {}", partial.display()))?;
+    }
+    std::fs::create_dir_all(&partial).with_context(|| format!("creating {}", partial.display()))?;
+    write_learner(learner, &partial, extras)?;
+    sync_folder(&partial)?;
+    if folder.exists() {
+        // A complete generation of these timesteps that CURRENT does not name: one from a run
+        // that was resumed from an earlier generation. Replace it with this run's.
+        std::fs::remove_dir_all(&folder).with_context(|| format!("removing {}", folder.display()))?;
+    }
+    std::fs::rename(&partial, &folder).with_context(|| format!("moving {} into place", folder.display()))?;
+    sync_folder(dir)?;
+    write_file(&dir.join(POINTER), format!("{name}\n").as_bytes())?;
+    let keep = [Some(name.clone()), current];
+    for old in generations(dir)? {
+        if !keep.iter().flatten().any(|k| *k == old) {
+            let path = dir.join(&old);
+            if let Err(e) = std::fs::remove_dir_all(&path) {
+                // A leftover generation wastes space but harms nothing.
+                tracing::warn!(error = %e, "could not remove the old generation {}", path.display());
+            }
+        }
+    }
+    Ok(folder)
+}
+
+fn sync_folder(folder: &Path) -> anyhow::Result<()> {
+    std::fs::File::open(folder)
+        .and_then(|f| f.sync_all())
+        .with_context(|| format!("syncing {}", folder.display()))
+}
+
+/// Save `learner` as a new library `dir` with one generation; `dir` must not exist yet.
+pub fn save(learner: &dyn ContinualLearner, dir: &Path) -> anyhow::Result<()> {
+    if dir.exists() {
+        bail!(
+            "{} already exists; a library is never written over",
+            dir.display()
+        );
+    }
+    write_generation(dir, learner, &GenerationExtras::default())?;
     Ok(())
 }
 
-/// A loaded library: the learner, on `device` (autodiff).
+/// The folder holding the library's newest complete generation: the one `CURRENT` names; or,
+/// without a pointer, the newest generation folder (a crash between the first generation's
+/// rename and its pointer); or `dir` itself for a library from before generations.
+pub fn current_generation(dir: &Path) -> anyhow::Result<PathBuf> {
+    if !dir.is_dir() {
+        bail!("{} is not a skill library folder", dir.display());
+    }
+    if dir.join(MANIFEST).exists() {
+        return Ok(dir.to_owned());
+    }
+    if let Some(name) = pointed_generation(dir)? {
+        let folder = dir.join(&name);
+        if !folder.is_dir() {
+            bail!(
+                "{} names {name}, which is missing from {}",
+                dir.join(POINTER).display(),
+                dir.display()
+            );
+        }
+        return Ok(folder);
+    }
+    let newest = generations(dir)?.pop().with_context(|| {
+        format!(
+            "{} holds no skill library (no {POINTER}, no generation, no {MANIFEST})",
+            dir.display()
+        )
+    })?;
+    tracing::warn!(
+        "{} has no {POINTER}; loading its newest generation {newest}",
+        dir.display()
+    );
+    Ok(dir.join(newest))
+}
+
+/// A loaded library's learner, on `device` (autodiff).
 pub fn load(dir: &Path, device: &Device) -> anyhow::Result<Box<dyn ContinualLearner>> {
-    let path = dir.join("library.json");
+    Ok(load_library(dir, device)?.learner)
+}
+
+/// Load the library `dir` (its current generation), or one generation folder of it.
+pub fn load_library(dir: &Path, device: &Device) -> anyhow::Result<LoadedLibrary> {
+    let folder = if is_generation_name(&dir.file_name().unwrap_or_default().to_string_lossy()) {
+        dir.to_owned()
+    } else {
+        current_generation(dir)?
+    };
+    load_generation(&folder, device)
+}
+
+fn read_manifest(folder: &Path) -> anyhow::Result<Manifest> {
+    let path = folder.join(MANIFEST);
     let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
-    let m: Manifest = serde_json::from_slice(&bytes)
+    let seal_path = folder.join(MANIFEST_CHECKSUM);
+    let seal = match std::fs::read(&seal_path) {
+        Ok(seal) => Some(seal),
+        // Libraries from before version 2 have no seal.
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => return Err(e).with_context(|| format!("reading {}", seal_path.display())),
+    };
+    manifest_from_bytes(&bytes, seal.as_deref(), &path, &seal_path)
+}
+
+/// Check a generation's manifest as loading does (its seal, its JSON, format and version)
+/// from the bytes of `library.json` and of `library.json.crc32` (`None`: there is none),
+/// without reading any file; for fuzzing the reader.
+pub fn parse_manifest(manifest: &[u8], seal: Option<&[u8]>) -> anyhow::Result<()> {
+    manifest_from_bytes(manifest, seal, Path::new(MANIFEST), Path::new(MANIFEST_CHECKSUM)).map(|_| ())
+}
+
+/// [`read_manifest`] once the files are read; `path` and `seal_path` name them in errors.
+fn manifest_from_bytes(
+    bytes: &[u8],
+    seal: Option<&[u8]>,
+    path: &Path,
+    seal_path: &Path,
+) -> anyhow::Result<Manifest> {
+    if let Some(seal) = seal {
+        let expected = std::str::from_utf8(seal)
+            .ok()
+            .and_then(|s| u32::from_str_radix(s.trim(), 16).ok())
+            .with_context(|| format!("{} is not a CRC-32 in hex", seal_path.display()))?;
+        let actual = crc32fast::hash(bytes);
+        if actual != expected {
+            bail!(
+                "{} is damaged: its CRC-32 is {actual:08x}, {} says {expected:08x}",
+                path.display(),
+                seal_path.display()
+            );
+        }
+    }
+    let m: Manifest = serde_json::from_slice(bytes)
         .with_context(|| format!("{} is not a skill library manifest", path.display()))?;
     if m.format != FORMAT || m.version > VERSION {
         bail!(
@@ -257,6 +542,44 @@ pub fn load(dir: &Path, device: &Device) -> anyhow::Result<Box<dyn ContinualLear
             m.version
         );
     }
+    if m.version >= 2 && seal.is_none() {
+        bail!("{} is missing: the generation is incomplete", seal_path.display());
+    }
+    Ok(m)
+}
+
+/// Check a weight file against the manifest's seal before it is parsed.
+fn check_seal(
+    folder: &Path,
+    name: &str,
+    seals: &BTreeMap<String, FileSeal>,
+    version: u32,
+) -> anyhow::Result<PathBuf> {
+    let path = folder.join(name);
+    if version < 2 {
+        return Ok(path);
+    }
+    let expected = seals
+        .get(name)
+        .with_context(|| format!("{} lists no {name}", folder.join(MANIFEST).display()))?;
+    let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+    let actual = FileSeal::of(&bytes);
+    if actual != *expected {
+        bail!(
+            "{} is damaged: {} bytes with CRC-32 {:08x}, the manifest says {} bytes with {:08x}",
+            path.display(),
+            actual.bytes,
+            actual.crc32,
+            expected.bytes,
+            expected.crc32
+        );
+    }
+    Ok(path)
+}
+
+fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibrary> {
+    let path = folder.join(MANIFEST);
+    let m = read_manifest(folder)?;
     let variant = variant_from(&m.variant)?;
     let settings = learner_settings(&m.settings);
     let networks = Networks {
@@ -267,30 +590,38 @@ pub fn load(dir: &Path, device: &Device) -> anyhow::Result<Box<dyn ContinualLear
             .with_context(|| format!("{}: critic_network", path.display()))?,
         seed: m.seed,
     };
-    match (m.method.as_str(), m.saner, m.clear) {
+    let seals = &m.files;
+    let file = |name: &str| check_seal(folder, name, seals, m.version);
+    let learner: Box<dyn ContinualLearner> = match (m.method.as_str(), m.saner, m.clear) {
         ("SANER", Some((config, state, modules)), _) => {
             let mut loaded = Vec::new();
             for (i, s) in modules.into_iter().enumerate() {
-                let d = dir.join(format!("module-{i}"));
-                let policy = load_module(networks.policy(device), &d.join("policy.bpk"))?;
-                let critic = load_module(networks.critic(device), &d.join("critic.bpk"))?;
+                let d = format!("module-{i}");
+                let policy = load_module(networks.policy(device), &file(&format!("{d}/policy.bpk"))?)?;
+                let critic = load_module(networks.critic(device), &file(&format!("{d}/critic.bpk"))?)?;
                 let anchor = Anchor {
-                    policy: load_module(networks.policy(device), &d.join("anchor-policy.bpk"))?,
-                    critic: load_module(networks.critic(device), &d.join("anchor-critic.bpk"))?,
+                    policy: load_module(networks.policy(device), &file(&format!("{d}/anchor-policy.bpk"))?)?,
+                    critic: load_module(networks.critic(device), &file(&format!("{d}/anchor-critic.bpk"))?)?,
                     timestep: s.anchor_timestep,
                 };
                 let weights = variant.weights(config.policy_weights);
                 loaded.push(SanerModule {
                     policy: PolicyTrainer {
                         model: policy,
-                        optimiser: load_optimiser(AdamConfig::new().init(), &d.join("policy-optimiser.bpk"))?,
+                        optimiser: load_optimiser(
+                            AdamConfig::new().init(),
+                            &file(&format!("{d}/policy-optimiser.bpk"))?,
+                        )?,
                         learning_rate: s.policy_learning_rate,
                         weights,
                         steps: s.policy_steps,
                     },
                     critic: CriticTrainer {
                         model: critic,
-                        optimiser: load_optimiser(AdamConfig::new().init(), &d.join("critic-optimiser.bpk"))?,
+                        optimiser: load_optimiser(
+                            AdamConfig::new().init(),
+                            &file(&format!("{d}/critic-optimiser.bpk"))?,
+                        )?,
                         learning_rate: s.critic_learning_rate,
                         weights: config.critic_weights,
                         steps: s.critic_steps,
@@ -308,18 +639,18 @@ pub fn load(dir: &Path, device: &Device) -> anyhow::Result<Box<dyn ContinualLear
             saner
                 .validate()
                 .with_context(|| format!("{} is inconsistent", path.display()))?;
-            Ok(Box::new(saner))
+            Box::new(saner)
         }
         ("CLEAR", _, Some((config, steps, learning_rate, replay))) => {
-            let policy = load_module(networks.policy(device), &dir.join("policy.bpk"))?;
+            let policy = load_module(networks.policy(device), &file("policy.bpk")?)?;
             let trainer = PolicyTrainer {
                 weights: variant.weights(config.weights),
                 model: policy,
-                optimiser: load_optimiser(AdamConfig::new().init(), &dir.join("policy-optimiser.bpk"))?,
+                optimiser: load_optimiser(AdamConfig::new().init(), &file("policy-optimiser.bpk")?)?,
                 learning_rate,
                 steps,
             };
-            Ok(Box::new(Clear::from_parts(
+            Box::new(Clear::from_parts(
                 config,
                 settings,
                 networks,
@@ -327,8 +658,33 @@ pub fn load(dir: &Path, device: &Device) -> anyhow::Result<Box<dyn ContinualLear
                 replay.restore(),
                 m.timesteps,
                 device,
-            )))
+            ))
         }
         (other, _, _) => bail!("{}: no state for method {other:?}", path.display()),
+    };
+    if learner.timesteps() != m.timesteps {
+        bail!(
+            "{}: the learner is at timestep {} but the manifest says {}",
+            path.display(),
+            learner.timesteps(),
+            m.timesteps
+        );
+    }
+    Ok(LoadedLibrary {
+        learner,
+        generation: folder.to_owned(),
+        demonstrations: m.demonstrations,
+        run: m.run,
+    })
+}
+
+impl std::fmt::Debug for LoadedLibrary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LoadedLibrary")
+            .field("method", &self.learner.method())
+            .field("timesteps", &self.learner.timesteps())
+            .field("generation", &self.generation)
+            .field("demonstrations", &self.demonstrations.len())
+            .finish_non_exhaustive()
     }
 }

@@ -2,8 +2,12 @@
 //! file is written whole to a temporary file beside it, synced, and renamed over the old one.
 
 pub mod checkpoint;
+pub mod demonstrations;
 pub mod keyframe_folder;
+pub mod labels;
 pub mod library;
+pub mod original_demos;
+pub mod recording;
 
 use std::fs::{self, File};
 use std::io::{self, Write};

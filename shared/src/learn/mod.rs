@@ -77,6 +77,25 @@ impl Networks {
         }
     }
 
+    /// About a tenth of the paper's widths (16 to 32 channels): for tests, and for trying the
+    /// whole path on a laptop in seconds a step. It learns the synthetic tasks, not the
+    /// simulator's.
+    pub fn small(variant: AbipVariant, seed: u64) -> Self {
+        let encoder = || {
+            crate::model::APointNetConfig::new()
+                .with_sa1(vec![16, 16, 16])
+                .with_sa2(vec![16, 16, 32])
+                .with_point_mlp(vec![32, 32, 32])
+                .with_attention_hidden(16)
+        };
+        Self {
+            policy: AbipConfig::new().with_encoder(encoder()).with_head_hidden(16),
+            variant,
+            critic: CriticConfig::new().with_encoder(encoder()).with_hidden(16),
+            seed,
+        }
+    }
+
     pub fn policy(&self, device: &burn::prelude::Device) -> Abip {
         reseed_weights(self.policy.init(self.variant, device), self.seed)
     }
@@ -245,6 +264,19 @@ impl TaskStream {
             demos,
             rng: Rng::seed_from_u64(seed),
         }
+    }
+
+    /// The stream's demonstrations and its generator's state, for a saved run.
+    pub fn state(&self) -> (&[u32], [u64; 4]) {
+        (&self.demos, self.rng.state())
+    }
+
+    /// A stream continuing from [`TaskStream::state`]; `None` for an impossible generator state.
+    pub fn from_state(demos: Vec<u32>, rng: [u64; 4]) -> Option<Self> {
+        Some(Self {
+            demos,
+            rng: Rng::from_state(rng)?,
+        })
     }
 
     pub fn next_batch(&mut self, store: &DemoStore, size: usize) -> Result<Vec<FrameRef>, LearnError> {

@@ -6,29 +6,14 @@ use super::*;
 use crate::camera::ImageOrientation;
 use crate::model::batch::SamplingPlan;
 use crate::model::test_device;
-use crate::model::{APointNetConfig, Abip, AbipConfig, AbipVariant, CriticConfig};
+use crate::model::{Abip, AbipVariant};
 use crate::synthetic::SyntheticKitchen;
 use burn::prelude::*;
 
-/// A tenth of the paper's widths: the behaviour under test does not depend on capacity, and
-/// CI runs this on ndarray.
-fn small_encoder() -> APointNetConfig {
-    APointNetConfig::new()
-        .with_sa1(vec![16, 16, 16])
-        .with_sa2(vec![16, 16, 32])
-        .with_point_mlp(vec![32, 32, 32])
-        .with_attention_hidden(16)
-}
-
 fn small_networks() -> Networks {
-    Networks {
-        policy: AbipConfig::new()
-            .with_encoder(small_encoder())
-            .with_head_hidden(16),
-        variant: AbipVariant::Full,
-        critic: CriticConfig::new().with_encoder(small_encoder()).with_hidden(16),
-        seed: 31,
-    }
+    // A tenth of the paper's widths: the behaviour under test does not depend on capacity,
+    // and CI runs this on ndarray.
+    Networks::small(AbipVariant::Full, 31)
 }
 
 /// Coarse voxels, a sparse end-effector lattice and 16 neighbours: about 150 points a frame.

@@ -12,7 +12,7 @@
 
 use crate::device::{DeviceChoice, select};
 use crate::experiment::{Profile, ProfileName};
-use crate::store::keyframe_folder::read_demonstrations;
+use crate::store::demonstrations::{self, read_for_training};
 use crate::store::library::{self, DemoSource, GenerationExtras};
 use anyhow::{Context, bail};
 use burn::prelude::*;
@@ -43,7 +43,8 @@ pub struct TrainArgs {
     #[arg(long, value_enum, default_value_t = LibraryMethod::Saner)]
     pub method: LibraryMethod,
 
-    /// One task's demonstrations: a folder of demonstration folders. Repeat the option for
+    /// One task's demonstrations: a folder of recordings (with their labels) or keyframe
+    /// folders; rejected ones are left out. Repeat the option for
     /// each task, in the order the robot learns them; the learner is never told which task a
     /// transition belongs to.
     #[arg(long = "demos", value_name = "DIR", required_unless_present_any = ["synthetic", "resume"])]
@@ -189,7 +190,8 @@ fn read_source(source: &str, synthetic: &[(String, Demonstration)]) -> anyhow::R
             .map(|(_, d)| d.clone())
             .with_context(|| format!("no built-in demonstration {source:?}"));
     }
-    crate::store::keyframe_folder::read_demonstration(Path::new(source))
+    demonstrations::read(Path::new(source))
+        .map(|(d, _)| d)
         .with_context(|| format!("reading the demonstration {source}"))
 }
 
@@ -212,7 +214,7 @@ fn gather(args: &TrainArgs) -> anyhow::Result<(Vec<(String, Demonstration)>, Vec
         return Ok((all, tasks));
     }
     for dir in &args.demos {
-        let found = read_demonstrations(dir)
+        let found = read_for_training(dir)
             .with_context(|| format!("reading demonstrations from {}", dir.display()))?;
         if found.is_empty() {
             bail!("{} holds no demonstrations", dir.display());

@@ -9,11 +9,12 @@ use crate::sim::render::CameraModel;
 use crate::sim::task::{Setting, Task, setting, settings};
 use crate::sim::world::SimOptions;
 use crate::store::checkpoint::load_module;
-use crate::store::keyframe_folder::write_demonstration;
+use crate::store::demonstrations::write_recorded;
 use crate::train::PolicySource;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use saner_shared::demo::Observation;
+use saner_shared::labels::Verdict;
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{Abip, AbipConfig, act};
 use saner_shared::pipeline::CloudPipeline;
@@ -232,7 +233,9 @@ fn write_demos(out: &Path, tasks: &[Task], sim: &SimArgs, replace: bool) -> anyh
                     folder.display()
                 );
             }
-            replace_demonstration(&folder, &demo).with_context(|| format!("writing {}", folder.display()))?;
+            let what = format!("recorded by the scripted expert in {}", s.name);
+            replace_demonstration(&folder, &demo, &what)
+                .with_context(|| format!("writing {}", folder.display()))?;
             println!(
                 "{}: {} keyframes ({:.1} s)",
                 folder.display(),
@@ -244,12 +247,17 @@ fn write_demos(out: &Path, tasks: &[Task], sim: &SimArgs, replace: bool) -> anyh
     Ok(())
 }
 
-/// Write `demo` as `folder`, replacing a folder already there only once the new one is
-/// complete: a crash leaves either the old folder or the new one under that name (and at worst
-/// a hidden leftover beside it).
-fn replace_demonstration(folder: &Path, demo: &saner_shared::demo::Demonstration) -> anyhow::Result<()> {
+/// Write `demo` as the recording `folder`, accepted, replacing a folder already there only
+/// once the new one is complete: a crash leaves either the old folder or the new one under
+/// that name (and at worst a hidden leftover beside it).
+fn replace_demonstration(
+    folder: &Path,
+    demo: &saner_shared::demo::Demonstration,
+    what: &str,
+) -> anyhow::Result<()> {
+    let write = |to: &Path| write_recorded(to, demo, Verdict::Accepted, what);
     if !folder.exists() {
-        return Ok(write_demonstration(folder, demo)?);
+        return write(folder);
     }
     let name = folder
         .file_name()
@@ -263,7 +271,7 @@ fn replace_demonstration(folder: &Path, demo: &saner_shared::demo::Demonstration
             std::fs::remove_dir_all(leftover).with_context(|| format!("removing {}", leftover.display()))?;
         }
     }
-    write_demonstration(&fresh, demo)?;
+    write(&fresh)?;
     std::fs::rename(folder, &old).with_context(|| format!("moving {} aside", folder.display()))?;
     std::fs::rename(&fresh, folder).with_context(|| format!("moving the new {} in", folder.display()))?;
     std::fs::remove_dir_all(&old).with_context(|| format!("removing {}", old.display()))?;

@@ -18,7 +18,7 @@
 use crate::cli::{Variant, variant_of};
 use crate::device::{DeviceChoice, select};
 use crate::store::checkpoint::{load_module, load_optimiser, save_module, save_optimiser};
-use crate::store::keyframe_folder::read_demonstrations;
+use crate::store::demonstrations::read_for_training;
 use crate::store::write_atomically;
 use anyhow::{Context, bail};
 use burn::prelude::*;
@@ -39,8 +39,8 @@ use std::time::Instant;
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// A folder of demonstrations (each a subfolder with a demo.json, as `saner demos synth`
-    /// writes them). Without it, training uses --synthetic reach demonstrations generated in
+    /// A folder of demonstrations (recordings with their labels, as `saner sim demos` and
+    /// `saner demos import` write them, or keyframe folders). Without it, training uses --synthetic reach demonstrations generated in
     /// memory.
     #[arg(long, value_name = "DIR")]
     pub demos: Option<PathBuf>,
@@ -195,7 +195,7 @@ impl PolicySource {
 fn load_demonstrations(args: &TrainArgs) -> anyhow::Result<(Vec<Demonstration>, String)> {
     match &args.demos {
         Some(dir) => {
-            let demos = read_demonstrations(dir)
+            let demos = read_for_training(dir)
                 .with_context(|| format!("reading demonstrations from {}", dir.display()))?;
             let description = format!("{} ({} demonstrations)", dir.display(), demos.len());
             Ok((demos.into_iter().map(|(_, d)| d).collect(), description))

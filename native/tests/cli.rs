@@ -283,7 +283,10 @@ fn sim_demos_write_folders_that_demos_list_reads_and_refuse_to_overwrite() {
     assert!(out.status.success(), "stderr:\n{}", stderr(&out));
     let listed = saner(&["demos", "list", out_dir]);
     let text = stdout(&listed);
-    assert!(text.contains("task open-oven, 10 keyframes, 120x160"), "{text}");
+    assert!(
+        text.contains("recording, task open-oven, 10 keyframes of 10 frames, accepted"),
+        "{text}"
+    );
     assert!(text.contains("2 demonstrations"), "{text}");
 
     let again = saner(&args);

@@ -136,11 +136,30 @@ fn a_saner_library_saves_and_loads_whole() {
         .unwrap();
     assert_eq!(loaded.timesteps(), before + 4);
 
-    // A manifest naming a module that is not there is refused, not a panic later.
-    let manifest = dir.join("library.json");
-    let mut value: serde_json::Value = serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
+    // A manifest naming a module that is not there is refused, not a panic later, even when
+    // its seal is rewritten to match.
+    let generation = library::current_generation(&dir).unwrap();
+    assert_eq!(
+        generation,
+        dir.join("gen-000000000012"),
+        "one generation, named by its timesteps"
+    );
+    let manifest = generation.join("library.json");
+    let original = std::fs::read(&manifest).unwrap();
+    let mut value: serde_json::Value = serde_json::from_slice(&original).unwrap();
     value["saner"][1]["active"] = serde_json::json!(9);
-    std::fs::write(&manifest, serde_json::to_vec(&value).unwrap()).unwrap();
+    let edited = serde_json::to_vec(&value).unwrap();
+    std::fs::write(&manifest, &edited).unwrap();
+    let err = format!("{:#}", library::load(&dir, &device).err().unwrap());
+    assert!(
+        err.contains("is damaged") && err.contains("CRC-32"),
+        "an unsealed edit: {err}"
+    );
+    std::fs::write(
+        generation.join("library.json.crc32"),
+        format!("{:08x}\n", crc32fast::hash(&edited)),
+    )
+    .unwrap();
     let err = format!("{:#}", library::load(&dir, &device).err().unwrap());
     assert!(
         err.contains("inconsistent") && err.contains("active module is 9 of 2"),
@@ -151,7 +170,22 @@ fn a_saner_library_saves_and_loads_whole() {
     std::fs::write(&manifest, b"{\"format\": \"saner-skill-library\"").unwrap();
     let err = format!("{:#}", library::load(&dir, &device).err().unwrap());
     assert!(err.contains("library.json"), "{err}");
-    assert!(dir.join("module-0/policy.bpk").exists());
+    assert!(generation.join("module-0/policy.bpk").exists());
+
+    // A damaged weight file is caught by its seal, naming it, before it is parsed.
+    std::fs::write(&manifest, &original).unwrap();
+    std::fs::write(
+        generation.join("library.json.crc32"),
+        format!("{:08x}\n", crc32fast::hash(&original)),
+    )
+    .unwrap();
+    let weights = generation.join("module-1/critic.bpk");
+    let mut bytes = std::fs::read(&weights).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x04;
+    std::fs::write(&weights, &bytes).unwrap();
+    let err = format!("{:#}", library::load(&dir, &device).err().unwrap());
+    assert!(err.contains("module-1/critic.bpk is damaged"), "{err}");
 }
 
 #[test]

@@ -5,5 +5,6 @@
 mod common;
 mod damaged;
 mod foreign;
+mod original;
 mod python_readers;
 mod round_trip;

@@ -195,8 +195,13 @@ fn read_source(source: &str, synthetic: &[(String, Demonstration)]) -> anyhow::R
         .with_context(|| format!("reading the demonstration {source}"))
 }
 
+/// Demonstrations with the source each was read from.
+type Sourced = Vec<(String, Demonstration)>;
+/// Tasks by name, each with its demonstrations' indices.
+type Tasks = Vec<(String, Vec<u32>)>;
+
 /// The demonstrations of a new run, grouped into tasks in the order given.
-fn gather(args: &TrainArgs) -> anyhow::Result<(Vec<(String, Demonstration)>, Vec<(String, Vec<u32>)>)> {
+fn gather(args: &TrainArgs) -> anyhow::Result<(Sourced, Tasks)> {
     let mut all: Vec<(String, Demonstration)> = Vec::new();
     let mut tasks = Vec::new();
     if args.synthetic {

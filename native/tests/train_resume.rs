@@ -169,7 +169,7 @@ fn a_run_killed_at_random_moments_resumes_to_the_same_library() {
                 .to_string_lossy()
                 .into_owned();
             assert_eq!(name, format!("gen-{t:012}"), "the generation is the one it names");
-            assert!(t % 8 == 0 && t <= 48, "timestep {t} is not a saved one");
+            assert!(t.is_multiple_of(8) && t <= 48, "timestep {t} is not a saved one");
             assert!(
                 t >= seen,
                 "kill {kills}: the library went back from {seen} to {t}"

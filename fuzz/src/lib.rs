@@ -8,6 +8,7 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The largest single allocation a reader may make: far above anything a valid input of the
 /// fuzzed sizes needs (the largest limits the readers set themselves are 256 MiB for an MCAP
@@ -37,6 +38,13 @@ fn too_large(size: usize) -> ! {
     let _ = err.write_all(&digits[at..]);
     let _ = err.write_all(b" bytes (limit 1073741824)\n");
     let _ = err.flush();
+    // Where it was asked for. Capturing allocates, but only small amounts: nothing that comes
+    // back here.
+    static REPORTING: AtomicBool = AtomicBool::new(false);
+    if !REPORTING.swap(true, Ordering::SeqCst) {
+        let trace = std::backtrace::Backtrace::force_capture();
+        let _ = writeln!(err, "{trace}");
+    }
     std::process::abort();
 }
 

@@ -7,7 +7,7 @@
 //! ([`RosMessage::TYPE`] names the schema, [`RosMessage::definition`] is its `ros2msg` text).
 //!
 //! ```
-//! use crate::ros::{RosMessage, decode, encode, std_msgs::Header, builtin_interfaces::Time};
+//! use saner_shared::ros::{RosMessage, decode, encode, std_msgs::Header, builtin_interfaces::Time};
 //! let header = Header { stamp: Time { sec: 1, nanosec: 2 }, frame_id: "base_link".into() };
 //! let bytes = encode(&header).unwrap();
 //! assert_eq!(&bytes[..4], &[0, 1, 0, 0]); // CDR_LE

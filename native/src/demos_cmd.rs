@@ -214,7 +214,7 @@ fn show(demo: &Path) -> anyhow::Result<()> {
                 println!(
                     "  {} frames over {:.2} s, from {first} ns",
                     summary.frame_count,
-                    (last - first) as f64 * 1e-9
+                    last.saturating_sub(first) as f64 * 1e-9
                 );
             }
             println!("  keyframes marked while recording: {:?}", summary.keyframe_marks);
@@ -261,6 +261,10 @@ fn label(args: &LabelArgs) -> anyhow::Result<()> {
         Some(l) => l,
         None => Labels::new(None, summary.keyframe_marks.clone(), &by, &at)?,
     };
+    if labels.keyframes.is_empty() {
+        // Labels without keyframes stand for the marks made while recording: edit those.
+        labels.keyframes = summary.keyframe_marks.clone();
+    }
     let mut changes = Vec::new();
     if let Some(task) = &args.task {
         labels.task = Some(task.clone());
@@ -278,6 +282,12 @@ fn label(args: &LabelArgs) -> anyhow::Result<()> {
         labels.keyframes.retain(|k| !args.unmark.contains(k));
         labels.keyframes.sort_unstable();
         labels.keyframes.dedup();
+        if labels.keyframes.is_empty() {
+            bail!(
+                "{}: that would leave no keyframes; a demonstration needs at least two",
+                demo.display()
+            );
+        }
         changes.push(format!("keyframes +{:?} -{:?}", args.keyframes, args.unmark));
     }
     if args.accept {
@@ -362,13 +372,14 @@ fn import(args: &ImportArgs) -> anyhow::Result<()> {
         if files.is_empty() {
             bail!("{} holds no *key_frames*.h5 file", source.display());
         }
-        let urdf_path = match &args.urdf {
-            Some(p) => p.clone(),
-            None => PathBuf::from(std::env::var("SANER_STRETCH_URDF").context(
-                "the end effector's pose needs the robot's URDF: pass --urdf or set SANER_STRETCH_URDF",
-            )?),
-        };
-        let kinematics = StretchKinematics::from_urdf(&Urdf::from_file(&urdf_path)?)?;
+        let urdf_path = crate::sim::urdf_path(args.urdf.as_deref());
+        let urdf = Urdf::from_file(&urdf_path).with_context(|| {
+            format!(
+                "the end effector's pose comes from the robot's URDF; pass --urdf (tried {})",
+                urdf_path.display()
+            )
+        })?;
+        let kinematics = StretchKinematics::from_urdf(&urdf)?;
         for file in files {
             let trials = read_original_demos(&file, &kinematics)?;
             let stem = file

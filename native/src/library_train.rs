@@ -36,7 +36,8 @@ pub struct TrainArgs {
     pub library: PathBuf,
 
     /// Continue the interrupted run in --library from its newest complete generation, with the
-    /// demonstrations, tasks and settings it was started with (the other options are ignored).
+    /// demonstrations, tasks and settings it was started with. Of the other options only
+    /// --device and --save-every apply; the run is bit-exact on the device it began on.
     #[arg(long)]
     pub resume: bool,
 
@@ -62,7 +63,7 @@ pub struct TrainArgs {
 
     /// Timesteps (demonstrated transitions drawn, 4 per update) per task; overrides the
     /// profile.
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub steps_per_task: Option<u64>,
 
     /// Grid pooling voxel of the current frame, m; overrides the profile.
@@ -252,6 +253,7 @@ fn store_of(demos: &[(String, Demonstration)]) -> anyhow::Result<(DemoStore, Vec
             source: source.clone(),
             task: demo.task.clone(),
             keyframes: demo.keyframes.len(),
+            crc32: Some(library::demonstration_crc32(demo)),
         });
         store
             .add(demo.clone())
@@ -297,6 +299,20 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let device = selected.device.clone().autodiff();
     let dir = &args.library;
 
+    if dir
+        .file_name()
+        .is_some_and(|n| n.to_string_lossy().starts_with("gen-"))
+        && dir.parent().is_some_and(|p| p.join(library::POINTER).exists())
+    {
+        bail!(
+            "{} is one generation of a library; pass the library folder, {}",
+            dir.display(),
+            dir.parent().map_or_else(String::new, |p| p.display().to_string())
+        );
+    }
+    if dir.exists() && !dir.is_dir() {
+        bail!("{} is a file, not a library folder", dir.display());
+    }
     let (mut learner, store, sources, mut state) = if args.resume {
         let loaded = library::load_library(dir, &device)
             .with_context(|| format!("--resume: loading {}", dir.display()))?;
@@ -328,6 +344,13 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         let mut demos = Vec::new();
         for d in &loaded.demonstrations {
             let demo = read_source(&d.source, &synthetic)?;
+            let changed = d.crc32.is_some_and(|c| c != library::demonstration_crc32(&demo));
+            if changed {
+                bail!(
+                    "{} changed since the run began (relabelled or re-recorded): resuming would not continue the same run",
+                    d.source
+                );
+            }
             if demo.task != d.task || demo.keyframes.len() != d.keyframes {
                 bail!(
                     "{} changed since the run began: task {:?} with {} keyframes, the library expects {:?} with {}",
@@ -351,6 +374,15 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         if dir.exists() && holds_a_library(dir) {
             bail!(
                 "{} already holds a skill library; pass --resume to continue its run, or choose another --library",
+                dir.display()
+            );
+        }
+        let has_other_files = std::fs::read_dir(dir).is_ok_and(|mut entries| {
+            entries.any(|e| e.is_ok_and(|e| !e.file_name().to_string_lossy().starts_with('.')))
+        });
+        if has_other_files {
+            bail!(
+                "{} is not empty and holds no library; a new library needs an absent or empty folder",
                 dir.display()
             );
         }

@@ -216,6 +216,39 @@ fn a_clear_library_saves_and_loads_whole() {
     };
     assert_eq!((back.timesteps, &back.replay), (clear.timesteps, &clear.replay));
     assert_eq!(actions(&mut clear, &store), actions(loaded.as_mut(), &store));
+
+    // What a killed writer can leave: the first generation renamed into place but no pointer
+    // yet, a partial generation and a partial pointer. Loading takes the complete generation;
+    // the next save restores the pointer without writing the generation again, and sweeps
+    // the leftovers away.
+    let extras = library::GenerationExtras::default();
+    std::fs::remove_file(dir.join(library::POINTER)).unwrap();
+    std::fs::create_dir_all(dir.join(".gen-000000000099.partial/module-0")).unwrap();
+    std::fs::write(dir.join(".CURRENT.12345.partial"), b"gen-0000").unwrap();
+    let fallback = library::load_library(&dir, &device).unwrap();
+    assert_eq!(fallback.generation, dir.join("gen-000000000008"));
+    library::write_generation(&dir, &clear, &extras).unwrap();
+    let names = |d: &std::path::Path| {
+        let mut n: Vec<String> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        n.sort();
+        n
+    };
+    assert_eq!(names(&dir), ["CURRENT", "gen-000000000008"]);
+    // Two more generations: the newest and the one before are kept.
+    for _ in 0..2 {
+        clear
+            .train(&store, &stream.next_batch(&store, 4).unwrap(), &mut rng)
+            .unwrap();
+        library::write_generation(&dir, &clear, &extras).unwrap();
+    }
+    assert_eq!(names(&dir), ["CURRENT", "gen-000000000012", "gen-000000000016"]);
+    assert_eq!(
+        std::fs::read_to_string(dir.join(library::POINTER)).unwrap(),
+        "gen-000000000016\n"
+    );
 }
 
 #[test]

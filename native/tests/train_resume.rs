@@ -83,8 +83,18 @@ fn fingerprint(learner: &dyn ContinualLearner) -> String {
     let mut out = format!("{:?}\n", s.state);
     for m in &s.modules {
         out += &format!(
-            "{:?} {:?} {} {} {} {:?}\n",
-            m.frozen, m.factors, m.policy.steps, m.critic.steps, m.anchor.timestep, m.replay
+            "{:?} {:?} {} {} {} {:?} {} {} {} {:?} {}\n",
+            m.frozen,
+            m.factors,
+            m.policy.steps,
+            m.critic.steps,
+            m.anchor.timestep,
+            m.replay,
+            m.policy.learning_rate,
+            m.critic.learning_rate,
+            m.created_at,
+            m.source,
+            m.active_timesteps
         );
         for weights in [
             values(&m.policy.model),
@@ -126,6 +136,10 @@ fn a_run_killed_at_random_moments_resumes_to_the_same_library() {
     let mut seen = 0u64;
     let started = Instant::now();
     loop {
+        assert!(
+            started.elapsed() < Duration::from_secs(600),
+            "ten kills and a finished run take under ten minutes"
+        );
         let resume = holds_a_library(&killed);
         let mut child = train(&killed, resume).spawn().unwrap();
         // After ten kills the run is left to finish.
@@ -176,10 +190,6 @@ fn a_run_killed_at_random_moments_resumes_to_the_same_library() {
             );
             seen = t;
         }
-        assert!(
-            started.elapsed() < Duration::from_secs(600),
-            "ten kills and a finished run take under ten minutes"
-        );
     }
     let resumed = library::load_library(&killed, &device()).unwrap();
     assert_eq!(resumed.learner.timesteps(), 48);

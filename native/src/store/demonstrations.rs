@@ -4,7 +4,7 @@
 //! treat both the same way.
 
 use super::keyframe_folder::{self, MANIFEST as KEYFRAME_MANIFEST};
-use super::labels::{current_user, now_utc, read_labels, write_labels};
+use super::labels::{LABELS_FILE, current_user, now_utc, read_labels};
 use super::recording::{RecordingWriter, read_recording};
 use anyhow::{Context, bail};
 use saner_shared::demo::{Demonstration, Keyframe};
@@ -129,9 +129,16 @@ pub fn read_for_training(root: &Path) -> anyhow::Result<Vec<(PathBuf, Demonstrat
 }
 
 /// Write `demo` as a recording at `dir` (which must not exist): one frame per keyframe, each
-/// marked, and labels naming its task, with `verdict` and `what` in their history.
+/// marked, and labels naming its task, with `verdict` and `what` in their history. Recording
+/// and labels are written together under the writer's hidden name and renamed into place, so
+/// `dir` never holds a recording without its labels.
 pub fn write_recorded(dir: &Path, demo: &Demonstration, verdict: Verdict, what: &str) -> anyhow::Result<()> {
-    let mut writer = RecordingWriter::create(dir)?;
+    if dir.exists() {
+        bail!(
+            "{} already exists; a recording is never written over",
+            dir.display()
+        );
+    }
     // A recording's stamps must increase; keyframes made without a clock get a second each.
     let increasing = demo.keyframes.windows(2).all(|w| w[1].stamp_ns > w[0].stamp_ns);
     let stamps: Vec<u64> = if increasing {
@@ -141,19 +148,25 @@ pub fn write_recorded(dir: &Path, demo: &Demonstration, verdict: Verdict, what: 
             .map(|i| i * 1_000_000_000)
             .collect()
     };
+    // The labels first: a task name they refuse must not leave a recording behind.
+    let task = (!demo.task.is_empty()).then(|| demo.task.clone());
+    let by = current_user();
+    let at = now_utc();
+    let mut labels = Labels::new(task, stamps.clone(), &by, &at)
+        .with_context(|| format!("the labels of {}", dir.display()))?;
+    labels.verdict = verdict;
+    labels.record(&by, &at, what)?;
+
+    let labels_json = labels
+        .to_json()
+        .with_context(|| format!("the labels of {}", dir.display()))?;
+    let mut writer = RecordingWriter::create(dir)?;
     for (k, &stamp) in demo.keyframes.iter().zip(&stamps) {
         writer.write_frame(stamp, &k.observation)?;
     }
     for &stamp in &stamps {
         writer.mark_keyframe(stamp)?;
     }
-    writer.finish()?;
-    let task = (!demo.task.is_empty()).then(|| demo.task.clone());
-    let by = current_user();
-    let at = now_utc();
-    let mut labels = Labels::new(task, stamps, &by, &at)?;
-    labels.verdict = verdict;
-    labels.record(&by, &at, what)?;
-    write_labels(dir, &labels)?;
+    writer.finish_with(&[(LABELS_FILE, &labels_json)])?;
     Ok(())
 }

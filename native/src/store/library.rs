@@ -137,6 +137,33 @@ pub struct DemoSource {
     pub source: String,
     pub task: String,
     pub keyframes: usize,
+    /// A CRC-32 of the keyframes' stamps, images and poses, so that a resumed run notices a
+    /// demonstration relabelled or re-recorded since.
+    #[serde(default)]
+    pub crc32: Option<u32>,
+}
+
+/// The CRC-32 [`DemoSource::crc32`] holds for `demo`.
+pub fn demonstration_crc32(demo: &saner_shared::demo::Demonstration) -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    h.update(demo.task.as_bytes());
+    for k in &demo.keyframes {
+        let o = &k.observation;
+        h.update(&k.stamp_ns.to_le_bytes());
+        h.update(&(o.width as u64).to_le_bytes());
+        h.update(&(o.height as u64).to_le_bytes());
+        h.update(&o.rgb);
+        for d in &o.depth {
+            h.update(&d.to_le_bytes());
+        }
+        for pose in [&o.base_from_camera, &o.base_from_ee] {
+            for v in pose.to_homogeneous().iter() {
+                h.update(&v.to_le_bytes());
+            }
+        }
+        h.update(&o.gripper.to_le_bytes());
+    }
+    h.finalize()
 }
 
 /// What [`write_generation`] stores beside the learner.
@@ -389,23 +416,33 @@ pub fn write_generation(
         );
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    remove_leftovers(dir)?;
     let name = generation_name(learner.timesteps());
     let folder = dir.join(&name);
-    let current = pointed_generation(dir)?;
+    let pointed = pointed_generation(dir)?;
+    // The generation a load would take: the pointer's, or without one the newest folder.
+    let current = match &pointed {
+        Some(n) => Some(n.clone()),
+        None => generations(dir)?.pop(),
+    };
     if current.as_deref() == Some(name.as_str()) && folder.is_dir() {
+        // The learner has not trained since that generation was written.
+        if pointed.is_none() {
+            write_file(&dir.join(POINTER), format!("{name}\n").as_bytes())?;
+        }
         return Ok(folder);
     }
     let partial = dir.join(format!(".{name}.partial"));
-    if partial.exists() {
-        // Left by a run that died while writing it: never complete, never pointed at.
-        std::fs::remove_dir_all(&partial).with_context(|| format!("removing {}", partial.display()))?;
-    }
     std::fs::create_dir_all(&partial).with_context(|| format!("creating {}", partial.display()))?;
-    write_learner(learner, &partial, extras)?;
+    if let Err(e) = write_learner(learner, &partial, extras) {
+        // Best effort: the partial generation is ours and useless now.
+        let _ = std::fs::remove_dir_all(&partial);
+        return Err(e);
+    }
     sync_folder(&partial)?;
     if folder.exists() {
-        // A complete generation of these timesteps that CURRENT does not name: one from a run
-        // that was resumed from an earlier generation. Replace it with this run's.
+        // A complete generation of these timesteps that nothing points at: written by a run
+        // that died before moving the pointer. Replace it with this one.
         std::fs::remove_dir_all(&folder).with_context(|| format!("removing {}", folder.display()))?;
     }
     std::fs::rename(&partial, &folder).with_context(|| format!("moving {} into place", folder.display()))?;
@@ -422,6 +459,29 @@ pub fn write_generation(
         }
     }
     Ok(folder)
+}
+
+/// Remove what a killed writer leaves in a library folder: hidden `.….partial` generations and
+/// pointer files. Nothing points at them, and only one run writes a library at a time.
+fn remove_leftovers(dir: &Path) -> anyhow::Result<()> {
+    for entry in std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))? {
+        let path = entry
+            .with_context(|| format!("listing {}", dir.display()))?
+            .path();
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if name.starts_with('.') && name.ends_with(".partial") {
+            let removed = if path.is_dir() {
+                std::fs::remove_dir_all(&path)
+            } else {
+                std::fs::remove_file(&path)
+            };
+            removed.with_context(|| format!("removing the leftover {}", path.display()))?;
+        }
+    }
+    Ok(())
 }
 
 fn sync_folder(folder: &Path) -> anyhow::Result<()> {

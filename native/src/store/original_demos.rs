@@ -263,6 +263,9 @@ fn keyframe_stamps(file: &Hdf5File<'_>, trial: &str, frames: usize) -> Vec<u64> 
     }
 }
 
+/// Far beyond any camera's frame (the D435i's largest is 1920 x 1080).
+const MAX_PIXELS: u64 = 8192 * 8192;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum PngKind {
     Rgb,
@@ -281,6 +284,13 @@ fn decode_png(bytes: &[u8], kind: PngKind) -> Result<DecodedPng, String> {
     let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
     decoder.set_transformations(png::Transformations::IDENTITY);
     let mut reader = decoder.read_info().map_err(|e| format!("not a PNG image: {e}"))?;
+    // The header's size is the file's word: check it before allocating for it.
+    let (w, h) = (reader.info().width, reader.info().height);
+    if u64::from(w) * u64::from(h) > MAX_PIXELS {
+        return Err(format!(
+            "the PNG image claims {w}x{h} pixels; at most {MAX_PIXELS} are accepted"
+        ));
+    }
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| "the PNG image is too large".to_owned())?;

@@ -210,10 +210,11 @@ fn a_damaged_hdf5_demo_is_refused_naming_the_file_and_writes_nothing() {
             b
         }),
         ("flipped.h5", {
-            // Inside the depth PNG's blob: the HDF5 structure is intact, the image is not.
+            // Inside a PNG's compressed data: the HDF5 structure is intact, the image is not,
+            // and the chunk's CRC says so.
             let mut b = bytes.clone();
-            let at = bytes.len() - 20_000;
-            b[at] ^= 0x10;
+            let idat = bytes.windows(4).position(|w| w == b"IDAT").unwrap();
+            b[idat + 200] ^= 0x10;
             b
         }),
     ];
@@ -221,19 +222,14 @@ fn a_damaged_hdf5_demo_is_refused_naming_the_file_and_writes_nothing() {
     for (name, content) in cases {
         let path = root.join(name);
         std::fs::write(&path, &content).unwrap();
-        match read_original_demos(&path, &kinematics) {
-            Err(e) => {
-                let text = e.to_string();
-                assert!(text.contains(name), "{name}: the error names the file: {text}");
-                if name == "empty.h5" || name == "magic.h5" {
-                    assert!(matches!(e, OriginalDemoError::Hdf5 { .. }), "{name}: {e}");
-                }
-            }
-            // A flip in image bytes that PNG's checksums do not cover decodes to a different
-            // picture: the file is still read, never a panic.
-            Ok(_) => assert_eq!(name, "flipped.h5", "{name} was accepted"),
+        let e = read_original_demos(&path, &kinematics).unwrap_err();
+        let text = e.to_string();
+        assert!(text.contains(name), "{name}: the error names the file: {text}");
+        match name {
+            "empty.h5" | "magic.h5" => assert!(matches!(e, OriginalDemoError::Hdf5 { .. }), "{name}: {e}"),
+            "flipped.h5" => assert!(text.contains("PNG"), "{name}: the image is named: {text}"),
+            _ => {}
         }
-        assert_eq!(std::fs::read(&path).unwrap(), content, "{name} is not modified");
     }
     // Through the command line: nothing is written into the output folder.
     let out = root.join("out");

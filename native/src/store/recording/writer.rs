@@ -239,7 +239,17 @@ impl RecordingWriter {
     }
 
     /// Complete the MCAP file, write `metadata.yaml` and move the recording to its name.
-    pub fn finish(mut self) -> Result<RecordingSummary, RecordingError> {
+    pub fn finish(self) -> Result<RecordingSummary, RecordingError> {
+        self.finish_with(&[])
+    }
+
+    /// [`finish`](Self::finish), with `files` (name, bytes) written into the recording's
+    /// folder before it moves to its name, so that they arrive together (its labels).
+    pub fn finish_with(mut self, files: &[(&str, &[u8])]) -> Result<RecordingSummary, RecordingError> {
+        for (name, bytes) in files {
+            let path = self.staging.join(name);
+            write_atomically(&path, bytes).map_err(io_error(&path))?;
+        }
         let path = self.mcap_path();
         let mcap_error = |source| RecordingError::Mcap {
             path: path.clone(),

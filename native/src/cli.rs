@@ -38,7 +38,8 @@ pub enum Command {
     /// setting): Adam, batch 4, the single-task loss weights. Checkpoints go to --out and a run
     /// continues with --resume; `saner act --policy` runs the result.
     TrainPolicy(train::TrainArgs),
-    /// Write and list demonstration folders.
+    /// Demonstrations on disk: import the original system's HDF5 demos, list, show, label and
+    /// export recordings.
     #[command(subcommand)]
     Demos(demos_cmd::DemosCommand),
     /// The simulated Stretch kitchen (MuJoCo): list the tasks' settings, write the scripted

@@ -156,3 +156,19 @@ fn missing_or_broken_metadata() {
     check(&b.dir, &b.dir.join("other_0.mcap"), true, "a missing MCAP file");
     fs::remove_dir_all(&b.root).unwrap();
 }
+
+/// The two inputs fuzzing found (`scripts/fuzz mcap_recording`): a chunk whose records run
+/// past its stated size, which panicked inside the mcap crate, and a header claiming a
+/// 1 GB string. Both must come back as errors naming the file.
+#[test]
+fn the_inputs_fuzzing_found_are_errors() {
+    for name in ["chunk-records-overrun.mcap", "absurd-alloc-mcapstring.mcap"] {
+        let b = bag();
+        let found = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/recording/data")
+            .join(name);
+        fs::copy(&found, &b.mcap).unwrap();
+        check(&b.dir, &b.mcap, true, name);
+        fs::remove_dir_all(&b.root).unwrap();
+    }
+}

@@ -24,6 +24,8 @@ pub enum RecordingError {
     NotMcap { path: PathBuf, message: String },
     #[error("{path}: corrupt or truncated MCAP: {source}")]
     Mcap { path: PathBuf, source: mcap::McapError },
+    #[error("{path}: corrupt MCAP: the mcap reader failed on it ({message})")]
+    McapReaderFailed { path: PathBuf, message: String },
     #[error("{path}: topic {topic}: message encoding {encoding:?} is not supported (only cdr)")]
     UnsupportedEncoding {
         path: PathBuf,
@@ -102,6 +104,26 @@ pub enum RecordingError {
         stamp_ns: u64,
         message: String,
     },
+}
+
+/// Run one file's reading, turning a panic inside the `mcap` crate into an error naming the
+/// file. Its sans-io reader subtracts a record's length from a chunk's remaining size without a
+/// check (mcap 0.26, `linear_reader.rs`), which a damaged chunk reaches; found by fuzzing.
+pub(crate) fn guard_mcap<T>(
+    path: &std::path::Path,
+    read: impl FnOnce() -> Result<T, RecordingError>,
+) -> Result<T, RecordingError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)).unwrap_or_else(|panic| {
+        let message = panic
+            .downcast_ref::<&str>()
+            .map(|s| (*s).to_owned())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "a panic".to_owned());
+        Err(RecordingError::McapReaderFailed {
+            path: path.to_owned(),
+            message,
+        })
+    })
 }
 
 pub(crate) fn io_error(path: &std::path::Path) -> impl FnOnce(io::Error) -> RecordingError + '_ {

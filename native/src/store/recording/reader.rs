@@ -408,7 +408,7 @@ pub fn read_recording(dir: &Path) -> Result<Recording, RecordingError> {
     let files = bag_files(dir)?;
     let mut c = Collected::default();
     for (i, path) in files.iter().enumerate() {
-        collect_file(path, i, &mut c)?;
+        crate::store::recording::error::guard_mcap(path, || collect_file(path, i, &mut c))?;
     }
     // The file to name when an error is about the recording as a whole.
     let whole = match files.as_slice() {

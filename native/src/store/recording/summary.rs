@@ -72,7 +72,7 @@ pub fn summarize(dir: &Path) -> Result<RecordingSummary, RecordingError> {
     let files = bag_files(dir)?;
     let mut tally = Tally::default();
     for path in &files {
-        summarize_file(path, &mut tally)?;
+        crate::store::recording::error::guard_mcap(path, || summarize_file(path, &mut tally))?;
     }
     tally.marks.sort_unstable();
     tally.marks.dedup();

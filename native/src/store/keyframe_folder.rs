@@ -265,36 +265,50 @@ pub(crate) fn encode_png(
 }
 
 /// A decoded PNG: size, colour type, bit depth and the raw samples.
-struct Decoded {
-    width: usize,
-    height: usize,
-    color: png::ColorType,
-    depth: png::BitDepth,
-    bytes: Vec<u8>,
+pub(crate) struct Decoded {
+    pub width: usize,
+    pub height: usize,
+    pub color: png::ColorType,
+    pub depth: png::BitDepth,
+    pub bytes: Vec<u8>,
 }
 
-fn decode_png(path: &Path) -> Result<Decoded, KeyframeFolderError> {
-    let image_error = |message: String| KeyframeFolderError::Image {
-        path: path.to_owned(),
-        message,
-    };
-    let file = fs::File::open(path).map_err(io_error(path))?;
-    let decoder = png::Decoder::new(io::BufReader::new(file));
-    let mut reader = decoder.read_info().map_err(|e| image_error(e.to_string()))?;
+/// Far beyond any camera's frame (the D435i's largest is 1920 x 1080).
+const MAX_PIXELS: u64 = 8192 * 8192;
+
+/// Decode a PNG from memory. The header's size is the file's word, so it is checked before
+/// the buffer for it is allocated.
+pub(crate) fn decode_png_bytes(bytes: &[u8]) -> Result<Decoded, String> {
+    let decoder = png::Decoder::new(io::Cursor::new(bytes));
+    let mut reader = decoder.read_info().map_err(|e| format!("not a PNG image: {e}"))?;
+    let (w, h) = (reader.info().width, reader.info().height);
+    if u64::from(w) * u64::from(h) > MAX_PIXELS {
+        return Err(format!(
+            "the PNG image claims {w}x{h} pixels; at most {MAX_PIXELS} are accepted"
+        ));
+    }
     let size = reader
         .output_buffer_size()
-        .ok_or_else(|| image_error("the image is too large".to_owned()))?;
-    let mut bytes = vec![0; size];
+        .ok_or_else(|| "the PNG image is too large".to_owned())?;
+    let mut out = vec![0; size];
     let info = reader
-        .next_frame(&mut bytes)
-        .map_err(|e| image_error(e.to_string()))?;
-    bytes.truncate(info.buffer_size());
+        .next_frame(&mut out)
+        .map_err(|e| format!("damaged PNG image: {e}"))?;
+    out.truncate(info.buffer_size());
     Ok(Decoded {
         width: info.width as usize,
         height: info.height as usize,
         color: info.color_type,
         depth: info.bit_depth,
-        bytes,
+        bytes: out,
+    })
+}
+
+fn decode_png(path: &Path) -> Result<Decoded, KeyframeFolderError> {
+    let bytes = fs::read(path).map_err(io_error(path))?;
+    decode_png_bytes(&bytes).map_err(|message| KeyframeFolderError::Image {
+        path: path.to_owned(),
+        message,
     })
 }
 

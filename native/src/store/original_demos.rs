@@ -263,9 +263,6 @@ fn keyframe_stamps(file: &Hdf5File<'_>, trial: &str, frames: usize) -> Vec<u64> 
     }
 }
 
-/// Far beyond any camera's frame (the D435i's largest is 1920 x 1080).
-const MAX_PIXELS: u64 = 8192 * 8192;
-
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum PngKind {
     Rgb,
@@ -281,26 +278,9 @@ struct DecodedPng {
 
 /// An 8-bit RGB (or RGBA, alpha dropped) colour image, or a 16-bit grey depth image.
 fn decode_png(bytes: &[u8], kind: PngKind) -> Result<DecodedPng, String> {
-    let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
-    decoder.set_transformations(png::Transformations::IDENTITY);
-    let mut reader = decoder.read_info().map_err(|e| format!("not a PNG image: {e}"))?;
-    // The header's size is the file's word: check it before allocating for it.
-    let (w, h) = (reader.info().width, reader.info().height);
-    if u64::from(w) * u64::from(h) > MAX_PIXELS {
-        return Err(format!(
-            "the PNG image claims {w}x{h} pixels; at most {MAX_PIXELS} are accepted"
-        ));
-    }
-    let size = reader
-        .output_buffer_size()
-        .ok_or_else(|| "the PNG image is too large".to_owned())?;
-    let mut buffer = vec![0; size];
-    let info = reader
-        .next_frame(&mut buffer)
-        .map_err(|e| format!("damaged PNG image: {e}"))?;
-    buffer.truncate(info.buffer_size());
-    let (width, height) = (info.width as usize, info.height as usize);
-    match (kind, info.color_type, info.bit_depth) {
+    let png = super::keyframe_folder::decode_png_bytes(bytes)?;
+    let (width, height, buffer) = (png.width, png.height, png.bytes);
+    match (kind, png.color, png.depth) {
         (PngKind::Rgb, png::ColorType::Rgb, png::BitDepth::Eight) => Ok(DecodedPng {
             width,
             height,

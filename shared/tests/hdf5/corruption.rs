@@ -146,7 +146,7 @@ fn byte_smashing_in_fixtures() {
 /// file), several values each: too slow for every run
 /// (`cargo test --release -- --ignored` takes a few minutes).
 #[test]
-#[ignore]
+#[ignore = "minutes long: run with `cargo test --release -- --ignored exhaustive_sweep`"]
 fn exhaustive_sweep() {
     let real = ("real file", crate::common::real_file());
     let fixtures = crate::common::FIXTURES

@@ -288,12 +288,6 @@ fn new_learner(args: &TrainArgs, profile: &Profile, device: &Device) -> Box<dyn 
     }
 }
 
-fn holds_a_library(dir: &Path) -> bool {
-    dir.join(library::POINTER).exists()
-        || dir.join("library.json").exists()
-        || library::generations(dir).is_ok_and(|g| !g.is_empty())
-}
-
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let selected = select(args.device)?;
     let device = selected.device.clone().autodiff();
@@ -371,7 +365,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         );
         (loaded.learner, store, sources, state)
     } else {
-        if dir.exists() && holds_a_library(dir) {
+        if dir.exists() && library::holds_library(dir) {
             bail!(
                 "{} already holds a skill library; pass --resume to continue its run, or choose another --library",
                 dir.display()

@@ -108,11 +108,6 @@ fn fingerprint(learner: &dyn ContinualLearner) -> String {
     out
 }
 
-/// A generation has been written (the pointer may not be yet, if the kill fell between).
-fn holds_a_library(dir: &Path) -> bool {
-    dir.join(library::POINTER).exists() || library::generations(dir).is_ok_and(|g| !g.is_empty())
-}
-
 #[test]
 fn a_run_killed_at_random_moments_resumes_to_the_same_library() {
     let dir = scratch("kill");
@@ -140,7 +135,7 @@ fn a_run_killed_at_random_moments_resumes_to_the_same_library() {
             started.elapsed() < Duration::from_secs(600),
             "ten kills and a finished run take under ten minutes"
         );
-        let resume = holds_a_library(&killed);
+        let resume = library::holds_library(&killed);
         let mut child = train(&killed, resume).spawn().unwrap();
         // After ten kills the run is left to finish.
         let wait = if kills >= 10 {
@@ -172,7 +167,7 @@ fn a_run_killed_at_random_moments_resumes_to_the_same_library() {
         child.kill().unwrap(); // SIGKILL on Unix
         child.wait().unwrap();
         kills += 1;
-        if holds_a_library(&killed) {
+        if library::holds_library(&killed) {
             let loaded = library::load_library(&killed, &device())
                 .unwrap_or_else(|e| panic!("after kill {kills}: the library does not load: {e:#}"));
             let t = loaded.learner.timesteps();

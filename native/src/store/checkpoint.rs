@@ -58,7 +58,12 @@ pub fn save_module<M: Module>(module: M, path: &Path) -> Result<(), CheckpointEr
 /// Load parameters from `path` into `module`, which fixes the expected layout: a file from a
 /// network of another shape, or a truncated one, is an error naming the file, not a panic.
 pub fn load_module<M: Module>(module: M, path: &Path) -> Result<M, CheckpointError> {
-    let record = ModuleRecord::from_bytes(read(path)?).map_err(|e| invalid(path, "network checkpoint", e))?;
+    load_module_bytes(module, read(path)?, path)
+}
+
+/// [`load_module`] from bytes already read from `path` (which errors name).
+pub fn load_module_bytes<M: Module>(module: M, bytes: Bytes, path: &Path) -> Result<M, CheckpointError> {
+    let record = ModuleRecord::from_bytes(bytes).map_err(|e| invalid(path, "network checkpoint", e))?;
     module
         .try_load_record(record)
         .map_err(|e| invalid(path, "network checkpoint for this model", e))
@@ -74,8 +79,17 @@ pub fn save_optimiser(optimiser: &ModuleOptimizer, path: &Path) -> Result<(), Ch
 
 /// Load an optimiser's state from `path` into `optimiser` (built with the same settings).
 pub fn load_optimiser(optimiser: ModuleOptimizer, path: &Path) -> Result<ModuleOptimizer, CheckpointError> {
+    load_optimiser_bytes(optimiser, read(path)?, path)
+}
+
+/// [`load_optimiser`] from bytes already read from `path` (which errors name).
+pub fn load_optimiser_bytes(
+    optimiser: ModuleOptimizer,
+    bytes: Bytes,
+    path: &Path,
+) -> Result<ModuleOptimizer, CheckpointError> {
     optimiser
-        .from_bytes(read(path)?)
+        .from_bytes(bytes)
         .map_err(|e| invalid(path, "optimiser state", e))
 }
 

@@ -31,11 +31,12 @@
 //! library from other settings loads with these. EWC's consolidated tasks (θ* and the Fisher
 //! diagonal) are not saved yet: saving an EWC learner is refused with a clear error.
 
-use crate::store::checkpoint::{load_module, load_optimiser, save_module, save_optimiser};
+use crate::store::checkpoint::{load_module_bytes, load_optimiser_bytes, save_module, save_optimiser};
 use crate::store::write_atomically;
 use anyhow::{Context, bail};
 use burn::optim::AdamConfig;
 use burn::prelude::*;
+use burn::tensor::Bytes;
 use saner_shared::learn::{
     Anchor, Clear, ClearConfig, ContinualLearner, FrameRef, LearnerRef, LearnerSettings, Networks, Reservoir,
     Saner, SanerConfig, SanerModule, SanerState, UncertaintyFactors,
@@ -378,6 +379,12 @@ pub fn generations(dir: &Path) -> anyhow::Result<Vec<String>> {
     Ok(names)
 }
 
+/// Whether `dir` holds a library: a pointer, a generation (the pointer may not be written yet
+/// if a crash came between), or a library from before generations.
+pub fn holds_library(dir: &Path) -> bool {
+    dir.join(POINTER).exists() || dir.join(MANIFEST).exists() || generations(dir).is_ok_and(|g| !g.is_empty())
+}
+
 /// The generation `CURRENT` names, if the pointer is there.
 fn pointed_generation(dir: &Path) -> anyhow::Result<Option<String>> {
     let pointer = dir.join(POINTER);
@@ -608,21 +615,22 @@ fn manifest_from_bytes(
     Ok(m)
 }
 
-/// Check a weight file against the manifest's seal before it is parsed.
+/// A weight file of the generation, read once and checked against the manifest's seal before
+/// it is parsed.
 fn check_seal(
     folder: &Path,
     name: &str,
     seals: &BTreeMap<String, FileSeal>,
     version: u32,
-) -> anyhow::Result<PathBuf> {
+) -> anyhow::Result<(PathBuf, Bytes)> {
     let path = folder.join(name);
+    let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
     if version < 2 {
-        return Ok(path);
+        return Ok((path, Bytes::from_bytes_vec(bytes)));
     }
     let expected = seals
         .get(name)
         .with_context(|| format!("{} lists no {name}", folder.join(MANIFEST).display()))?;
-    let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
     let actual = FileSeal::of(&bytes);
     if actual != *expected {
         bail!(
@@ -634,7 +642,20 @@ fn check_seal(
             expected.crc32
         );
     }
-    Ok(path)
+    Ok((path, Bytes::from_bytes_vec(bytes)))
+}
+
+/// A generation's file, read once and checked against its seal.
+type SealedFile<'a> = dyn Fn(&str) -> anyhow::Result<(PathBuf, Bytes)> + 'a;
+
+fn sealed_module<M: burn::module::Module>(module: M, file: &SealedFile<'_>, name: &str) -> anyhow::Result<M> {
+    let (path, bytes) = file(name)?;
+    Ok(load_module_bytes(module, bytes, &path)?)
+}
+
+fn sealed_optimiser(file: &SealedFile<'_>, name: &str) -> anyhow::Result<burn::optim::ModuleOptimizer> {
+    let (path, bytes) = file(name)?;
+    Ok(load_optimiser_bytes(AdamConfig::new().init(), bytes, &path)?)
 }
 
 fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibrary> {
@@ -657,31 +678,25 @@ fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibra
             let mut loaded = Vec::new();
             for (i, s) in modules.into_iter().enumerate() {
                 let d = format!("module-{i}");
-                let policy = load_module(networks.policy(device), &file(&format!("{d}/policy.bpk"))?)?;
-                let critic = load_module(networks.critic(device), &file(&format!("{d}/critic.bpk"))?)?;
+                let policy = sealed_module(networks.policy(device), &file, &format!("{d}/policy.bpk"))?;
+                let critic = sealed_module(networks.critic(device), &file, &format!("{d}/critic.bpk"))?;
                 let anchor = Anchor {
-                    policy: load_module(networks.policy(device), &file(&format!("{d}/anchor-policy.bpk"))?)?,
-                    critic: load_module(networks.critic(device), &file(&format!("{d}/anchor-critic.bpk"))?)?,
+                    policy: sealed_module(networks.policy(device), &file, &format!("{d}/anchor-policy.bpk"))?,
+                    critic: sealed_module(networks.critic(device), &file, &format!("{d}/anchor-critic.bpk"))?,
                     timestep: s.anchor_timestep,
                 };
                 let weights = variant.weights(config.policy_weights);
                 loaded.push(SanerModule {
                     policy: PolicyTrainer {
                         model: policy,
-                        optimiser: load_optimiser(
-                            AdamConfig::new().init(),
-                            &file(&format!("{d}/policy-optimiser.bpk"))?,
-                        )?,
+                        optimiser: sealed_optimiser(&file, &format!("{d}/policy-optimiser.bpk"))?,
                         learning_rate: s.policy_learning_rate,
                         weights,
                         steps: s.policy_steps,
                     },
                     critic: CriticTrainer {
                         model: critic,
-                        optimiser: load_optimiser(
-                            AdamConfig::new().init(),
-                            &file(&format!("{d}/critic-optimiser.bpk"))?,
-                        )?,
+                        optimiser: sealed_optimiser(&file, &format!("{d}/critic-optimiser.bpk"))?,
                         learning_rate: s.critic_learning_rate,
                         weights: config.critic_weights,
                         steps: s.critic_steps,
@@ -702,11 +717,11 @@ fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibra
             Box::new(saner)
         }
         ("CLEAR", _, Some((config, steps, learning_rate, replay))) => {
-            let policy = load_module(networks.policy(device), &file("policy.bpk")?)?;
+            let policy = sealed_module(networks.policy(device), &file, "policy.bpk")?;
             let trainer = PolicyTrainer {
                 weights: variant.weights(config.weights),
                 model: policy,
-                optimiser: load_optimiser(AdamConfig::new().init(), &file("policy-optimiser.bpk")?)?,
+                optimiser: sealed_optimiser(&file, "policy-optimiser.bpk")?,
                 learning_rate,
                 steps,
             };

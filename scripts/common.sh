@@ -27,3 +27,11 @@ export LD_LIBRARY_PATH="$MUJOCO_DYNAMIC_LINK_DIR${LD_LIBRARY_PATH:+:$LD_LIBRARY_
 export SANER_STRETCH_URDF="${SANER_STRETCH_URDF:-$SANER_DEPS/python/stretch_urdf/SE3/stretch_description_SE3_eoa_wrist_dw3_tool_sg3.urdf}"
 # The Python readers the tests compare against (scripts/setup installs them).
 export SANER_PYTHONPATH="${SANER_PYTHONPATH:-$SANER_DEPS/pytools}"
+# The page: wasm-bindgen's CLI at the version Cargo.lock pins (scripts/setup installs it
+# under the cache), the page's folder `saner serve` serves, and the Node packages that drive
+# Chromium in the browser test.
+SANER_WASM_BINDGEN_VERSION="$(awk '/^name = "wasm-bindgen"$/ { getline; gsub(/[^0-9.]/, ""); print; exit }' "$SANER_ROOT/Cargo.lock")"
+export SANER_WASM_BINDGEN_VERSION
+export SANER_WASM_BINDGEN="$SANER_CACHE/tools/wasm-bindgen-$SANER_WASM_BINDGEN_VERSION/bin/wasm-bindgen"
+export SANER_WWW="${SANER_WWW:-$SANER_ROOT/www}"
+export SANER_CHROMIUM="${SANER_CHROMIUM:-/usr/bin/chromium}"

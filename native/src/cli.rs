@@ -1,7 +1,7 @@
 //! Command-line definitions and dispatch.
 
 use crate::device::DeviceChoice;
-use crate::{act_report, cloud_report, demos_cmd, experiment, library_train, sim_cmd, train};
+use crate::{act_report, cloud_report, demos_cmd, experiment, library_train, serve, sim_cmd, train};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use saner_shared::model::AbipVariant;
 
@@ -50,6 +50,11 @@ pub enum Command {
     /// tasks with CLEAR, SANER and EWC, EWC's error per λ), each writing a results folder.
     #[command(subcommand)]
     Experiment(experiment::ExperimentCommand),
+    /// Run the agent with its supervisor page: the simulated kitchen acts with a skill library
+    /// (or first trains a fresh SANER on the expert's demonstrations, live), while the page at
+    /// --http shows the cloud, both streams' attention, the modules, training and the episode,
+    /// and labels recordings. Prints the URL to open.
+    Serve(serve::ServeArgs),
     /// Recompute the five continual-learning metrics from a file of R values and print the
     /// paper-style table.
     Metrics(experiment::MetricsArgs),
@@ -169,5 +174,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sim(command) => sim_cmd::run(&command),
         Command::Experiment(command) => experiment::run(&command),
         Command::Metrics(args) => experiment::metrics(&args),
+        Command::Serve(args) => serve::run(&args),
     }
 }

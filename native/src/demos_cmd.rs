@@ -247,39 +247,67 @@ fn show(demo: &Path) -> anyhow::Result<()> {
 }
 
 fn label(args: &LabelArgs) -> anyhow::Result<()> {
-    let demo = &args.demo;
+    let by = args.by.clone().unwrap_or_else(current_user);
+    let verdict = match (args.accept, args.reject) {
+        (true, _) => Some(Verdict::Accepted),
+        (_, true) => Some(Verdict::Rejected),
+        _ => None,
+    };
+    let edit = LabelEdit {
+        task: args.task.clone(),
+        mark: args.keyframes.clone(),
+        unmark: args.unmark.clone(),
+        verdict,
+    };
+    let labels = apply_label(&args.demo, &edit, &by)?;
+    println!("{}: {}", args.demo.display(), describe(Some(&labels)));
+    Ok(())
+}
+
+/// A change to a recording's labels, from the command line or the page.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LabelEdit {
+    pub task: Option<String>,
+    /// Frame stamps to mark as keyframes, and to unmark.
+    pub mark: Vec<u64>,
+    pub unmark: Vec<u64>,
+    pub verdict: Option<Verdict>,
+}
+
+/// Apply `edit` to the labels of the recording `demo` on behalf of `by`, and store them
+/// (atomically, beside the recording, which is never rewritten). Returns the stored labels.
+pub fn apply_label(demo: &Path, edit: &LabelEdit, by: &str) -> anyhow::Result<Labels> {
     if demonstrations::kind_of(demo) != Some(DemoKind::Recording) {
         bail!(
             "{} is not a recording; only recordings carry labels",
             demo.display()
         );
     }
-    let by = args.by.clone().unwrap_or_else(current_user);
     let at = now_utc();
     let summary = summarize(demo)?;
     let mut labels = match read_labels(demo)? {
         Some(l) => l,
-        None => Labels::new(None, summary.keyframe_marks.clone(), &by, &at)?,
+        None => Labels::new(None, summary.keyframe_marks.clone(), by, &at)?,
     };
     if labels.keyframes.is_empty() {
         // Labels without keyframes stand for the marks made while recording: edit those.
         labels.keyframes = summary.keyframe_marks.clone();
     }
     let mut changes = Vec::new();
-    if let Some(task) = &args.task {
+    if let Some(task) = &edit.task {
         labels.task = Some(task.clone());
         changes.push(format!("task {task}"));
     }
-    if !args.keyframes.is_empty() || !args.unmark.is_empty() {
+    if !edit.mark.is_empty() || !edit.unmark.is_empty() {
         // A keyframe must be a frame of the recording: check against the stamps it holds.
         let recording = crate::store::recording::read_recording(demo)?;
-        for &stamp in &args.keyframes {
+        for &stamp in &edit.mark {
             if !recording.frames.iter().any(|f| f.stamp_ns == stamp) {
                 bail!("{}: no frame has the stamp {stamp} ns", demo.display());
             }
         }
-        labels.keyframes.extend(&args.keyframes);
-        labels.keyframes.retain(|k| !args.unmark.contains(k));
+        labels.keyframes.extend(&edit.mark);
+        labels.keyframes.retain(|k| !edit.unmark.contains(k));
         labels.keyframes.sort_unstable();
         labels.keyframes.dedup();
         if labels.keyframes.is_empty() {
@@ -288,23 +316,25 @@ fn label(args: &LabelArgs) -> anyhow::Result<()> {
                 demo.display()
             );
         }
-        changes.push(format!("keyframes +{:?} -{:?}", args.keyframes, args.unmark));
+        changes.push(format!("keyframes +{:?} -{:?}", edit.mark, edit.unmark));
     }
-    if args.accept {
-        labels.verdict = Verdict::Accepted;
-        changes.push("accepted".to_owned());
+    match edit.verdict {
+        Some(Verdict::Accepted) => changes.push("accepted".to_owned()),
+        Some(Verdict::Rejected) => changes.push("rejected".to_owned()),
+        Some(Verdict::Pending) => changes.push("back to pending".to_owned()),
+        None => {}
     }
-    if args.reject {
-        labels.verdict = Verdict::Rejected;
-        changes.push("rejected".to_owned());
+    if let Some(v) = edit.verdict {
+        labels.verdict = v;
     }
     if changes.is_empty() {
-        bail!("nothing to change: give --task, --keyframe, --unmark, --accept or --reject");
+        bail!("nothing to change: give a task, keyframes to mark or unmark, or a verdict");
     }
-    labels.record(&by, &at, &changes.join(", "))?;
+    labels.record(by, &at, &changes.join(", "))?;
+    // Checked before writing, so a bad task name never reaches the disk.
+    labels.validate()?;
     write_labels(demo, &labels)?;
-    println!("{}: {}", demo.display(), describe(Some(&labels)));
-    Ok(())
+    Ok(labels)
 }
 
 /// The `*key_frames*.h5` files under `path` (or `path` itself), as the original loader picks

@@ -23,3 +23,4 @@ pub mod rubric;
 pub mod sampling;
 pub mod synthetic;
 mod voxel;
+pub mod wire;

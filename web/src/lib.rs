@@ -1,7 +1,16 @@
 //! The supervisor page's client, compiled to WebAssembly.
 //!
-//! For now it exposes the shared cloud pipeline's settings so the page can show what the
-//! agent uses; the live views arrive with the Zenoh link.
+//! It speaks Zenoh's remote-api protocol over the agent's `/link` WebSocket with the codec in
+//! `saner-shared::wire`, keeps what it hears in a [`model::Model`], and draws it: the live
+//! cloud in WebGL2, the skill modules, training progress, the episode, and the recordings for
+//! labelling. The page's HTML (`www/index.html`) holds the layout; the only JavaScript is the
+//! few lines there that load this module.
+
+pub mod model;
+#[cfg(target_arch = "wasm32")]
+mod page;
+#[cfg(target_arch = "wasm32")]
+mod view;
 
 use saner_shared::pipeline::CloudPipeline;
 use wasm_bindgen::prelude::*;
@@ -17,6 +26,13 @@ pub fn client_version() -> String {
 pub fn default_pipeline_settings() -> Vec<f32> {
     let p = CloudPipeline::default();
     vec![p.depth_range.max_m, p.current_voxel, p.context_voxel]
+}
+
+/// Start the page: connect to the agent that served it, and keep reconnecting.
+#[cfg(target_arch = "wasm32")]
+#[wasm_bindgen]
+pub fn start() -> Result<(), JsValue> {
+    page::start()
 }
 
 #[cfg(test)]

@@ -186,7 +186,7 @@ fn display_cloud(
 /// A `width`-pixel-wide colour thumbnail of an observation (nearest pixel).
 fn thumbnail(observation: &Observation, width: usize) -> Option<Thumbnail> {
     let (w, h) = (observation.width, observation.height);
-    if w == 0 || h == 0 || observation.rgb.len() != w * h * 3 {
+    if w == 0 || h == 0 || w.checked_mul(h).and_then(|n| n.checked_mul(3)) != Some(observation.rgb.len()) {
         return None;
     }
     let tw = width.min(w);
@@ -267,7 +267,8 @@ fn modules_status(
 /// skill the module holds.
 fn task_guess(learner: &dyn ContinualLearner, module: usize, demo_tasks: &[String]) -> Option<String> {
     let LearnerRef::Saner(s) = learner.state() else {
-        return demo_tasks.first().cloned();
+        // One network for every task: no module to guess from.
+        return None;
     };
     let mut counts = std::collections::BTreeMap::<&str, usize>::new();
     for f in s.modules.get(module)?.replay.items() {
@@ -345,19 +346,32 @@ impl Policy for PublishingPolicy<'_> {
             Some(&action_attention),
         )?;
         self.link.publish_cloud(Stream::Cloud, &frame)?;
-        self.link.publish(
-            Stream::Action,
-            &saner_shared::wire::messages::ActionMessage {
-                sequence,
-                module: decision.module,
-                position: a.position,
-                quaternion: a.quaternion,
-                gripper: a.gripper,
-                completion: a.completion,
-            },
-        )?;
+        let finite = a
+            .position
+            .iter()
+            .chain(&a.quaternion)
+            .chain([&a.gripper, &a.completion])
+            .all(|v| v.is_finite());
+        // JSON has no NaN: a non-finite action is not published (the robot refuses it anyway).
+        if finite {
+            self.link.publish(
+                Stream::Action,
+                &saner_shared::wire::messages::ActionMessage {
+                    sequence,
+                    module: decision.module,
+                    position: a.position,
+                    quaternion: a.quaternion,
+                    gripper: a.gripper,
+                    completion: a.completion,
+                },
+            )?;
+        }
         self.episode.step += 1;
-        self.episode.completion = a.completion;
+        self.episode.completion = if a.completion.is_finite() {
+            a.completion
+        } else {
+            0.0
+        };
         self.link.publish(Stream::Episode, &self.episode)?;
         Ok(a)
     }
@@ -521,12 +535,46 @@ impl Browser {
     }
 }
 
+/// The request subscriptions, declared before the robot moves: an agent the page cannot stop
+/// must not start.
+struct Requests {
+    _subscribers: Vec<crate::link::RequestSubscriber>,
+    browse: tokio::sync::mpsc::Receiver<zenoh::sample::Sample>,
+    label: tokio::sync::mpsc::Receiver<zenoh::sample::Sample>,
+    run: tokio::sync::mpsc::Receiver<zenoh::sample::Sample>,
+    stops: tokio::sync::mpsc::Receiver<zenoh::sample::Sample>,
+}
+
+async fn subscribe_requests(link: &Link, control: &Arc<Control>) -> anyhow::Result<Requests> {
+    let (browse_sub, browse) = link.subscribe(RequestKey::Browse, 16).await?;
+    let (label_sub, label) = link.subscribe(RequestKey::Label, 16).await?;
+    let (run_sub, run) = link.subscribe(RequestKey::Run, 16).await?;
+    let (stop_tx, stops) = tokio::sync::mpsc::channel(16);
+    let stop_control = control.clone();
+    // A stop takes effect in Zenoh's delivery itself, whatever its body says (the page may be
+    // older or newer) and however busy the request loop is; only its reply waits.
+    let stop_sub = link
+        .subscribe_with(RequestKey::Stop, move |sample| {
+            stop_control.stopped.store(true, Ordering::Relaxed);
+            let _ = stop_tx.try_send(sample);
+        })
+        .await?;
+    Ok(Requests {
+        _subscribers: vec![browse_sub, label_sub, run_sub, stop_sub],
+        browse,
+        label,
+        run,
+        stops,
+    })
+}
+
 /// Answer the page's requests and commands until the runtime ends.
-async fn serve_requests(link: Arc<Link>, browser: Arc<Browser>, control: Arc<Control>) -> anyhow::Result<()> {
-    let browse = link.subscribe(RequestKey::Browse).await?;
-    let label = link.subscribe(RequestKey::Label).await?;
-    let stop = link.subscribe(RequestKey::Stop).await?;
-    let run = link.subscribe(RequestKey::Run).await?;
+async fn serve_requests(
+    link: Arc<Link>,
+    browser: Arc<Browser>,
+    control: Arc<Control>,
+    mut requests: Requests,
+) {
     let mut rng = Rng::seed_from_u64(0x5e12e);
     let reply = |link: &Link, id: u64, error: Option<String>| {
         if let Err(e) = link.publish(Stream::Reply, &Reply { id, error }) {
@@ -535,25 +583,19 @@ async fn serve_requests(link: Arc<Link>, browser: Arc<Browser>, control: Arc<Con
     };
     loop {
         tokio::select! {
-            s = browse.recv_async() => {
-                let Ok(s) = s else { break };
-                handle_request(&link, &browser, &s.payload().to_bytes(), &mut rng, &reply).await;
-            }
-            s = label.recv_async() => {
-                let Ok(s) = s else { break };
-                handle_request(&link, &browser, &s.payload().to_bytes(), &mut rng, &reply).await;
-            }
-            s = stop.recv_async() => {
-                let Ok(s) = s else { break };
-                // A stop is honoured whatever its body says: the page may be older or newer.
-                control.stopped.store(true, Ordering::Relaxed);
+            Some(s) = requests.stops.recv() => {
                 tracing::warn!("stop requested from the page");
                 if let Ok(c) = Command::decode(&s.payload().to_bytes()) {
                     reply(&link, c.id, None);
                 }
             }
-            s = run.recv_async() => {
-                let Ok(s) = s else { break };
+            Some(s) = requests.browse.recv() => {
+                handle_request(&link, &browser, &s.payload().to_bytes(), &mut rng, &reply).await;
+            }
+            Some(s) = requests.label.recv() => {
+                handle_request(&link, &browser, &s.payload().to_bytes(), &mut rng, &reply).await;
+            }
+            Some(s) = requests.run.recv() => {
                 match Command::decode(&s.payload().to_bytes()) {
                     Ok(c) => {
                         match c.action {
@@ -570,9 +612,9 @@ async fn serve_requests(link: Arc<Link>, browser: Arc<Browser>, control: Arc<Con
                     Err(e) => tracing::warn!("refused a command: {e}"),
                 }
             }
+            else => break,
         }
     }
-    Ok(())
 }
 
 async fn handle_request(
@@ -607,8 +649,12 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
     if args.tasks.is_empty() {
         bail!("--tasks needs at least one task");
     }
-    if args.points == 0 {
-        bail!("--points must be at least 1");
+    let max_points = saner_shared::wire::messages::MAX_CLOUD_POINTS;
+    if args.points == 0 || args.points > max_points {
+        bail!("--points must be from 1 to {max_points}");
+    }
+    if args.cloud_test.is_some_and(|n| n == 0 || n > max_points) {
+        bail!("--cloud-test must be from 1 to {max_points} points");
     }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -652,15 +698,16 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
         points: args.points,
         open: Mutex::new(None),
     });
-    runtime.spawn({
-        let (link, browser, control) = (link.clone(), browser.clone(), control.clone());
-        async move {
-            if let Err(e) = serve_requests(link, browser, control).await {
-                tracing::error!("the page's requests: {e:#}");
-            }
-        }
-    });
-    runtime.spawn({
+    let requests = runtime
+        .block_on(subscribe_requests(&link, &control))
+        .context("subscribing to the page's requests")?;
+    let request_task = runtime.spawn(serve_requests(
+        link.clone(),
+        browser.clone(),
+        control.clone(),
+        requests,
+    ));
+    let status_task = runtime.spawn({
         let (link, control) = (link.clone(), control.clone());
         let robot = args.robot.clone();
         async move {
@@ -689,8 +736,16 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
     if let Err(e) = &result {
         tracing::error!("{e:#}");
     }
-    if let Ok(link) = Arc::try_unwrap(link) {
-        runtime.block_on(link.close());
+    request_task.abort();
+    status_task.abort();
+    runtime.block_on(async {
+        let _ = request_task.await;
+        let _ = status_task.await;
+    });
+    drop(browser);
+    match Arc::try_unwrap(link) {
+        Ok(link) => runtime.block_on(link.close()),
+        Err(_) => tracing::warn!("the link is still in use; not closing its session"),
     }
     runtime.shutdown_timeout(Duration::from_secs(2));
     result
@@ -844,8 +899,9 @@ fn train_live(
                     tasks: args.tasks.len(),
                     task: Some(task.to_string()),
                     module: report.module,
-                    policy_loss: report.policy.map(|p| p.total),
-                    critic_loss: report.critic.map(|c| c.total),
+                    // A diverged loss is shown as missing rather than breaking the message.
+                    policy_loss: report.policy.map(|p| p.total).filter(|l| l.is_finite()),
+                    critic_loss: report.critic.map(|c| c.total).filter(|l| l.is_finite()),
                 },
             )?;
             link.publish(

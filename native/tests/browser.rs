@@ -155,6 +155,7 @@ fn the_page_in_chromium_shows_the_agent_and_labels_reach_the_disk() {
             .unwrap_or_default()
             .contains("action stream")
     );
+    assert_eq!(result["viewSteady"], true, "paused, the view holds still");
     assert_eq!(
         result["viewChanged"], true,
         "attention colouring changes the view"

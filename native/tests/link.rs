@@ -157,8 +157,8 @@ async fn the_codec_speaks_to_the_real_plugin_both_ways() {
     );
 
     // Page → agent: a declared publisher's put, and a plain put, reach an agent subscriber.
-    let label = link.subscribe(RequestKey::Label).await.expect("subscribes");
-    let browse = link.subscribe(RequestKey::Browse).await.expect("subscribes");
+    let (_label_sub, mut label) = link.subscribe(RequestKey::Label, 8).await.expect("subscribes");
+    let (_browse_sub, mut browse) = link.subscribe(RequestKey::Browse, 8).await.expect("subscribes");
     send(
         &mut ws,
         ClientFrame::acked(
@@ -194,7 +194,7 @@ async fn the_codec_speaks_to_the_real_plugin_both_ways() {
         }),
     )
     .await;
-    let got = tokio::time::timeout(Duration::from_secs(10), label.recv_async())
+    let got = tokio::time::timeout(Duration::from_secs(10), label.recv())
         .await
         .expect("within 10 s")
         .expect("a sample");
@@ -215,7 +215,7 @@ async fn the_codec_speaks_to_the_real_plugin_both_ways() {
         }),
     )
     .await;
-    let got = tokio::time::timeout(Duration::from_secs(10), browse.recv_async())
+    let got = tokio::time::timeout(Duration::from_secs(10), browse.recv())
         .await
         .expect("within 10 s")
         .expect("a sample");
@@ -244,10 +244,44 @@ async fn malformed_frames_do_not_stop_the_agent_or_other_clients() {
     subscribe(&mut watcher, 1, &keys.stream(Stream::Cloud)).await;
 
     let mut bad = connect(&link).await;
+    let forwarded_before = link.stats().forwarded();
+    let mut refused = 0;
+    // First the refusals that asked for an answer, while the page's queue is empty (a flood
+    // that fills it loses its answers, by design).
+    bad.send(Message::Binary(vec![18 | 0x80, 9, 0, 0, 0].into()))
+        .await
+        .expect("send");
+    refused += 1;
+    // Well-formed but outside what a page may do: publish on a stream the agent owns, or on
+    // another robot's requests; subscribe outside saner/.
+    let outside = [
+        ClientMessage::Put {
+            key: keys.stream(Stream::Status),
+            payload: b"{}".to_vec(),
+            encoding: Encoding::json(),
+            attachment: None,
+            timestamp: None,
+            qos: Qos::default(),
+        },
+        ClientMessage::DeclarePublisher {
+            id: 8,
+            key: "saner/other-robot/cmd/run".into(),
+            encoding: Encoding::json(),
+            qos: Qos::default(),
+        },
+        ClientMessage::DeclareSubscriber {
+            id: 9,
+            key: "**".into(),
+            origin: Locality::Any,
+        },
+    ];
+    for (i, m) in outside.into_iter().enumerate() {
+        send(&mut bad, ClientFrame::acked(500 + i as u32, m)).await;
+        refused += 1;
+    }
     // Random bytes, every cut of a good frame, a kind the page never sends, a text frame:
     // refused, and the connection stays up.
     let mut seed = 0x2545_f491_4f6c_dd1du64;
-    let mut refused = 0;
     for _ in 0..200 {
         seed ^= seed << 13;
         seed ^= seed >> 7;
@@ -274,10 +308,6 @@ async fn malformed_frames_do_not_stop_the_agent_or_other_clients() {
             .expect("send");
         refused += 1;
     }
-    bad.send(Message::Binary(vec![18 | 0x80, 9, 0, 0, 0].into()))
-        .await
-        .expect("send");
-    refused += 1;
     bad.send(Message::Text("{\"hello\":1}".into()))
         .await
         .expect("send");
@@ -288,19 +318,30 @@ async fn malformed_frames_do_not_stop_the_agent_or_other_clients() {
     ))
     .await
     .expect("send");
-    let mut errors = 0;
+    let mut answered = std::collections::BTreeSet::new();
     loop {
-        match next(&mut bad).await.message {
+        let frame = next(&mut bad).await;
+        match frame.message {
             ServerMessage::Error { message } => {
                 assert!(message.contains("refused by the Saner agent"), "{message}");
-                errors += 1;
+                answered.insert(frame.sequence);
             }
             ServerMessage::PingAck { .. } => break,
             other => panic!("unexpected {other:?}"),
         }
     }
-    assert!(errors >= 1, "the acked Get (id 18) is answered with an error");
+    for sequence in [9, 500, 501, 502] {
+        assert!(
+            answered.contains(&Some(sequence)),
+            "the acked request {sequence} is answered with an error: {answered:?}"
+        );
+    }
     assert_eq!(link.stats().refused(), refused);
+    assert_eq!(
+        link.stats().forwarded(),
+        forwarded_before + 1,
+        "only the Ping went through"
+    );
 
     // An oversize frame (over the 64 KiB limit this test sets) ends that client only.
     let _ = bad.send(Message::Binary(vec![16u8; 100 * 1024].into())).await;
@@ -353,5 +394,29 @@ async fn the_front_serves_the_page_and_only_upgrades_link() {
     assert!(missing.contains("scripts/build-web"), "{missing}");
     let info = get("/link-info").await;
     assert!(info.contains("\"robot\":\"test-robot\""), "{info}");
+    link.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_page_from_another_origin_is_refused() {
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let link = start_link().await;
+    let url = format!("ws://{}/link", link.http_addr());
+    let mut foreign = url.clone().into_client_request().expect("a request");
+    foreign
+        .headers_mut()
+        .insert("Origin", "http://elsewhere.example".parse().expect("a header"));
+    match tokio_tungstenite::connect_async(foreign).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 403),
+        other => panic!("expected a 403, got {:?}", other.map(|_| ())),
+    }
+    let mut own = url.into_client_request().expect("a request");
+    own.headers_mut().insert(
+        "Origin",
+        format!("http://{}", link.http_addr()).parse().expect("a header"),
+    );
+    tokio_tungstenite::connect_async(own)
+        .await
+        .expect("the page's own origin links");
     link.close().await;
 }

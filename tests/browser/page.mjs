@@ -31,14 +31,21 @@ try {
   result.activeModule = await page.textContent("#active-module");
   result.viewProblem = await page.textContent("#view-problem");
   log("points", result.pointCount, "active module", result.activeModule);
+  // Paused, the cloud stays the same, so the two screenshots differ only by the colouring.
+  await page.click("#pause");
+  await page.waitForFunction(() => document.querySelector("#agent").textContent.includes(", paused"), null, { timeout: 15_000 });
+  await page.waitForTimeout(1000);
   const view = await page.$("#view");
   const rgb = await view.screenshot({ path: `${artifacts}/view-rgb.png` });
+  const rgbAgain = await view.screenshot();
+  result.viewSteady = Buffer.compare(rgb, rgbAgain) === 0;
   await page.selectOption("#colour-mode", "action-attention");
   await page.waitForFunction(() => document.querySelector("#legend").textContent.includes("action stream"));
   await page.waitForTimeout(300);
   const attention = await view.screenshot({ path: `${artifacts}/view-attention.png` });
   result.legend = await page.textContent("#legend");
   result.viewChanged = Buffer.compare(rgb, attention) !== 0;
+  await page.click("#resume");
 
   // Labelling: open the first recording, go to its second frame, toggle it as a keyframe,
   // name the task.

@@ -98,6 +98,9 @@ pub struct Model {
     pub frames_received: u64,
     /// Publish-to-receive latency of the last live frame, ms (agent and page clocks).
     pub last_latency_ms: Option<f64>,
+    /// The recording this page opened: details and frames of others (another page's) are
+    /// ignored, so labels always go to the recording shown.
+    pub wanted_recording: Option<String>,
     next_request: u64,
 }
 
@@ -203,6 +206,7 @@ impl Model {
         }
         match stream {
             Stream::Cloud | Stream::RecordingFrame => match CloudFrame::decode(&s.payload) {
+                Ok(f) if stream == Stream::RecordingFrame && !self.wants(&f) => Changed::Nothing,
                 Ok(f) => {
                     if stream == Stream::Cloud {
                         self.frames_received += 1;
@@ -261,6 +265,23 @@ impl Model {
                 Changed::Reply
             ),
             Stream::Action => Changed::Nothing,
+        }
+    }
+
+    fn wants(&self, frame: &CloudFrame) -> bool {
+        match &frame.source {
+            saner_shared::wire::messages::CloudSource::Recording { name, .. } => {
+                self.wanted_recording.as_deref() == Some(name.as_str())
+            }
+            saner_shared::wire::messages::CloudSource::Live => false,
+        }
+    }
+
+    /// Request ids from `base` on: pages share the reply key, so each starts at a random base.
+    pub fn with_request_base(base: u64) -> Self {
+        Self {
+            next_request: base,
+            ..Self::default()
         }
     }
 

@@ -31,6 +31,10 @@ struct App {
     drag: Option<(i32, i32, bool)>,
     /// The camera has been aimed at the first cloud.
     fitted: bool,
+    /// One frame request at a time: a slider drag sends the latest index when the last
+    /// answer arrives, instead of hundreds of requests.
+    frame_in_flight: bool,
+    frame_pending: Option<u32>,
 }
 
 thread_local! {
@@ -108,7 +112,8 @@ pub fn start() -> Result<(), JsValue> {
             None
         });
     let app = Rc::new(RefCell::new(App {
-        model: Model::default(),
+        // Pages share the reply key: a random base keeps their request ids apart.
+        model: Model::with_request_base((js_sys::Math::random() * 9.0e15) as u64),
         socket: None,
         view,
         colour: ColourMode::Rgb,
@@ -118,6 +123,8 @@ pub fn start() -> Result<(), JsValue> {
         frame_index: 0,
         drag: None,
         fitted: false,
+        frame_in_flight: false,
+        frame_pending: None,
     }));
     APP.with(|a| *a.borrow_mut() = Some(app.clone()));
     wire_controls(&app);
@@ -238,7 +245,7 @@ fn request(app: &Rc<RefCell<App>>, key: RequestKey, body: RequestBody) {
 }
 
 fn open_name(app: &Rc<RefCell<App>>) -> Option<String> {
-    app.borrow().model.recording.as_ref().map(|r| r.name.clone())
+    app.borrow().model.wanted_recording.clone()
 }
 
 fn wire_controls(app: &Rc<RefCell<App>>) {
@@ -294,7 +301,13 @@ fn wire_controls(app: &Rc<RefCell<App>>) {
                 .and_then(|t| t.closest("[data-recording]").ok().flatten())
                 .and_then(|t| t.get_attribute("data-recording"));
             if let Some(name) = name {
-                app.borrow_mut().frame_index = 0;
+                {
+                    let mut a = app.borrow_mut();
+                    a.frame_index = 0;
+                    a.model.wanted_recording = Some(name.clone());
+                    a.frame_in_flight = true;
+                    a.frame_pending = None;
+                }
                 request(
                     &app,
                     RequestKey::Browse,
@@ -311,8 +324,18 @@ fn wire_controls(app: &Rc<RefCell<App>>) {
                 return;
             };
             let index: u32 = i.value().parse().unwrap_or(0);
-            app.borrow_mut().frame_index = index;
-            if let Some(name) = open_name(&app) {
+            let send_now = {
+                let mut a = app.borrow_mut();
+                a.frame_index = index;
+                if a.frame_in_flight {
+                    a.frame_pending = Some(index);
+                    false
+                } else {
+                    a.frame_in_flight = true;
+                    true
+                }
+            };
+            if let (true, Some(name)) = (send_now, open_name(&app)) {
                 request(&app, RequestKey::Browse, RequestBody::Frame { name, index });
             }
             show_recording(&app.borrow());
@@ -520,8 +543,14 @@ fn update(app: &Rc<RefCell<App>>, changed: Changed) {
                 }
             }
             if changed == Changed::RecordingFrame {
+                a.frame_in_flight = false;
+                let pending = a.frame_pending.take();
                 drop(a);
                 show_thumbnail(&app.borrow());
+                if let (Some(index), Some(name)) = (pending, open_name(app)) {
+                    app.borrow_mut().frame_in_flight = true;
+                    request(app, RequestKey::Browse, RequestBody::Frame { name, index });
+                }
             }
         }
         Changed::Status => {
@@ -582,6 +611,10 @@ fn update(app: &Rc<RefCell<App>>, changed: Changed) {
             show_recording(&a);
         }
         Changed::Reply => {
+            // A refused frame request must not leave the slider waiting for ever.
+            if a.model.last_reply.as_ref().is_some_and(|r| r.error.is_some()) {
+                a.frame_in_flight = false;
+            }
             let text = match (&a.model.last_reply, a.model.problems.back()) {
                 (Some(r), _) if r.error.is_none() => format!("request {} done", r.id),
                 (_, Some(p)) => p.clone(),

@@ -8,7 +8,9 @@
 //! on.
 
 use futures::{SinkExt, StreamExt};
-use saner_shared::wire::remote_api::{ClientFrame, ServerFrame, ServerMessage};
+use saner_shared::wire::keys::{KeyKind, RobotKeys};
+use saner_shared::wire::remote_api::{ClientFrame, ClientMessage, ServerFrame, ServerMessage};
+use std::collections::HashSet;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -22,6 +24,13 @@ use tokio_tungstenite::tungstenite::handshake::derive_accept_key;
 use tokio_tungstenite::tungstenite::protocol::{Role, WebSocketConfig};
 
 const MAX_REQUEST_HEAD: usize = 16 * 1024;
+/// Pages linked at once; more are answered 503.
+const MAX_LINKS: u64 = 32;
+/// Publishers and subscribers one page may hold (the page itself needs one subscriber).
+const MAX_DECLARATIONS: usize = 64;
+/// Frames queued for one page; a page that does not keep up loses clouds, never the agent's
+/// memory.
+const CLIENT_QUEUE: usize = 64;
 const HEAD_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// What the front has seen, for the status message and tests.
@@ -31,6 +40,8 @@ pub struct FrontStats {
     pub open_links: AtomicU64,
     pub forwarded_frames: AtomicU64,
     pub refused_frames: AtomicU64,
+    /// Frames for a page dropped because it did not keep up.
+    pub dropped_frames: AtomicU64,
 }
 
 impl FrontStats {
@@ -45,13 +56,17 @@ impl FrontStats {
     pub fn open(&self) -> u64 {
         self.open_links.load(Ordering::Relaxed)
     }
+
+    pub fn dropped(&self) -> u64 {
+        self.dropped_frames.load(Ordering::Relaxed)
+    }
 }
 
 pub(super) struct FrontConfig {
     pub plugin: SocketAddr,
     pub www: PathBuf,
     pub max_client_frame: usize,
-    pub robot: String,
+    pub keys: RobotKeys,
 }
 
 /// File extensions served, with their types (`application/wasm` lets the browser compile
@@ -193,7 +208,8 @@ async fn connection(
         return link(stream, peer, head, rest, config, stats).await;
     }
     if head.path == "/link-info" {
-        let body = serde_json::json!({ "robot": config.robot, "agent_version": env!("CARGO_PKG_VERSION") });
+        let body =
+            serde_json::json!({ "robot": config.keys.robot(), "agent_version": env!("CARGO_PKG_VERSION") });
         let _ = respond(
             &mut stream,
             "200 OK",
@@ -269,6 +285,36 @@ async fn link(
         .await;
         return Ok(());
     };
+    // A browser always sends its page's origin: refuse a page from elsewhere (another site the
+    // supervisor has open must not drive the robot through this loopback address).
+    if let Some(origin) = head.header("Origin") {
+        let host = head.header("Host").unwrap_or_default();
+        let origin_host = origin
+            .strip_prefix("http://")
+            .or_else(|| origin.strip_prefix("https://"))
+            .unwrap_or_default();
+        if origin_host.is_empty() || !origin_host.eq_ignore_ascii_case(host) {
+            tracing::warn!(%peer, origin, host, "refused a link from another origin");
+            let _ = respond(
+                &mut stream,
+                "403 Forbidden",
+                "text/plain",
+                b"the page's origin is not this agent",
+            )
+            .await;
+            return Ok(());
+        }
+    }
+    if stats.open() >= MAX_LINKS {
+        let _ = respond(
+            &mut stream,
+            "503 Service Unavailable",
+            "text/plain",
+            b"too many pages linked",
+        )
+        .await;
+        return Ok(());
+    }
     if head.header("Sec-WebSocket-Version") != Some("13") || !rest.is_empty() {
         let _ = respond(
             &mut stream,
@@ -296,7 +342,7 @@ async fn link(
         .map_err(|e| format!("the plugin's WebSocket: {e}"))?;
     stats.open_links.fetch_add(1, Ordering::Relaxed);
     tracing::info!(%peer, "page linked");
-    let result = pump(client, plugin, peer, stats).await;
+    let result = pump(client, plugin, peer, stats, &config.keys).await;
     stats.open_links.fetch_sub(1, Ordering::Relaxed);
     tracing::info!(%peer, "page unlinked");
     result
@@ -321,11 +367,58 @@ fn refusal(frame: &[u8], why: &str) -> Option<Vec<u8>> {
     .ok()
 }
 
+/// Whether a page may send `message`: it may publish only on this robot's request keys,
+/// subscribe only under `saner/`, and hold at most [`MAX_DECLARATIONS`].
+fn allowed(
+    message: &ClientMessage,
+    keys: &RobotKeys,
+    declared: &mut HashSet<(bool, u32)>,
+) -> Result<(), String> {
+    let publishable = |key: &str| match keys.classify(key) {
+        Some(KeyKind::Request(_)) => Ok(()),
+        _ => Err(format!(
+            "a page may only publish on {}'s request keys, not {key}",
+            keys.robot()
+        )),
+    };
+    let mut declare = |publisher: bool, id: u32| {
+        if declared.len() >= MAX_DECLARATIONS && !declared.contains(&(publisher, id)) {
+            return Err(format!("more than {MAX_DECLARATIONS} publishers and subscribers"));
+        }
+        declared.insert((publisher, id));
+        Ok(())
+    };
+    match message {
+        ClientMessage::DeclarePublisher { id, key, .. } => {
+            publishable(key)?;
+            declare(true, *id)?;
+        }
+        ClientMessage::DeclareSubscriber { id, key, .. } => {
+            if !key.starts_with("saner/") {
+                return Err(format!("a page may only subscribe under saner/, not {key}"));
+            }
+            declare(false, *id)?;
+        }
+        ClientMessage::UndeclarePublisher { id } => {
+            declared.remove(&(true, *id));
+        }
+        ClientMessage::UndeclareSubscriber { id } => {
+            declared.remove(&(false, *id));
+        }
+        ClientMessage::Put { key, .. } => publishable(key)?,
+        // The plugin refuses a publisher id it did not accept, and every accepted one passed
+        // the key check above.
+        ClientMessage::PublisherPut { .. } | ClientMessage::Ping => {}
+    }
+    Ok(())
+}
+
 async fn pump<C, P>(
     client: WebSocketStream<C>,
     plugin: WebSocketStream<P>,
     peer: SocketAddr,
     stats: &FrontStats,
+    keys: &RobotKeys,
 ) -> Result<(), String>
 where
     C: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
@@ -334,17 +427,21 @@ where
     let (mut client_tx, mut client_rx) = client.split();
     let (mut plugin_tx, mut plugin_rx) = plugin.split();
     // Refusals and the plugin's frames both go to the client, through one queue.
-    let (to_client, mut to_client_rx) = tokio::sync::mpsc::channel::<Message>(256);
+    let (to_client, mut to_client_rx) = tokio::sync::mpsc::channel::<Message>(CLIENT_QUEUE);
     let down = {
         let to_client = to_client.clone();
         async move {
+            // The plugin's socket is always drained (it queues without bound behind it); a
+            // page that does not keep up loses frames instead.
             while let Some(m) = plugin_rx.next().await {
                 match m {
-                    Ok(m @ Message::Binary(_)) => {
-                        if to_client.send(m).await.is_err() {
-                            break;
+                    Ok(m @ Message::Binary(_)) => match to_client.try_send(m) {
+                        Ok(()) => {}
+                        Err(tokio::sync::mpsc::error::TrySendError::Full(_)) => {
+                            stats.dropped_frames.fetch_add(1, Ordering::Relaxed);
                         }
-                    }
+                        Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) => break,
+                    },
                     Ok(Message::Close(_)) | Err(_) => break,
                     Ok(_) => {}
                 }
@@ -361,11 +458,11 @@ where
     };
     let up = async move {
         let mut refusals_logged = 0u32;
+        let mut declared = HashSet::new();
         while let Some(m) = client_rx.next().await {
             let m = match m {
                 Ok(m) => m,
                 Err(e) => {
-                    stats.refused_frames.fetch_add(1, Ordering::Relaxed);
                     tracing::warn!(%peer, "page link closed: {e}");
                     break;
                 }
@@ -383,7 +480,10 @@ where
                 Message::Close(_) => break,
                 _ => continue,
             };
-            match ClientFrame::decode(&bytes) {
+            let checked = ClientFrame::decode(&bytes)
+                .map_err(|e| e.to_string())
+                .and_then(|frame| allowed(&frame.message, keys, &mut declared).map(|()| frame));
+            match checked {
                 Ok(frame) => {
                     tracing::trace!(%peer, kind = frame.message.kind(), "forwarded");
                     stats.forwarded_frames.fetch_add(1, Ordering::Relaxed);
@@ -398,7 +498,7 @@ where
                         refusals_logged += 1;
                         tracing::warn!(%peer, "refused a frame of {} bytes: {e}", bytes.len());
                     }
-                    if let Some(reply) = refusal(&bytes, &e.to_string()) {
+                    if let Some(reply) = refusal(&bytes, &e) {
                         let _ = to_client.try_send(Message::Binary(reply.into()));
                     }
                 }

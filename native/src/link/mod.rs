@@ -28,6 +28,9 @@ use zenoh::bytes::Encoding;
 use zenoh::internal::plugins::PluginsManager;
 use zenoh::internal::runtime::RuntimeBuilder;
 
+/// A request subscriber; dropping it undeclares it.
+pub type RequestSubscriber = zenoh::pubsub::Subscriber<()>;
+
 /// Why the link could not start or publish.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
@@ -196,7 +199,7 @@ impl Link {
                 plugin,
                 www: config.www.clone(),
                 max_client_frame: config.max_client_frame,
-                robot: keys.robot().to_owned(),
+                keys: keys.clone(),
             },
             stats.clone(),
         ));
@@ -258,18 +261,45 @@ impl Link {
         self.put(&self.keys.stream(stream), message.encode(), true)
     }
 
-    /// A subscriber on one request key.
+    /// A subscriber on one request key whose samples go to `on_sample`, called on Zenoh's
+    /// own thread: it must not block (set a flag, or `try_send` into a queue).
+    pub async fn subscribe_with(
+        &self,
+        key: RequestKey,
+        on_sample: impl Fn(zenoh::sample::Sample) + Send + Sync + 'static,
+    ) -> Result<RequestSubscriber, LinkError> {
+        self.session
+            .declare_subscriber(self.keys.request(key))
+            .callback(on_sample)
+            .await
+            .map_err(|e| LinkError::Zenoh(e.to_string()))
+    }
+
+    /// A subscriber on one request key with a queue of `capacity` samples. When the queue is
+    /// full a sample is dropped with a warning rather than blocking Zenoh's delivery, which
+    /// runs on the same runtime as the front and the plugin: a blocked delivery there would
+    /// stall every page.
     pub async fn subscribe(
         &self,
         key: RequestKey,
+        capacity: usize,
     ) -> Result<
-        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+        (
+            RequestSubscriber,
+            tokio::sync::mpsc::Receiver<zenoh::sample::Sample>,
+        ),
         LinkError,
     > {
-        self.session
-            .declare_subscriber(self.keys.request(key))
-            .await
-            .map_err(|e| LinkError::Zenoh(e.to_string()))
+        let (tx, rx) = tokio::sync::mpsc::channel(capacity.max(1));
+        let name = self.keys.request(key);
+        let subscriber = self
+            .subscribe_with(key, move |sample| {
+                if tx.try_send(sample).is_err() {
+                    tracing::warn!(key = name.as_str(), "dropped a request: the queue is full");
+                }
+            })
+            .await?;
+        Ok((subscriber, rx))
     }
 
     /// Stop the front and close the session.

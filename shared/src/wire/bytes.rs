@@ -159,6 +159,12 @@ impl<'a> Reader<'a> {
         let mut n: u64 = 0;
         for shift in (0..64).step_by(7) {
             let b = self.u8(what)?;
+            if shift == 63 && b > 1 {
+                return Err(WireError::Invalid {
+                    what,
+                    why: "a length over 64 bits".into(),
+                });
+            }
             n |= u64::from(b & 0x7f) << shift;
             if b & 0x80 == 0 {
                 let n = usize::try_from(n).map_err(|_| WireError::Invalid {

@@ -414,7 +414,10 @@ pub fn spread_attention(points: &[[f32; 3]], attended: &[([f32; 3], f32)], radiu
     if attended.is_empty() || radius.is_nan() || radius <= 0.0 {
         return vec![0.0; points.len()];
     }
-    let cell = |p: &[f32; 3]| -> [i64; 3] { std::array::from_fn(|a| (p[a] / radius).floor() as i64) };
+    // Clamped so that neighbouring cells never overflow, however far out a point lies.
+    let cell = |p: &[f32; 3]| -> [i64; 3] {
+        std::array::from_fn(|a| ((p[a] / radius).floor() as i64).clamp(-(1 << 40), 1 << 40))
+    };
     let mut grid: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
     for (i, (p, w)) in attended.iter().enumerate() {
         if p.iter().all(|c| c.is_finite()) && w.is_finite() {

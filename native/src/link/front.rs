@@ -507,7 +507,8 @@ where
         let _ = plugin_tx.close().await;
     };
     tokio::pin!(down, writer, up);
-    // The link ends when either side goes; the writer then drains what it has.
+    // The link ends when either side goes (or the page stops reading); dropping the other
+    // halves closes both sockets.
     tokio::select! {
         _ = &mut down => {}
         _ = &mut up => {}

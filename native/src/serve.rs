@@ -206,6 +206,20 @@ fn thumbnail(observation: &Observation, width: usize) -> Option<Thumbnail> {
     })
 }
 
+fn single_policy(buffer_frames: usize) -> ModuleStatus {
+    ModuleStatus {
+        index: 0,
+        name: "policy".into(),
+        score: None,
+        uncertainty: None,
+        lower: None,
+        upper: None,
+        active: true,
+        frozen: false,
+        buffer_frames,
+    }
+}
+
 /// The modules as the page shows them.
 fn modules_status(
     learner: &dyn ContinualLearner,
@@ -233,28 +247,9 @@ fn modules_status(
                 }
             })
             .collect(),
-        LearnerRef::Clear(c) => vec![ModuleStatus {
-            index: 0,
-            name: "policy".into(),
-            score: None,
-            uncertainty: None,
-            lower: None,
-            upper: None,
-            active: true,
-            frozen: false,
-            buffer_frames: c.replay.len(),
-        }],
-        LearnerRef::Ewc(_) => vec![ModuleStatus {
-            index: 0,
-            name: "policy".into(),
-            score: None,
-            uncertainty: None,
-            lower: None,
-            upper: None,
-            active: true,
-            frozen: false,
-            buffer_frames: 0,
-        }],
+        // One network for every task: shown as one module that is always active.
+        LearnerRef::Clear(c) => vec![single_policy(c.replay.len())],
+        LearnerRef::Ewc(_) => vec![single_policy(0)],
     };
     ModulesStatus {
         method: learner.method().name().to_owned(),

@@ -244,6 +244,26 @@ fn request(app: &Rc<RefCell<App>>, key: RequestKey, body: RequestBody) {
     send(app, key, Request { id, body }.encode());
 }
 
+/// A change to the open recording's labels; the agent signs it with its user.
+fn label(
+    app: &Rc<RefCell<App>>,
+    name: String,
+    task: Option<String>,
+    mark: Vec<u64>,
+    unmark: Vec<u64>,
+    verdict: Option<Verdict>,
+) {
+    let body = RequestBody::Label {
+        name,
+        task,
+        mark,
+        unmark,
+        verdict,
+        by: None,
+    };
+    request(app, RequestKey::Label, body);
+}
+
 fn open_name(app: &Rc<RefCell<App>>) -> Option<String> {
     app.borrow().model.wanted_recording.clone()
 }
@@ -359,18 +379,7 @@ fn wire_controls(app: &Rc<RefCell<App>>) {
             } else {
                 (vec![stamp], vec![])
             };
-            request(
-                &app,
-                RequestKey::Label,
-                RequestBody::Label {
-                    name,
-                    task: None,
-                    mark,
-                    unmark,
-                    verdict: None,
-                    by: None,
-                },
-            );
+            label(&app, name, None, mark, unmark, None);
         });
     }
     {
@@ -381,18 +390,7 @@ fn wire_controls(app: &Rc<RefCell<App>>) {
                 .map(|i| i.value().trim().to_owned())
                 .unwrap_or_default();
             if let (Some(name), false) = (open_name(&app), task.is_empty()) {
-                request(
-                    &app,
-                    RequestKey::Label,
-                    RequestBody::Label {
-                        name,
-                        task: Some(task),
-                        mark: vec![],
-                        unmark: vec![],
-                        verdict: None,
-                        by: None,
-                    },
-                );
+                label(&app, name, Some(task), vec![], vec![], None);
             }
         });
     }
@@ -400,18 +398,7 @@ fn wire_controls(app: &Rc<RefCell<App>>) {
         let app = app.clone();
         on_id::<web_sys::Event>(id, "click", move |_| {
             if let Some(name) = open_name(&app) {
-                request(
-                    &app,
-                    RequestKey::Label,
-                    RequestBody::Label {
-                        name,
-                        task: None,
-                        mark: vec![],
-                        unmark: vec![],
-                        verdict: Some(verdict),
-                        by: None,
-                    },
-                );
+                label(&app, name, None, vec![], vec![], Some(verdict));
             }
         });
     }

@@ -571,24 +571,19 @@ async fn serve_requests(
     mut requests: Requests,
 ) {
     let mut rng = Rng::seed_from_u64(0x5e12e);
-    let reply = |link: &Link, id: u64, error: Option<String>| {
-        if let Err(e) = link.publish(Stream::Reply, &Reply { id, error }) {
-            tracing::warn!("replying to request {id}: {e}");
-        }
-    };
     loop {
         tokio::select! {
             Some(s) = requests.stops.recv() => {
                 tracing::warn!("stop requested from the page");
                 if let Ok(c) = Command::decode(&s.payload().to_bytes()) {
-                    reply(&link, c.id, None);
+                    reply(&link, c.id, None).await;
                 }
             }
             Some(s) = requests.browse.recv() => {
-                handle_request(&link, &browser, &s.payload().to_bytes(), &mut rng, &reply).await;
+                handle_request(&link, &browser, &s.payload().to_bytes(), &mut rng).await;
             }
             Some(s) = requests.label.recv() => {
-                handle_request(&link, &browser, &s.payload().to_bytes(), &mut rng, &reply).await;
+                handle_request(&link, &browser, &s.payload().to_bytes(), &mut rng).await;
             }
             Some(s) = requests.run.recv() => {
                 match Command::decode(&s.payload().to_bytes()) {
@@ -602,7 +597,7 @@ async fn serve_requests(
                             }
                         }
                         tracing::info!(?c.action, "command from the page");
-                        reply(&link, c.id, None);
+                        reply(&link, c.id, None).await;
                     }
                     Err(e) => tracing::warn!("refused a command: {e}"),
                 }
@@ -612,13 +607,14 @@ async fn serve_requests(
     }
 }
 
-async fn handle_request(
-    link: &Arc<Link>,
-    browser: &Arc<Browser>,
-    payload: &[u8],
-    rng: &mut Rng,
-    reply: &impl Fn(&Link, u64, Option<String>),
-) {
+/// Answer request `id` on the reply key.
+async fn reply(link: &Link, id: u64, error: Option<String>) {
+    if let Err(e) = link.publish_async(Stream::Reply, &Reply { id, error }).await {
+        tracing::warn!("replying to request {id}: {e}");
+    }
+}
+
+async fn handle_request(link: &Arc<Link>, browser: &Arc<Browser>, payload: &[u8], rng: &mut Rng) {
     let request = match Request::decode(payload) {
         Ok(r) => r,
         Err(e) => {
@@ -637,7 +633,7 @@ async fn handle_request(
     if let Some(e) = &error {
         tracing::warn!(id = request.id, "request refused: {e}");
     }
-    reply(link, request.id, error);
+    reply(link, request.id, error).await;
 }
 
 pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
@@ -718,7 +714,7 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
                     stopped: control.stopped.load(Ordering::Relaxed),
                     refused_frames: link.stats().refused(),
                 };
-                if let Err(e) = link.publish(Stream::Status, &status) {
+                if let Err(e) = link.publish_async(Stream::Status, &status).await {
                     tracing::warn!("status: {e}");
                 }
             }
@@ -742,7 +738,10 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
         Ok(link) => runtime.block_on(link.close()),
         Err(_) => tracing::warn!("the link is still in use; not closing its session"),
     }
-    runtime.shutdown_timeout(Duration::from_secs(2));
+    // Not shut down: the remote-api plugin closes each page's Zenoh session in a destructor
+    // with a blocking call, which aborts the process when a runtime shutdown drops it
+    // (zenoh-plugin-remote-api 1.10.2). The process exits right after.
+    std::mem::forget(runtime);
     result
 }
 

@@ -17,6 +17,20 @@ use tokio_tungstenite::{MaybeTlsStream, WebSocketStream};
 
 type Socket = WebSocketStream<MaybeTlsStream<TcpStream>>;
 
+/// One runtime for every test, never shut down: the plugin's per-connection task closes its
+/// Zenoh session in a destructor with a blocking call, which aborts the process when it runs
+/// during a runtime's shutdown (zenoh-plugin-remote-api 1.10.2).
+fn runtime() -> &'static tokio::runtime::Runtime {
+    static RUNTIME: std::sync::OnceLock<tokio::runtime::Runtime> = std::sync::OnceLock::new();
+    RUNTIME.get_or_init(|| {
+        tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .expect("a runtime")
+    })
+}
+
 async fn start_link() -> Link {
     let www = std::env::temp_dir().join(format!("saner-link-www-{}", std::process::id()));
     std::fs::create_dir_all(&www).expect("www");
@@ -120,8 +134,12 @@ fn cloud(points: usize, sequence: u64) -> CloudFrame {
     .expect("a frame")
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_codec_speaks_to_the_real_plugin_both_ways() {
+#[test]
+fn the_codec_speaks_to_the_real_plugin_both_ways() {
+    runtime().block_on(the_codec_speaks_to_the_real_plugin_both_ways_body());
+}
+
+async fn the_codec_speaks_to_the_real_plugin_both_ways_body() {
     let link = start_link().await;
     let keys = link.keys().clone();
     let mut ws = connect(&link).await;
@@ -137,7 +155,7 @@ async fn the_codec_speaks_to_the_real_plugin_both_ways() {
     let frame = cloud(20_000, 1);
     let bytes = frame.encode();
     assert!(bytes.len() > 190_000, "{} bytes", bytes.len());
-    let publisher = tokio::task::block_in_place(|| link.publish_cloud(Stream::Cloud, &frame));
+    let publisher = link.publish_cloud_async(Stream::Cloud, &frame).await;
     publisher.expect("published");
     let s = next_sample(&mut ws).await;
     assert_eq!(s.subscriber, 1);
@@ -147,7 +165,8 @@ async fn the_codec_speaks_to_the_real_plugin_both_ways() {
     assert_eq!(CloudFrame::decode(&s.payload).expect("decodes"), frame);
 
     // A JSON message keeps its encoding.
-    tokio::task::block_in_place(|| link.publish(Stream::Reply, &Reply { id: 5, error: None }))
+    link.publish_async(Stream::Reply, &Reply { id: 5, error: None })
+        .await
         .expect("published");
     let s = next_sample(&mut ws).await;
     assert_eq!(s.encoding.id, Encoding::JSON);
@@ -228,7 +247,9 @@ async fn the_codec_speaks_to_the_real_plugin_both_ways() {
     let mut again = connect(&link).await;
     subscribe(&mut again, 9, &keys.stream(Stream::Cloud)).await;
     let frame = cloud(5_000, 2);
-    tokio::task::block_in_place(|| link.publish_cloud(Stream::Cloud, &frame)).expect("published");
+    link.publish_cloud_async(Stream::Cloud, &frame)
+        .await
+        .expect("published");
     let s = next_sample(&mut again).await;
     assert_eq!(s.subscriber, 9);
     assert_eq!(CloudFrame::decode(&s.payload).expect("decodes").sequence, 2);
@@ -236,8 +257,12 @@ async fn the_codec_speaks_to_the_real_plugin_both_ways() {
     link.close().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn malformed_frames_do_not_stop_the_agent_or_other_clients() {
+#[test]
+fn malformed_frames_do_not_stop_the_agent_or_other_clients() {
+    runtime().block_on(malformed_frames_do_not_stop_the_agent_or_other_clients_body());
+}
+
+async fn malformed_frames_do_not_stop_the_agent_or_other_clients_body() {
     let link = start_link().await;
     let keys = link.keys().clone();
     let mut watcher = connect(&link).await;
@@ -359,7 +384,9 @@ async fn malformed_frames_do_not_stop_the_agent_or_other_clients() {
     // The watcher never noticed: it keeps receiving clouds.
     for sequence in 10..13 {
         let frame = cloud(20_000, sequence);
-        tokio::task::block_in_place(|| link.publish_cloud(Stream::Cloud, &frame)).expect("published");
+        link.publish_cloud_async(Stream::Cloud, &frame)
+            .await
+            .expect("published");
         let s = next_sample(&mut watcher).await;
         assert_eq!(
             CloudFrame::decode(&s.payload).expect("decodes").sequence,
@@ -369,8 +396,12 @@ async fn malformed_frames_do_not_stop_the_agent_or_other_clients() {
     link.close().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_front_serves_the_page_and_only_upgrades_link() {
+#[test]
+fn the_front_serves_the_page_and_only_upgrades_link() {
+    runtime().block_on(the_front_serves_the_page_and_only_upgrades_link_body());
+}
+
+async fn the_front_serves_the_page_and_only_upgrades_link_body() {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let link = start_link().await;
     let get = |path: &'static str| {
@@ -397,8 +428,12 @@ async fn the_front_serves_the_page_and_only_upgrades_link() {
     link.close().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_page_from_another_origin_is_refused() {
+#[test]
+fn a_page_from_another_origin_is_refused() {
+    runtime().block_on(a_page_from_another_origin_is_refused_body());
+}
+
+async fn a_page_from_another_origin_is_refused_body() {
     use tokio_tungstenite::tungstenite::client::IntoClientRequest;
     let link = start_link().await;
     let url = format!("ws://{}/link", link.http_addr());

@@ -236,7 +236,8 @@ impl Link {
         &self.stats
     }
 
-    /// Publish raw bytes on `key` (blocking the calling thread until Zenoh has them).
+    /// Publish raw bytes on `key`, blocking the calling thread until Zenoh has them: for
+    /// threads outside the async runtime (the robot's loop, `spawn_blocking`).
     pub fn put(&self, key: &str, payload: Vec<u8>, json: bool) -> Result<(), LinkError> {
         let encoding = if json {
             Encoding::APPLICATION_JSON
@@ -251,6 +252,34 @@ impl Link {
                 key: key.to_owned(),
                 why: e.to_string(),
             })
+    }
+
+    /// [`Self::put`] for async code: a blocking put inside a runtime worker nests tokio's
+    /// `block_in_place` within Zenoh's and can panic the worker.
+    pub async fn put_async(&self, key: &str, payload: Vec<u8>, json: bool) -> Result<(), LinkError> {
+        let encoding = if json {
+            Encoding::APPLICATION_JSON
+        } else {
+            Encoding::ZENOH_BYTES
+        };
+        self.session
+            .put(key, payload)
+            .encoding(encoding)
+            .await
+            .map_err(|e| LinkError::Publish {
+                key: key.to_owned(),
+                why: e.to_string(),
+            })
+    }
+
+    pub async fn publish_cloud_async(&self, stream: Stream, frame: &CloudFrame) -> Result<(), LinkError> {
+        self.put_async(&self.keys.stream(stream), frame.encode(), false)
+            .await
+    }
+
+    pub async fn publish_async<T: JsonMessage>(&self, stream: Stream, message: &T) -> Result<(), LinkError> {
+        self.put_async(&self.keys.stream(stream), message.encode(), true)
+            .await
     }
 
     pub fn publish_cloud(&self, stream: Stream, frame: &CloudFrame) -> Result<(), LinkError> {

@@ -1,7 +1,9 @@
 //! Command-line definitions and dispatch.
 
 use crate::device::DeviceChoice;
-use crate::{act_report, cloud_report, demos_cmd, experiment, library_train, serve, sim_cmd, train};
+use crate::{
+    act_report, cloud_report, demos_cmd, experiment, library_train, robot_cmd, serve, sim_cmd, train,
+};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use saner_shared::model::AbipVariant;
 
@@ -55,6 +57,10 @@ pub enum Command {
     /// --http shows the cloud, both streams' attention, the modules, training and the episode,
     /// and labels recordings. Prints the URL to open.
     Serve(serve::ServeArgs),
+    /// The agent on a Stretch over ROS 2 (the stretch_ros2 driver, or `saner sim serve`):
+    /// `--ros2` acts with a skill library, with the supervisor page, as `saner serve` does in
+    /// the simulator; `--check` lists the robot's topics, their rates and what is missing.
+    Robot(robot_cmd::RobotArgs),
     /// Recompute the five continual-learning metrics from a file of R values and print the
     /// paper-style table.
     Metrics(experiment::MetricsArgs),
@@ -175,5 +181,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Experiment(command) => experiment::run(&command),
         Command::Metrics(args) => experiment::metrics(&args),
         Command::Serve(args) => serve::run(&args),
+        Command::Robot(args) => robot_cmd::run(&args),
     }
 }

@@ -12,6 +12,8 @@ pub mod experiment;
 pub mod library_train;
 pub mod link;
 pub mod robot;
+pub mod robot_cmd;
+pub mod ros2;
 pub mod serve;
 pub mod sim;
 pub mod sim_cmd;

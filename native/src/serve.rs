@@ -119,7 +119,8 @@ pub struct ServeArgs {
 #[derive(Debug, Default)]
 struct Control {
     paused: AtomicBool,
-    stopped: AtomicBool,
+    /// Shared with the ROS 2 bridge, which cancels a motion in progress when it rises.
+    stopped: Arc<AtomicBool>,
     quit: AtomicBool,
     activity: Mutex<String>,
 }
@@ -636,7 +637,24 @@ async fn handle_request(link: &Arc<Link>, browser: &Arc<Browser>, payload: &[u8]
     reply(link, request.id, error).await;
 }
 
+/// Which robot the agent runs on.
+#[derive(Debug, Clone)]
+pub enum Backend {
+    /// The simulated kitchen, in process.
+    Simulator,
+    /// A Stretch over ROS 2: the real driver, or `saner sim serve`.
+    Ros2 {
+        dds: crate::ros2::DdsArgs,
+        bridge: crate::ros2::bridge::BridgeOptions,
+    },
+}
+
 pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
+    run_on(args, &Backend::Simulator)
+}
+
+/// `saner serve` on the given robot.
+pub fn run_on(args: &ServeArgs, backend: &Backend) -> anyhow::Result<()> {
     if args.tasks.is_empty() {
         bail!("--tasks needs at least one task");
     }
@@ -681,6 +699,8 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
         let control = control.clone();
         ctrlc::set_handler(move || {
             control.quit.store(true, Ordering::Relaxed);
+            // The ROS 2 bridge cancels the motion in progress when this rises.
+            control.stopped.store(true, Ordering::Relaxed);
         })
         .context("installing the Ctrl-C handler")?;
     }
@@ -698,6 +718,10 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
         control.clone(),
         requests,
     ));
+    let robot_kind = match backend {
+        Backend::Simulator => "simulator",
+        Backend::Ros2 { .. } => "ros2",
+    };
     let status_task = runtime.spawn({
         let (link, control) = (link.clone(), control.clone());
         let robot = args.robot.clone();
@@ -708,7 +732,7 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
                 let status = AgentStatus {
                     agent_version: env!("CARGO_PKG_VERSION").into(),
                     robot: robot.clone(),
-                    robot_kind: "simulator".into(),
+                    robot_kind: robot_kind.into(),
                     activity: control.activity.lock().map(|a| a.clone()).unwrap_or_default(),
                     paused: control.paused.load(Ordering::Relaxed),
                     stopped: control.stopped.load(Ordering::Relaxed),
@@ -722,7 +746,10 @@ pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
     });
     let result = match args.cloud_test {
         Some(points) => cloud_test(points, &link, &control),
-        None => agent_loop(args, &link, &control),
+        None => match backend {
+            Backend::Simulator => agent_loop(args, &link, &control),
+            Backend::Ros2 { dds, bridge } => ros2_loop(args, dds, bridge, &link, &control),
+        },
     };
     if let Err(e) = &result {
         tracing::error!("{e:#}");
@@ -815,6 +842,88 @@ fn agent_loop(args: &ServeArgs, link: &Link, control: &Control) -> anyhow::Resul
                 status.end = Some("stopped".into());
             }
             Err(e) => return Err(anyhow::Error::new(e).context(format!("episode {episode}"))),
+        }
+        link.publish(Stream::Episode, &status)?;
+        episode += 1;
+    }
+    control.set_activity("finished");
+    Ok(())
+}
+
+/// Episodes on a Stretch over ROS 2, with a skill library: each begins where the robot
+/// stands (a person sets the scene; `saner sim serve` is reset to its setting) and ends by
+/// the same rule as in the simulator.
+fn ros2_loop(
+    args: &ServeArgs,
+    dds: &crate::ros2::DdsArgs,
+    bridge: &crate::ros2::bridge::BridgeOptions,
+    link: &Link,
+    control: &Control,
+) -> anyhow::Result<()> {
+    let Some(dir) = &args.library else {
+        bail!(
+            "on a real robot the agent acts with a trained skill library: pass --library DIR (saner train writes one)"
+        );
+    };
+    let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
+    let selected = select(args.device)?;
+    let device = selected.device.clone().autodiff();
+    control.set_activity("loading the skill library");
+    let loaded = library::load_library(dir, &device).with_context(|| format!("loading {}", dir.display()))?;
+    let demo_tasks: Vec<String> = loaded.demonstrations.iter().map(|d| d.task.clone()).collect();
+    let keyframes = loaded.demonstrations.first().map_or(10, |d| d.keyframes);
+    let mut learner = loaded.learner;
+    control.set_activity("connecting to the robot over ROS 2");
+    let mut robot =
+        crate::ros2::bridge::Ros2Robot::connect(dds, &urdf, bridge.clone(), control.stopped.clone())?
+            .with_ik(args.sim.options(args.seed)?.ik);
+    let sequence = AtomicU64::new(0);
+    let mut episode = 0u64;
+    while !(control.quit.load(Ordering::Relaxed) || (args.episodes > 0 && episode >= args.episodes)) {
+        if episode > 0 && robot.sim_reset() {
+            tracing::info!("the simulator was reset for episode {episode}");
+        }
+        control.set_activity(&format!("episode {episode} on the robot"));
+        let n = keyframes.max(2);
+        let mut policy = PublishingPolicy {
+            learner: &mut *learner,
+            link,
+            control,
+            rng: Rng::seed_from_u64(args.seed ^ episode),
+            module: None,
+            scores: Vec::new(),
+            episode: EpisodeStatus {
+                episode,
+                task_guess: None,
+                setting: Some("live".into()),
+                module: 0,
+                step: 0,
+                max_steps: 2 * n + 1,
+                completion: 0.0,
+                score: None,
+                end: None,
+            },
+            points: args.points,
+            sequence: &sequence,
+            demo_tasks: &demo_tasks,
+        };
+        let outcome = episode::run_steps(&mut robot, keyframes, &mut policy);
+        let mut status = policy.episode.clone();
+        match outcome {
+            Ok((steps, end)) => {
+                status.score = robot.sim_score();
+                status.end = Some(serde_json::to_value(end)?.as_str().unwrap_or("ended").to_owned());
+                tracing::info!(episode, steps, end = ?end, score = ?status.score, "episode");
+            }
+            Err(e) if control.quit.load(Ordering::Relaxed) => {
+                tracing::info!("episode {episode} ended by Ctrl-C: {e}");
+                status.end = Some("stopped".into());
+            }
+            // A stale camera or a stop ends the episode, not the agent.
+            Err(e) => {
+                tracing::warn!("episode {episode}: {e}");
+                status.end = Some(format!("error: {e}"));
+            }
         }
         link.publish(Stream::Episode, &status)?;
         episode += 1;

@@ -39,6 +39,11 @@ pub enum SimCommand {
     /// the expert's keyframes, and how much of the head camera's frame each thing fills;
     /// optionally save that frame as a PNG.
     Show(ShowArgs),
+    /// Serve the simulated Stretch over ROS 2 (DDS on loopback by default), in real time: the
+    /// camera, joint state and TF topics, the FollowJointTrajectory action and the mode
+    /// services of the stretch_ros2 driver, so that `saner robot --ros2` runs against it as
+    /// against the real robot. Runs until Ctrl-C.
+    Serve(crate::ros2::sim_server::SimServeArgs),
 }
 
 #[derive(Debug, Args)]
@@ -204,6 +209,7 @@ pub fn run(command: &SimCommand) -> anyhow::Result<()> {
         }
         SimCommand::Eval(args) => eval(args),
         SimCommand::Show(args) => show(args),
+        SimCommand::Serve(args) => crate::ros2::sim_server::run(args),
         SimCommand::Run(args) => {
             // The expert's demonstrations are the same every run: a rerun replaces them.
             write_demos(&args.out, &Task::ALL, &args.sim, true)?;

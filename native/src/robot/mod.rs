@@ -30,6 +30,13 @@ pub enum RobotError {
     NotFinite,
     #[error("the robot did not report a usable observation: {0}")]
     Observation(String),
+    /// The robot's state is too old to act on (a camera or the joint states stopped
+    /// arriving); nothing was commanded, or the motion was cancelled.
+    #[error("the observation is stale: {0}")]
+    Stale(String),
+    /// A stop (the page's, Ctrl-C) cancelled the command.
+    #[error("stopped: {0}")]
+    Stopped(String),
     #[error("{0}")]
     Driver(String),
 }

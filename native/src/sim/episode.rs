@@ -80,16 +80,35 @@ pub fn run_episode(
     keyframes: usize,
     policy: &mut dyn Policy,
 ) -> Result<EpisodeReport, EpisodeError> {
+    let started = sim.time();
+    let (steps, end) = run_steps(sim, keyframes, policy)?;
+    // A second for anything still falling or rolling to come to rest before scoring.
+    sim.step(500);
+    Ok(EpisodeReport {
+        task: setting.task,
+        setting: setting.name.to_owned(),
+        steps,
+        end,
+        score: sim.score().unwrap_or(0.0),
+        seconds: sim.time() - started,
+    })
+}
+
+/// The episode loop on any robot, simulated or over ROS 2: the steps taken and why it ended.
+pub fn run_steps(
+    robot: &mut dyn Robot,
+    keyframes: usize,
+    policy: &mut dyn Policy,
+) -> Result<(usize, EpisodeEnd), EpisodeError> {
     let n = keyframes.max(2);
     let done_above = (n as f32 - 0.9) / n as f32;
-    let started = sim.time();
-    let context = sim.observe()?;
+    let context = robot.observe()?;
     let mut current = context.clone();
     let mut steps = 0;
     let end = loop {
         let action = policy.act(&context, &current).map_err(EpisodeError::Policy)?;
         steps += 1;
-        match sim.act(&action) {
+        match robot.act(&action) {
             Ok(_) => {}
             Err(RobotError::Unreachable(_) | RobotError::Unsafe(_) | RobotError::NotFinite) => {
                 break EpisodeEnd::Unreachable;
@@ -102,18 +121,9 @@ pub fn run_episode(
         if steps > 2 * n {
             break EpisodeEnd::StepLimit;
         }
-        current = sim.observe()?;
+        current = robot.observe()?;
     };
-    // A second for anything still falling or rolling to come to rest before scoring.
-    sim.step(500);
-    Ok(EpisodeReport {
-        task: setting.task,
-        setting: setting.name.to_owned(),
-        steps,
-        end,
-        score: sim.score().unwrap_or(0.0),
-        seconds: sim.time() - started,
-    })
+    Ok((steps, end))
 }
 
 /// The expert as a policy: it plans once from the ground truth and then plays its keyframes

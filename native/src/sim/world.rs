@@ -94,6 +94,8 @@ pub struct SimKitchen {
     ids: Ids,
     groups: [u8; 6],
     monitor: Option<TaskMonitor>,
+    /// Physics steps since the task began to be watched.
+    steps_taken: u64,
 }
 
 pub(crate) fn joint_qpos(model: &MjModel, name: &str) -> Result<usize, SimError> {
@@ -212,6 +214,7 @@ impl SimKitchen {
             ids,
             groups,
             monitor: None,
+            steps_taken: 0,
         };
         sim.set_controls(&start.to_array());
         sim.data.forward();
@@ -287,15 +290,24 @@ impl SimKitchen {
         isometry(self.data.xpos()[b], self.data.xquat()[b])
     }
 
+    /// `base_link <- camera_color_optical_frame` as the physics has it.
+    pub fn camera_pose_in_base(&self) -> Pose {
+        let b = self.ids.camera_body;
+        to_pose(&isometry(self.data.xpos()[b], self.data.xquat()[b]))
+    }
+
     /// Advance the physics by `steps` time steps with the controls as they are.
     pub fn step(&mut self, steps: usize) {
-        for k in 0..steps {
+        for _ in 0..steps {
             self.data.step();
-            if k % MONITOR_EVERY == 0
+            // Counted across calls, so that a motion advanced a few steps at a time is watched
+            // exactly as one run at once.
+            if self.steps_taken.is_multiple_of(MONITOR_EVERY as u64)
                 && let Some(monitor) = &mut self.monitor
             {
                 monitor.observe(&self.data, &self.ids.state);
             }
+            self.steps_taken += 1;
         }
     }
 
@@ -357,54 +369,115 @@ impl SimKitchen {
     }
 }
 
-impl JointDriver for SimKitchen {
-    fn joints(&self) -> StretchJoints {
-        StretchJoints::from_array(self.joint_values())
-    }
+/// A motion in progress, advanced a few physics steps at a time by
+/// [`SimKitchen::advance_motion`], so that a caller can run it against the wall clock and
+/// publish the state on the way ([`SimKitchen::drive`] runs it to the end at once).
+///
+/// The motion is the original live environment's: interpolate in joint space through
+/// [`WAYPOINTS`] waypoints (one for a short move), and at each look (every 0.1 s of simulated
+/// time) go on once every joint is within tolerance of the waypoint or has stopped; the last
+/// waypoint must settle; the command's time-out ends it.
+#[derive(Debug, Clone)]
+pub struct SimMotion {
+    start: [f64; 8],
+    goal: [f64; 8],
+    waypoints: usize,
+    /// The waypoint being approached, 1-based.
+    waypoint: usize,
+    target: [f64; 8],
+    /// Joints at the previous look.
+    before: [f64; 8],
+    /// Physics steps left until the next look.
+    until_look: usize,
+    look_every: usize,
+    started: f64,
+    deadline: f64,
+    unstable_before: i64,
+}
 
-    fn drive(&mut self, command: &SafeCommand) -> Result<Motion, RobotError> {
-        let unstable_before = self.instability_count();
+impl SimMotion {
+    /// The commanded goal, in [`StretchJoints::to_array`] order.
+    pub fn goal(&self) -> StretchJoints {
+        StretchJoints::from_array(self.goal)
+    }
+}
+
+impl SimKitchen {
+    /// Start moving to `goal`; nothing moves until [`SimKitchen::advance_motion`]. The goal
+    /// is taken as given: callers hand it a [`SafeCommand`]'s goal, or one they clamped.
+    pub fn begin_motion(&mut self, goal: &StretchJoints) -> SimMotion {
         let start = self.joint_values();
-        let goal = command.goal().to_array();
+        let goal = goal.to_array();
         let far = (0..8).any(|k| (goal[k] - start[k]).abs() > EXEC_TOLERANCE[k]);
         let waypoints = if far { WAYPOINTS } else { 1 };
         let dt = self.data.model().opt().timestep;
         let started = self.data.time();
-        let deadline = started + self.options.command_timeout;
-        let mut reached = false;
-        let mut timed_out = false;
-        // Joints are looked at every 0.1 s of simulated time.
-        let check_every = (0.1 / dt).round().max(1.0) as usize;
-        for w in 1..=waypoints {
-            let t = w as f64 / waypoints as f64;
-            let target: [f64; 8] = std::array::from_fn(|k| start[k] + (goal[k] - start[k]) * t);
-            self.set_controls(&target);
-            let last = w == waypoints;
+        let look_every = (0.1 / dt).round().max(1.0) as usize;
+        let mut motion = SimMotion {
+            start,
+            goal,
+            waypoints,
+            waypoint: 1,
+            target: start,
+            before: start,
+            until_look: look_every,
+            look_every,
+            started,
+            deadline: started + self.options.command_timeout,
+            unstable_before: self.instability_count(),
+        };
+        self.aim_waypoint(&mut motion);
+        motion
+    }
+
+    fn aim_waypoint(&mut self, motion: &mut SimMotion) {
+        let t = motion.waypoint as f64 / motion.waypoints as f64;
+        motion.target = std::array::from_fn(|k| motion.start[k] + (motion.goal[k] - motion.start[k]) * t);
+        motion.before = self.joint_values();
+        let target = motion.target;
+        self.set_controls(&target);
+    }
+
+    /// Run `motion` for at most `max_steps` physics steps; `Some` once it has ended.
+    pub fn advance_motion(
+        &mut self,
+        motion: &mut SimMotion,
+        max_steps: usize,
+    ) -> Option<Result<Motion, RobotError>> {
+        let mut budget = max_steps;
+        while budget > 0 {
+            let steps = motion.until_look.min(budget);
+            self.step(steps);
+            budget -= steps;
+            motion.until_look -= steps;
+            if motion.until_look > 0 {
+                return None;
+            }
+            motion.until_look = motion.look_every;
+            let last = motion.waypoint == motion.waypoints;
             // Intermediate waypoints are passed through loosely; the last one must settle.
             let slack = if last { 1.0 } else { 5.0 };
-            let mut before = self.joint_values();
-            loop {
-                self.step(check_every);
-                let now = self.joint_values();
-                let within = (0..8).all(|k| (now[k] - target[k]).abs() <= EXEC_TOLERANCE[k] * slack);
-                let stopped = (0..8).all(|k| (now[k] - before[k]).abs() <= EXEC_TOLERANCE[k] / 10.0);
-                before = now;
-                if within || stopped {
-                    reached = last && within;
-                    break;
+            let now = self.joint_values();
+            let within = (0..8).all(|k| (now[k] - motion.target[k]).abs() <= EXEC_TOLERANCE[k] * slack);
+            let stopped = (0..8).all(|k| (now[k] - motion.before[k]).abs() <= EXEC_TOLERANCE[k] / 10.0);
+            motion.before = now;
+            if within || stopped {
+                if last {
+                    return Some(self.end_motion(motion, within, false));
                 }
-                if self.data.time() >= deadline {
-                    timed_out = true;
-                    break;
-                }
-            }
-            if timed_out {
-                break;
+                motion.waypoint += 1;
+                self.aim_waypoint(motion);
+            } else if self.data.time() >= motion.deadline {
+                return Some(self.end_motion(motion, false, true));
             }
         }
+        None
+    }
+
+    fn end_motion(&self, motion: &SimMotion, reached: bool, timed_out: bool) -> Result<Motion, RobotError> {
         // MuJoCo resets a simulation whose state turned NaN or exploded and only counts a
         // warning; a motion through such a reset must not pass for a real one.
-        if self.instability_count() > unstable_before {
+        if self.instability_count() > motion.unstable_before {
             return Err(RobotError::Driver(
                 "the physics became unstable during the motion and MuJoCo reset the simulation".into(),
             ));
@@ -412,9 +485,30 @@ impl JointDriver for SimKitchen {
         Ok(Motion {
             reached,
             timed_out,
-            seconds: self.data.time() - started,
+            seconds: self.data.time() - motion.started,
             limited: false,
         })
+    }
+
+    /// Hold the joints where they are now (a cancelled or stopped motion).
+    pub fn halt(&mut self) {
+        let now = self.joint_values();
+        self.set_controls(&now);
+    }
+}
+
+impl JointDriver for SimKitchen {
+    fn joints(&self) -> StretchJoints {
+        StretchJoints::from_array(self.joint_values())
+    }
+
+    fn drive(&mut self, command: &SafeCommand) -> Result<Motion, RobotError> {
+        let mut motion = self.begin_motion(command.goal());
+        loop {
+            if let Some(result) = self.advance_motion(&mut motion, usize::MAX) {
+                return result;
+            }
+        }
     }
 }
 

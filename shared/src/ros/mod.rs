@@ -21,6 +21,7 @@ mod schema;
 pub mod builtin_interfaces;
 pub mod control_msgs;
 pub mod geometry_msgs;
+pub mod image;
 pub mod sensor_msgs;
 pub mod std_msgs;
 pub mod std_srvs;

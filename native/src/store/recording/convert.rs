@@ -45,35 +45,7 @@ pub fn rotate_counterclockwise<T: Copy>(
     Some(out)
 }
 
-/// Saner depth units (0.1 mm) to the driver's millimetres, rounding half up.
-pub(crate) fn units_to_mm(units: u16) -> u16 {
-    // (65535 + 5) / 10 = 6554 fits.
-    ((u32::from(units) + 5) / 10) as u16
-}
-
-/// The driver's millimetres to Saner depth units; beyond 6554 mm there is no such unit value,
-/// so it reads as 0 (no reading).
-pub(crate) fn mm_to_units(mm: u16) -> u16 {
-    if mm > 6554 {
-        0
-    } else {
-        (u32::from(mm) * 10).min(u32::from(u16::MAX)) as u16
-    }
-}
-
-/// Metres (32FC1) to Saner depth units; NaN, infinities, non-positive values and ranges past
-/// 6.5535 m read as 0, no reading.
-pub(crate) fn metres_to_units(m: f32) -> u16 {
-    if !m.is_finite() || m <= 0.0 {
-        return 0;
-    }
-    let units = (f64::from(m) * 10_000.0).round();
-    if units > f64::from(u16::MAX) {
-        0
-    } else {
-        units as u16
-    }
-}
+pub(crate) use saner_shared::ros::image::units_to_mm;
 
 /// The five messages of one frame, all stamped `stamp`.
 #[derive(Debug)]
@@ -235,25 +207,5 @@ mod tests {
         );
         assert_eq!(rotate_counterclockwise(&[1, 2, 3], 2, 2, 1), None);
         assert_eq!(rotate_counterclockwise::<u8>(&[], usize::MAX, 2, 1), None);
-    }
-
-    #[test]
-    fn depth_units() {
-        assert_eq!(units_to_mm(0), 0);
-        assert_eq!(units_to_mm(4), 0);
-        assert_eq!(units_to_mm(5), 1);
-        assert_eq!(units_to_mm(12_345), 1235);
-        assert_eq!(units_to_mm(u16::MAX), 6554);
-        assert_eq!(mm_to_units(1235), 12_350);
-        assert_eq!(mm_to_units(6554), u16::MAX);
-        assert_eq!(mm_to_units(6555), 0);
-        assert_eq!(metres_to_units(1.2345), 12_345);
-        assert_eq!(metres_to_units(f32::NAN), 0);
-        assert_eq!(metres_to_units(-1.0), 0);
-        assert_eq!(metres_to_units(7.0), 0);
-        for units in 0..=u16::MAX {
-            let back = mm_to_units(units_to_mm(units));
-            assert!(back.abs_diff(units) <= 5, "{units} -> {back}");
-        }
     }
 }

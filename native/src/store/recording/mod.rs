@@ -43,7 +43,7 @@ mod error;
 mod metadata;
 mod reader;
 mod summary;
-mod tf;
+pub(crate) mod tf;
 pub mod topics;
 mod writer;
 

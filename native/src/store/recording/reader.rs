@@ -15,7 +15,6 @@ use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use crate::store::recording::convert::{metres_to_units, mm_to_units};
 use crate::store::recording::error::{RecordingError, io_error};
 use crate::store::recording::metadata;
 use crate::store::recording::summary::read_summary;
@@ -24,6 +23,7 @@ use crate::store::recording::topics::{
     BASE_FRAME, CAMERA_FRAME, CAMERA_INFO, COLOR_IMAGE, DEPTH_IMAGE, END_EFFECTOR_FRAME, GRIPPER_JOINT,
     JOINT_STATES, KEYFRAME, TF, TF_STATIC,
 };
+use saner_shared::ros::image::{ImageError, depth_units, rgb_pixels};
 
 /// A colour image and the depth image paired with it may be this far apart.
 pub const DEPTH_PAIRING_TOLERANCE_NS: u64 = 1_000_000;
@@ -584,107 +584,34 @@ fn assemble(files: &[PathBuf], color: Stamped<Image>, c: &Collected) -> Result<R
     })
 }
 
-/// Rows of `bytes_per_pixel`-byte pixels without the padding `step` may add.
-fn packed_rows(
-    path: &Path,
-    topic: &str,
-    stamp: u64,
-    image: &Image,
-    bytes_per_pixel: usize,
-) -> Result<Vec<u8>, RecordingError> {
-    let (w, h, step) = (image.width as usize, image.height as usize, image.step as usize);
-    let row = w.checked_mul(bytes_per_pixel);
-    let total = step.checked_mul(h);
-    let size_error = |expected: String| RecordingError::ImageSize {
-        path: path.to_owned(),
-        topic: topic.to_owned(),
-        stamp_ns: stamp,
-        layout: format!(
-            "{} x {} {} with step {}",
-            image.width, image.height, image.encoding, image.step
-        ),
-        expected,
-        actual: image.data.len(),
-    };
-    let (Some(row), Some(total)) = (row, total) else {
-        return Err(size_error("more bytes than this machine can address".into()));
-    };
-    if w == 0 || h == 0 {
-        return Err(size_error("at least one pixel".into()));
+/// The recording's error for an image `saner_shared::ros::image` refused.
+fn image_error(path: &Path, topic: &str, stamp: u64, e: ImageError) -> RecordingError {
+    match e {
+        ImageError::Encoding { encoding, .. } => RecordingError::ImageEncoding {
+            path: path.to_owned(),
+            topic: topic.to_owned(),
+            stamp_ns: stamp,
+            encoding,
+        },
+        ImageError::Size {
+            layout,
+            expected,
+            actual,
+        } => RecordingError::ImageSize {
+            path: path.to_owned(),
+            topic: topic.to_owned(),
+            stamp_ns: stamp,
+            layout,
+            expected,
+            actual,
+        },
     }
-    if step < row {
-        return Err(size_error(format!("a step of at least {row} bytes")));
-    }
-    if image.data.len() != total {
-        return Err(size_error(format!("{total} bytes")));
-    }
-    if step == row {
-        return Ok(image.data.clone());
-    }
-    Ok(image
-        .data
-        .chunks_exact(step)
-        .flat_map(|r| r.get(..row).unwrap_or_default())
-        .copied()
-        .collect())
 }
 
 fn color_pixels(path: &Path, stamp: u64, image: Image) -> Result<Vec<u8>, RecordingError> {
-    match image.encoding.as_str() {
-        "rgb8" => packed_rows(path, COLOR_IMAGE, stamp, &image, 3),
-        "bgr8" => {
-            let mut rgb = packed_rows(path, COLOR_IMAGE, stamp, &image, 3)?;
-            for px in rgb.chunks_exact_mut(3) {
-                px.swap(0, 2);
-            }
-            Ok(rgb)
-        }
-        other => Err(RecordingError::ImageEncoding {
-            path: path.to_owned(),
-            topic: COLOR_IMAGE.to_owned(),
-            stamp_ns: stamp,
-            encoding: other.to_owned(),
-        }),
-    }
+    rgb_pixels(&image).map_err(|e| image_error(path, COLOR_IMAGE, stamp, e))
 }
 
 fn depth_pixels(path: &Path, stamp: u64, image: &Image) -> Result<Vec<u16>, RecordingError> {
-    let big = image.is_bigendian != 0;
-    match image.encoding.as_str() {
-        "16UC1" => {
-            let bytes = packed_rows(path, DEPTH_IMAGE, stamp, image, 2)?;
-            Ok(bytes
-                .chunks_exact(2)
-                .map(|b| {
-                    let mm = if big {
-                        u16::from_be_bytes([b[0], b[1]])
-                    } else {
-                        u16::from_le_bytes([b[0], b[1]])
-                    };
-                    mm_to_units(mm)
-                })
-                .collect())
-        }
-        "32FC1" => {
-            let bytes = packed_rows(path, DEPTH_IMAGE, stamp, image, 4)?;
-            Ok(bytes
-                .chunks_exact(4)
-                .map(|b| {
-                    let raw = [b[0], b[1], b[2], b[3]];
-                    let m = if big {
-                        f32::from_be_bytes(raw)
-                    } else {
-                        f32::from_le_bytes(raw)
-                    };
-                    metres_to_units(m)
-                })
-                .collect())
-        }
-        other => Err(RecordingError::ImageEncoding {
-            path: path.to_owned(),
-            topic: DEPTH_IMAGE.to_owned(),
-            stamp_ns: stamp,
-            encoding: other.to_owned(),
-        }),
-    }
+    depth_units(image).map_err(|e| image_error(path, DEPTH_IMAGE, stamp, e))
 }

@@ -54,6 +54,18 @@ impl TfBuffer {
             .push((stamp_ns, frame_name(parent).to_owned(), pose));
     }
 
+    /// Add a transform as it arrives live: kept in stamp order, and at most `keep` per frame
+    /// (the oldest go), so a buffer fed for hours stays small.
+    pub fn insert_live(&mut self, stamp_ns: u64, parent: &str, child: &str, pose: Pose64, keep: usize) {
+        let list = self.moving.entry(frame_name(child).to_owned()).or_default();
+        let at = list.partition_point(|(stamp, _, _)| *stamp <= stamp_ns);
+        list.insert(at, (stamp_ns, frame_name(parent).to_owned(), pose));
+        if list.len() > keep.max(1) {
+            let excess = list.len() - keep.max(1);
+            list.drain(..excess);
+        }
+    }
+
     /// Sort by stamp (stable, so of equal stamps the later message wins).
     pub fn seal(&mut self) {
         for list in self.moving.values_mut() {
@@ -119,6 +131,13 @@ mod tests {
             tf.resolve("base_link", "base_link", 0).unwrap(),
             Pose64::identity()
         );
+        let mut live = TfBuffer::default();
+        for stamp in [30, 10, 20, 40] {
+            live.insert_live(stamp, "base_link", "head", shift(stamp as f64), 3);
+        }
+        let live_at = |t| live.resolve("base_link", "head", t).map(|p| p.translation.x);
+        assert_eq!(live_at(25).unwrap(), 20.0, "inserted in stamp order");
+        assert!(live_at(15).is_err(), "the oldest of four was dropped");
         tf.insert_static("camera", "base_link", shift(1.0));
         assert!(tf.resolve("nowhere", "camera", 30).unwrap_err().contains("cycle"));
     }

@@ -1,0 +1,51 @@
+//! `saner robot`: the agent on a Stretch over ROS 2, and the check of what a robot publishes.
+
+use crate::ros2::DdsArgs;
+use crate::ros2::bridge::BridgeOptions;
+use crate::serve::{Backend, ServeArgs, run_on};
+use clap::Args;
+
+#[derive(Debug, Args)]
+#[command(group = clap::ArgGroup::new("mode").required(true).args(["ros2", "check"]))]
+pub struct RobotArgs {
+    /// Run the agent on the robot: episodes with --library, the page at --http, Stop on the
+    /// page or Ctrl-C cancels the motion in progress.
+    #[arg(long)]
+    pub ros2: bool,
+
+    /// Listen for --seconds and list the robot's topics, their rates, and what is missing or
+    /// malformed; exit status 1 when the agent could not run.
+    #[arg(long)]
+    pub check: bool,
+
+    /// How long --check listens.
+    #[arg(long, default_value_t = 3.0, requires = "check")]
+    pub seconds: f64,
+
+    #[command(flatten)]
+    pub dds: DdsArgs,
+
+    #[command(flatten)]
+    pub bridge: BridgeOptions,
+
+    #[command(flatten)]
+    pub agent: ServeArgs,
+}
+
+pub fn run(args: &RobotArgs) -> anyhow::Result<()> {
+    if args.check {
+        let report = crate::ros2::check::check(&args.dds, args.seconds)?;
+        print!("{}", report.render());
+        if !report.ready() {
+            std::process::exit(1);
+        }
+        return Ok(());
+    }
+    run_on(
+        &args.agent,
+        &Backend::Ros2 {
+            dds: args.dds.clone(),
+            bridge: args.bridge.clone(),
+        },
+    )
+}

@@ -1,0 +1,252 @@
+//! The agent against `saner sim serve` over DDS on loopback, exactly as against a real
+//! Stretch: a whole expert episode scored by the simulator's rubric, a stale camera that
+//! stops the robot, a stop that cancels the motion in progress, and `saner robot --check`.
+//!
+//! Each test runs its own simulator process on its own DDS domain, so they run in parallel
+//! without hearing each other.
+
+use saner_native::robot::kinematics::StretchJoints;
+use saner_native::robot::{JointDriver, Robot, RobotError};
+use saner_native::ros2::DdsArgs;
+use saner_native::ros2::bridge::{BridgeOptions, Ros2Robot};
+use saner_native::sim::episode::{self, EpisodeEnd, ExpertPolicy};
+use saner_native::sim::render::CameraModel;
+use saner_native::sim::task::{Task, setting};
+use saner_native::sim::world::SimOptions;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Camera width of the simulators here: small, so that rendering at 15 Hz costs little.
+const WIDTH: &str = "160";
+
+struct Simulator(Child);
+
+impl Drop for Simulator {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn serve(domain: u16, extra: &[&str]) -> Simulator {
+    let domain = domain.to_string();
+    let mut args = vec![
+        "sim",
+        "serve",
+        "--task",
+        "bottle-to-sink",
+        "--setting",
+        "demo-0",
+        "--width",
+        WIDTH,
+        "--domain-id",
+        &domain,
+    ];
+    args.extend_from_slice(extra);
+    let child = Command::new(env!("CARGO_BIN_EXE_saner"))
+        .args(&args)
+        .env("RUST_LOG", "warn,rustdds=error")
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("saner sim serve starts");
+    Simulator(child)
+}
+
+fn dds(domain: u16) -> DdsArgs {
+    DdsArgs {
+        domain_id: domain,
+        ..DdsArgs::default()
+    }
+}
+
+fn connect(domain: u16, stop: Arc<AtomicBool>) -> Ros2Robot {
+    let urdf = saner_native::sim::load_urdf(None).expect("the URDF");
+    Ros2Robot::connect(&dds(domain), &urdf, BridgeOptions::default(), stop)
+        .expect("the agent finds the simulated robot")
+}
+
+#[test]
+fn the_agent_runs_a_whole_expert_episode_over_dds_and_the_rubric_scores_it_one() {
+    let domain = 61;
+    let _sim = serve(domain, &["--speed", "3"]);
+    let mut robot = connect(domain, Arc::new(AtomicBool::new(false)));
+
+    // The expert plans from the setting's ground truth, as in `saner sim eval`: the same
+    // kitchen built here, in process, settles exactly as the served one did.
+    let urdf = saner_native::sim::load_urdf(None).expect("the URDF");
+    let s = setting(Task::BottleToSink, "demo-0").expect("the setting");
+    let options = SimOptions {
+        camera: CameraModel::stretch_head().scaled(160),
+        ..SimOptions::default()
+    };
+    let local = episode::simulate(&urdf, &s, options).expect("the kitchen");
+    let mut expert = ExpertPolicy::for_sim(&local, Task::BottleToSink).expect("a plan");
+    let keyframes = expert.keyframe_count();
+
+    let started = Instant::now();
+    let (steps, end) = episode::run_steps(&mut robot, keyframes, &mut expert).expect("the episode runs");
+    assert_eq!(end, EpisodeEnd::Completed, "after {steps} steps");
+    // The first keyframe is where the episode starts; each later one is a step.
+    assert!(steps + 1 >= keyframes, "{steps} steps for {keyframes} keyframes");
+    // What falls or rolls comes to rest (a second of simulated time), then the rubric.
+    std::thread::sleep(Duration::from_millis(500));
+    let score = robot.sim_score().expect("the simulator reports its rubric");
+    assert_eq!(
+        score,
+        1.0,
+        "the bottle is in the sink ({steps} steps, {:?})",
+        started.elapsed()
+    );
+    let stats = robot.stats().all();
+    for topic in [
+        "/camera/color/image_raw",
+        "/camera/aligned_depth_to_color/image_raw",
+        "/stretch/joint_states",
+    ] {
+        let counts = stats.get(topic).cloned().unwrap_or_default();
+        assert!(counts.received > 10, "{topic}: {counts:?}");
+        assert_eq!(counts.dropped, 0, "{topic}: {counts:?}");
+    }
+    // A fresh start of the setting: the bottle is back on the counter, unscored.
+    assert!(robot.sim_reset());
+    assert_eq!(robot.sim_score(), Some(0.0));
+}
+
+#[test]
+fn a_stale_camera_stops_the_robot() {
+    let domain = 62;
+    let _sim = serve(domain, &["--camera-dropout-after", "10"]);
+    let mut robot = connect(domain, Arc::new(AtomicBool::new(false)));
+    let fresh = robot.observe().expect("a fresh observation before the dropout");
+    assert!(!fresh.rgb.is_empty());
+
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let reason = loop {
+        match robot.observe() {
+            Err(RobotError::Stale(reason)) => break reason,
+            Ok(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(100)),
+            other => panic!("expected the camera to go stale, got {other:?}"),
+        }
+    };
+    assert!(reason.contains("colour image"), "{reason}");
+
+    // The joint states still arrive; a command is refused and nothing moves.
+    let before = robot.joints();
+    let mut goal = before;
+    goal.arm.lift -= 0.1;
+    match robot.move_joints(&goal) {
+        Err(RobotError::Stale(reason)) => assert!(reason.contains("colour image"), "{reason}"),
+        other => panic!("a stale camera must stop the robot, got {other:?}"),
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let after = robot.joints();
+    assert!(
+        (after.arm.lift - before.arm.lift).abs() < 1e-3,
+        "the lift moved from {} to {}",
+        before.arm.lift,
+        after.arm.lift
+    );
+}
+
+#[test]
+fn a_stop_cancels_the_motion_in_progress() {
+    let domain = 63;
+    // Half real time, so that the motion is still under way when the stop comes.
+    let _sim = serve(domain, &["--speed", "0.5"]);
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut robot = connect(domain, stop.clone());
+    let start = robot.joints();
+    let goal = StretchJoints {
+        arm: saner_native::robot::kinematics::ArmJoints {
+            lift: start.arm.lift - 0.25,
+            ..start.arm
+        },
+        ..start
+    };
+    let raiser = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(600));
+            stop.store(true, Ordering::Relaxed);
+        })
+    };
+    let outcome = robot.move_joints(&goal);
+    raiser.join().expect("the stop thread");
+    match outcome {
+        Err(RobotError::Stopped(_)) => {}
+        other => panic!("the stop must cancel the motion, got {other:?}"),
+    }
+    // The simulator halted the arm where it was: part of the way, and no longer moving.
+    std::thread::sleep(Duration::from_millis(1000));
+    let halted = robot.joints();
+    std::thread::sleep(Duration::from_millis(1000));
+    let later = robot.joints();
+    let travelled = start.arm.lift - halted.arm.lift;
+    assert!(
+        travelled > 0.005 && travelled < 0.24,
+        "the lift went {travelled} m of 0.25"
+    );
+    assert!(
+        (later.arm.lift - halted.arm.lift).abs() < 2e-3,
+        "the lift kept moving after the cancel: {} then {}",
+        halted.arm.lift,
+        later.arm.lift
+    );
+    // Once the stop is lowered the robot obeys again.
+    stop.store(false, Ordering::Relaxed);
+    let mut small = later;
+    small.arm.lift += 0.02;
+    let motion = robot.move_joints(&small).expect("a motion after the stop");
+    assert!(motion.reached, "{motion:?}");
+}
+
+#[test]
+fn the_check_lists_the_simulated_robots_topics_and_a_missing_robot() {
+    let domain = 64;
+    let bin = env!("CARGO_BIN_EXE_saner");
+    // Nobody on the domain: every required topic is missing, and the exit status says so.
+    let empty = Command::new(bin)
+        .args(["robot", "--check", "--seconds", "1", "--domain-id", "65"])
+        .output()
+        .expect("saner robot --check runs");
+    let text = String::from_utf8_lossy(&empty.stdout);
+    assert_eq!(empty.status.code(), Some(1), "{text}");
+    assert!(text.contains("MISSING"), "{text}");
+
+    let _sim = serve(domain, &[]);
+    // The simulator takes a moment to start; the check is run until it sees it.
+    let deadline = Instant::now() + Duration::from_secs(40);
+    loop {
+        let out = Command::new(bin)
+            .args([
+                "robot",
+                "--check",
+                "--seconds",
+                "3",
+                "--domain-id",
+                &domain.to_string(),
+            ])
+            .output()
+            .expect("saner robot --check runs");
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        if out.status.success() {
+            for line in [
+                "/camera/color/image_raw",
+                "/stretch/joint_states",
+                "/stretch_controller/follow_joint_trajectory",
+            ] {
+                let row = text.lines().find(|l| l.contains(line)).unwrap_or_default();
+                assert!(row.contains("ok") || row.contains("slow"), "{line}: {text}");
+            }
+            assert!(text.contains("/tf_static") && text.contains("optional"), "{text}");
+            assert!(text.contains("The agent can run"), "{text}");
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the check never saw the simulator:\n{text}"
+        );
+    }
+}

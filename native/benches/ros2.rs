@@ -24,6 +24,8 @@ use std::time::{Duration, Instant};
 
 const WIDTH: u32 = 640;
 const HEIGHT: u32 = 480;
+/// The bridge's default: older frames are not paired.
+const MAX_AGE: Duration = Duration::from_millis(500);
 
 struct Camera {
     color: TopicPublisher<Image>,
@@ -139,7 +141,7 @@ fn bench(c: &mut Criterion) {
         camera.publish(stamp_of(next));
         next += 1;
         std::thread::sleep(Duration::from_millis(50));
-        if listener.observe(&kinematics, 20).is_ok() {
+        if listener.observe(&kinematics, 20, MAX_AGE).is_ok() {
             break;
         }
         assert!(
@@ -151,7 +153,7 @@ fn bench(c: &mut Criterion) {
     let mut ready = |wanted: u64, deadline: Instant| -> bool {
         let stamp = stamp_of(wanted).to_nanos().expect("a stamp");
         loop {
-            if let Ok((observation, got)) = listener.observe(&kinematics, 20)
+            if let Ok((observation, got)) = listener.observe(&kinematics, 20, MAX_AGE)
                 && got >= stamp
             {
                 let image = observation.image().expect("an image");
@@ -173,6 +175,7 @@ fn bench(c: &mut Criterion) {
             std::thread::yield_now();
         }
     };
+    let mut lost = 0u64;
     let mut group = c.benchmark_group("ros2_observation_640x480");
     group.sample_size(20);
     group.measurement_time(Duration::from_secs(10));
@@ -185,8 +188,9 @@ fn bench(c: &mut Criterion) {
                 next += 1;
                 let start = Instant::now();
                 camera.publish(stamp_of(i));
-                // A frame lost on the way (best effort) is sent again under a new stamp.
+                // A frame lost on the way (best effort) is counted and not timed.
                 if !ready(i, start + Duration::from_millis(500)) {
+                    lost += 1;
                     continue;
                 }
                 total += start.elapsed();
@@ -195,6 +199,7 @@ fn bench(c: &mut Criterion) {
         })
     });
     group.finish();
+    println!("ros2_observation_640x480/latency: {lost} frames lost on the way (not timed)");
 
     // Sustained: a camera at 30 Hz for 3 s while the agent, as its loop does, takes the
     // newest pair each time and makes its cloud; count the distinct frames that became clouds.
@@ -223,7 +228,7 @@ fn bench(c: &mut Criterion) {
             let mut last = stamp_of(first).to_nanos().expect("a stamp").saturating_sub(1);
             let mut made = 0u32;
             while publishing.load(Ordering::Relaxed) {
-                match listener.observe(kinematics, 20) {
+                match listener.observe(kinematics, 20, MAX_AGE) {
                     Ok((observation, stamp)) if stamp > last => {
                         last = stamp;
                         let image = observation.image().expect("an image");

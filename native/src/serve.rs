@@ -909,6 +909,21 @@ fn ros2_loop(
         };
         let outcome = episode::run_steps(&mut robot, keyframes, &mut policy);
         let mut status = policy.episode.clone();
+        if let Err(episode::EpisodeError::Robot(
+            e @ (crate::robot::RobotError::Stale(_) | crate::robot::RobotError::Observation(_)),
+        )) = &outcome
+        {
+            // No camera, no episode: wait for the robot instead of using the episodes up.
+            tracing::warn!("episode {episode} waits for the robot: {e}");
+            control.set_activity(&format!("waiting for the robot: {e}"));
+            for _ in 0..10 {
+                if control.quit.load(Ordering::Relaxed) {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            continue;
+        }
         match outcome {
             Ok((steps, end)) => {
                 status.score = robot.sim_score();
@@ -919,7 +934,11 @@ fn ros2_loop(
                 tracing::info!("episode {episode} ended by Ctrl-C: {e}");
                 status.end = Some("stopped".into());
             }
-            // A stale camera or a stop ends the episode, not the agent.
+            Err(episode::EpisodeError::Robot(crate::robot::RobotError::Stopped(reason))) => {
+                tracing::info!("episode {episode} stopped: {reason}");
+                status.end = Some("stopped".into());
+            }
+            // A failed motion ends the episode, not the agent.
             Err(e) => {
                 tracing::warn!("episode {episode}: {e}");
                 status.end = Some(format!("error: {e}"));

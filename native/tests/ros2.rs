@@ -3,9 +3,9 @@
 //! stops the robot, a stop that cancels the motion in progress, and `saner robot --check`.
 //!
 //! Each test runs its own simulator process on its own DDS domain, so they run in parallel
-//! without hearing each other.
+//! without hearing each other. Stops and faults come when a second agent on the domain sees
+//! the lift moving, not at a guessed moment.
 
-use saner_native::robot::kinematics::StretchJoints;
 use saner_native::robot::{JointDriver, Robot, RobotError};
 use saner_native::ros2::DdsArgs;
 use saner_native::ros2::bridge::{BridgeOptions, Ros2Robot};
@@ -61,10 +61,39 @@ fn dds(domain: u16) -> DdsArgs {
     }
 }
 
+/// The agent, with a staleness limit that a loaded two-core machine does not trip by
+/// accident (five simulators run beside it).
 fn connect(domain: u16, stop: Arc<AtomicBool>) -> Ros2Robot {
     let urdf = saner_native::sim::load_urdf(None).expect("the URDF");
-    Ros2Robot::connect(&dds(domain), &urdf, BridgeOptions::default(), stop)
-        .expect("the agent finds the simulated robot")
+    let options = BridgeOptions {
+        stale_after_ms: 1500,
+        ..BridgeOptions::default()
+    };
+    Ros2Robot::connect(&dds(domain), &urdf, options, stop).expect("the agent finds the simulated robot")
+}
+
+/// A second agent on the domain that waits until the lift has moved `by` metres from where it
+/// was at the start, then runs `then`: a stop or a fault in the middle of a motion, not at a
+/// guessed moment.
+fn when_lift_moves(
+    domain: u16,
+    by: f64,
+    then: impl FnOnce(&Ros2Robot) + Send + 'static,
+) -> std::thread::JoinHandle<()> {
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let handle = std::thread::spawn(move || {
+        let watcher = connect(domain, Arc::new(AtomicBool::new(false)));
+        let start = watcher.joints().arm.lift;
+        ready_tx.send(()).expect("the test waits");
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while (watcher.joints().arm.lift - start).abs() < by {
+            assert!(Instant::now() < deadline, "the lift never moved {by} m");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        then(&watcher);
+    });
+    ready_rx.recv().expect("the watcher connects");
+    handle
 }
 
 #[test]
@@ -90,8 +119,9 @@ fn the_agent_runs_a_whole_expert_episode_over_dds_and_the_rubric_scores_it_one()
     assert_eq!(end, EpisodeEnd::Completed, "after {steps} steps");
     // The first keyframe is where the episode starts; each later one is a step.
     assert!(steps + 1 >= keyframes, "{steps} steps for {keyframes} keyframes");
-    // What falls or rolls comes to rest (a second of simulated time), then the rubric.
-    std::thread::sleep(Duration::from_millis(500));
+    // What falls or rolls comes to rest (at --speed 3, three seconds of simulated time at
+    // most), then the rubric.
+    std::thread::sleep(Duration::from_millis(1000));
     let score = robot.sim_score().expect("the simulator reports its rubric");
     assert_eq!(
         score,
@@ -115,62 +145,78 @@ fn the_agent_runs_a_whole_expert_episode_over_dds_and_the_rubric_scores_it_one()
 }
 
 #[test]
-fn a_stale_camera_stops_the_robot() {
+fn a_camera_that_stops_in_the_middle_of_a_motion_stops_the_robot() {
     let domain = 62;
-    let _sim = serve(domain, &["--camera-dropout-after", "10"]);
+    // Half real time, so that the motion is still under way when the camera stops.
+    let _sim = serve(domain, &["--speed", "0.5"]);
     let mut robot = connect(domain, Arc::new(AtomicBool::new(false)));
-    let fresh = robot.observe().expect("a fresh observation before the dropout");
-    assert!(!fresh.rgb.is_empty());
-
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let reason = loop {
-        match robot.observe() {
-            Err(RobotError::Stale(reason)) => break reason,
-            Ok(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(100)),
-            other => panic!("expected the camera to go stale, got {other:?}"),
-        }
-    };
-    assert!(reason.contains("colour image"), "{reason}");
-
-    // The joint states still arrive; a command is refused and nothing moves.
-    let before = robot.joints();
-    let mut goal = before;
-    goal.arm.lift -= 0.1;
+    assert!(!robot.observe().expect("a fresh observation").rgb.is_empty());
+    let start = robot.joints();
+    let mut goal = start;
+    goal.arm.lift -= 0.25;
+    let fault = when_lift_moves(domain, 0.01, |watcher| {
+        assert!(watcher.sim_camera(false), "the simulator turns its camera off");
+    });
     match robot.move_joints(&goal) {
-        Err(RobotError::Stale(reason)) => assert!(reason.contains("colour image"), "{reason}"),
+        Err(RobotError::Stale(reason)) => assert!(reason.contains("image"), "{reason}"),
+        other => panic!("a camera gone stale must stop the motion, got {other:?}"),
+    }
+    fault.join().expect("the fault thread");
+    // The simulator halted the lift part of the way, and it stays there.
+    std::thread::sleep(Duration::from_millis(1000));
+    let halted = robot.joints();
+    std::thread::sleep(Duration::from_millis(1000));
+    let later = robot.joints();
+    let travelled = start.arm.lift - halted.arm.lift;
+    assert!(
+        travelled > 0.005 && travelled < 0.24,
+        "the lift went {travelled} m of 0.25"
+    );
+    assert!(
+        (later.arm.lift - halted.arm.lift).abs() < 2e-3,
+        "the lift kept moving"
+    );
+
+    // While the camera is off the robot is not commanded at all.
+    match robot.observe() {
+        Err(RobotError::Stale(_)) => {}
+        other => panic!("no observation without a camera, got {other:?}"),
+    }
+    let mut small = later;
+    small.arm.lift += 0.05;
+    match robot.move_joints(&small) {
+        Err(RobotError::Stale(reason)) => assert!(reason.contains("image"), "{reason}"),
         other => panic!("a stale camera must stop the robot, got {other:?}"),
     }
     std::thread::sleep(Duration::from_millis(500));
-    let after = robot.joints();
     assert!(
-        (after.arm.lift - before.arm.lift).abs() < 1e-3,
-        "the lift moved from {} to {}",
-        before.arm.lift,
-        after.arm.lift
+        (robot.joints().arm.lift - later.arm.lift).abs() < 2e-3,
+        "the lift moved"
     );
+
+    // The camera back: the robot obeys again.
+    assert!(robot.sim_camera(true));
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while robot.observe().is_err() {
+        assert!(Instant::now() < deadline, "the camera did not come back");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let motion = robot.move_joints(&small).expect("a motion with the camera back");
+    assert!(motion.reached, "{motion:?}");
 }
 
 #[test]
 fn a_stop_cancels_the_motion_in_progress() {
     let domain = 63;
-    // Half real time, so that the motion is still under way when the stop comes.
     let _sim = serve(domain, &["--speed", "0.5"]);
     let stop = Arc::new(AtomicBool::new(false));
     let mut robot = connect(domain, stop.clone());
     let start = robot.joints();
-    let goal = StretchJoints {
-        arm: saner_native::robot::kinematics::ArmJoints {
-            lift: start.arm.lift - 0.25,
-            ..start.arm
-        },
-        ..start
-    };
+    let mut goal = start;
+    goal.arm.lift -= 0.25;
     let raiser = {
         let stop = stop.clone();
-        std::thread::spawn(move || {
-            std::thread::sleep(Duration::from_millis(600));
-            stop.store(true, Ordering::Relaxed);
-        })
+        when_lift_moves(domain, 0.01, move |_| stop.store(true, Ordering::Relaxed))
     };
     let outcome = robot.move_joints(&goal);
     raiser.join().expect("the stop thread");
@@ -194,10 +240,11 @@ fn a_stop_cancels_the_motion_in_progress() {
         halted.arm.lift,
         later.arm.lift
     );
-    // Once the stop is lowered the robot obeys again.
-    stop.store(false, Ordering::Relaxed);
+    // While the stop is raised nothing is commanded; once lowered the robot obeys again.
     let mut small = later;
     small.arm.lift += 0.02;
+    assert!(matches!(robot.move_joints(&small), Err(RobotError::Stopped(_))));
+    stop.store(false, Ordering::Relaxed);
     let motion = robot.move_joints(&small).expect("a motion after the stop");
     assert!(motion.reached, "{motion:?}");
 }
@@ -249,4 +296,79 @@ fn the_check_lists_the_simulated_robots_topics_and_a_missing_robot() {
             "the check never saw the simulator:\n{text}"
         );
     }
+}
+
+#[test]
+fn saner_robot_runs_an_episode_with_a_skill_library_against_the_simulator() {
+    let domain = 66;
+    let bin = env!("CARGO_BIN_EXE_saner");
+    let work = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("ros2-robot-cli");
+    let _ = std::fs::remove_dir_all(&work);
+    std::fs::create_dir_all(&work).expect("a folder");
+    let library = work.join("library");
+    // A tiny library: two synthetic tasks, small networks. What it does on the robot is
+    // meaningless; that it acts there through the command line is the point.
+    let trained = Command::new(bin)
+        .args([
+            "--log",
+            "warn",
+            "train",
+            "--synthetic",
+            "--network",
+            "small",
+            "--profile",
+            "quick",
+            "--steps-per-task",
+            "8",
+            "--current-voxel",
+            "0.1",
+            "--context-voxel",
+            "0.15",
+            "--device",
+            "ndarray",
+            "--library",
+        ])
+        .arg(&library)
+        .output()
+        .expect("saner train runs");
+    assert!(
+        trained.status.success(),
+        "{}",
+        String::from_utf8_lossy(&trained.stderr)
+    );
+
+    let _sim = serve(domain, &["--speed", "4"]);
+    let port = saner_native::link::free_loopback_port().expect("a port");
+    let out = Command::new(bin)
+        .args([
+            "--log",
+            "info,rustdds=error",
+            "robot",
+            "--ros2",
+            "--episodes",
+            "1",
+            "--device",
+            "ndarray",
+        ])
+        .args([
+            "--domain-id",
+            &domain.to_string(),
+            "--http",
+            &format!("127.0.0.1:{port}"),
+        ])
+        .arg("--library")
+        .arg(&library)
+        .arg("--demos")
+        .arg(work.join("demos"))
+        .output()
+        .expect("saner robot runs");
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    // The episode ran on the robot and ended by the episode rule, scored by the simulator.
+    let line = log
+        .lines()
+        .find(|l| l.contains(" episode ") && l.contains("end="))
+        .unwrap_or_default();
+    assert!(line.contains("steps="), "{log}");
+    assert!(line.contains("score=Some("), "{log}");
 }

@@ -14,7 +14,7 @@ use crate::robot::kinematics::{IkOptions, StretchJoints, StretchKinematics};
 use crate::robot::safety::{SafeCommand, SafetyLimits};
 use crate::robot::urdf::Urdf;
 use crate::robot::{JointDriver, Motion, Robot, RobotError};
-use crate::store::recording::tf::{TfBuffer, frame_name, pose_from_transform};
+use crate::store::recording::tf::{MAX_LIVE_FRAMES, TfBuffer, frame_name, pose_from_transform};
 use crate::store::recording::topics::{BASE_FRAME, CAMERA_FRAME};
 use clap::{Args, ValueEnum};
 use futures::StreamExt;
@@ -45,6 +45,21 @@ pub type TrajectoryClient = ActionClient<
     Ros<FollowJointTrajectoryFeedback>,
 >;
 type TriggerClient = Client<Ros<TriggerRequest>, Ros<TriggerResponse>>;
+
+/// A service client that can wait for its server, whatever its message types.
+trait ServiceWait {
+    fn wait<'a>(&'a self, node: &'a Node) -> futures::future::LocalBoxFuture<'a, ()>;
+}
+
+impl<Req, Resp> ServiceWait for Client<Req, Resp>
+where
+    Req: ros2_client::Message + 'static,
+    Resp: ros2_client::Message + 'static,
+{
+    fn wait<'a>(&'a self, node: &'a Node) -> futures::future::LocalBoxFuture<'a, ()> {
+        Box::pin(self.wait_for_service(node))
+    }
+}
 
 /// Colour and depth images kept for pairing by stamp.
 const PAIRING_WINDOW: usize = 6;
@@ -98,6 +113,27 @@ pub struct BridgeOptions {
     /// The arm's joint name in trajectory goals.
     #[arg(long, value_enum, default_value_t = ArmJointName::JointArm)]
     pub arm_joint: ArmJointName,
+
+    /// How services and actions are laid out on DDS: as rmw_fastrtps (Humble's default, the
+    /// Stretch's) and saner sim serve do, or as rmw_cyclonedds_cpp does.
+    #[arg(long, value_enum, default_value_t = ServiceLayout::Fastrtps)]
+    pub service_layout: ServiceLayout,
+}
+
+/// The RMW whose request/reply layout the driver's services use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ServiceLayout {
+    Fastrtps,
+    Cyclonedds,
+}
+
+impl ServiceLayout {
+    pub fn mapping(self) -> ServiceMapping {
+        match self {
+            Self::Fastrtps => ServiceMapping::Enhanced,
+            Self::Cyclonedds => ServiceMapping::Cyclone,
+        }
+    }
 }
 
 impl Default for BridgeOptions {
@@ -108,6 +144,7 @@ impl Default for BridgeOptions {
             goal_timeout_s: 30.0,
             connect_timeout_s: 20.0,
             arm_joint: ArmJointName::JointArm,
+            service_layout: ServiceLayout::Fastrtps,
         }
     }
 }
@@ -135,6 +172,18 @@ pub struct TopicCounts {
     pub dropped: u64,
     /// Why the latest drop happened.
     pub last_problem: Option<String>,
+    /// When the first and the latest good message arrived.
+    pub first: Option<Instant>,
+    pub last: Option<Instant>,
+}
+
+impl TopicCounts {
+    /// Good messages a second, between the first and the latest (so the time discovery
+    /// took does not count); `None` below two messages.
+    pub fn rate_hz(&self) -> Option<f64> {
+        let span = self.last?.checked_duration_since(self.first?)?.as_secs_f64();
+        (self.received >= 2 && span > 0.0).then(|| (self.received - 1) as f64 / span)
+    }
 }
 
 /// What the bridge has received, per topic.
@@ -148,7 +197,12 @@ impl BridgeStats {
         self.topics.lock().unwrap_or_else(|e| e.into_inner())
     }
     fn received(&self, topic: &TopicSpec) {
-        self.lock().entry(topic.ros_name()).or_default().received += 1;
+        let now = Instant::now();
+        let mut topics = self.lock();
+        let counts = topics.entry(topic.ros_name()).or_default();
+        counts.received += 1;
+        counts.first.get_or_insert(now);
+        counts.last = Some(now);
     }
     fn dropped(&self, topic: &TopicSpec, problem: String) {
         let mut topics = self.lock();
@@ -173,6 +227,14 @@ impl BridgeStats {
     pub fn all(&self) -> BTreeMap<String, TopicCounts> {
         self.lock().clone()
     }
+}
+
+/// A writer or reader somewhere on the domain, by DDS topic and type names.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Endpoint {
+    pub topic: String,
+    pub type_name: String,
+    pub writer: bool,
 }
 
 /// A checked image, ready to become an observation.
@@ -316,16 +378,27 @@ fn on_tf(shared: &Shared, topic: &TopicSpec, message: TFMessage, fixed: bool) {
         let mut latest = shared.latest();
         for t in &message.transforms {
             match pose_from_transform(&t.transform) {
-                Ok(pose) if fixed => latest
-                    .tf
-                    .insert_static(&t.header.frame_id, &t.child_frame_id, pose),
-                Ok(pose) => latest.tf.insert_live(
-                    stamp_ns(&t.header.stamp),
-                    &t.header.frame_id,
-                    &t.child_frame_id,
-                    pose,
-                    TF_HISTORY,
-                ),
+                Ok(pose) => {
+                    let kept = if fixed {
+                        latest
+                            .tf
+                            .insert_static_live(&t.header.frame_id, &t.child_frame_id, pose)
+                    } else {
+                        latest.tf.insert_live(
+                            stamp_ns(&t.header.stamp),
+                            &t.header.frame_id,
+                            &t.child_frame_id,
+                            pose,
+                            TF_HISTORY,
+                        )
+                    };
+                    if !kept {
+                        bad = Some(format!(
+                            "more than {MAX_LIVE_FRAMES} frames: {} ignored",
+                            t.child_frame_id
+                        ));
+                    }
+                }
                 Err(e) => bad = Some(format!("{} <- {}: {e}", t.header.frame_id, t.child_frame_id)),
             }
         }
@@ -396,13 +469,14 @@ impl Listener {
     }
 
     /// The newest observation: the newest colour image with a depth image within
-    /// `pair_tolerance_ms`, the camera info, the joints, and the camera's pose (TF when the
+    /// `pair_tolerance_ms`, both at most `max_age` old, the camera info, the joints, and the camera's pose (TF when the
     /// robot publishes it, the URDF's chain through the head joints otherwise); with the
     /// colour image's stamp (ns).
     pub fn observe(
         &self,
         kinematics: &StretchKinematics,
         pair_tolerance_ms: u64,
+        max_age: Duration,
     ) -> Result<(Observation, u64), RobotError> {
         let tolerance = Duration::from_millis(pair_tolerance_ms).as_nanos() as u64;
         let latest = self.shared.latest();
@@ -414,14 +488,17 @@ impl Listener {
             .info
             .ok_or_else(|| RobotError::Observation(format!("no {} yet", topics::COLOR_INFO.ros_name())))?;
         // The newest colour image that has a depth image within the tolerance.
+        // Frames older than `max_age` are not paired: an old pair must not pass for now.
         let (color, depth) = latest
             .colors
             .iter()
             .rev()
+            .filter(|c| c.received.elapsed() <= max_age)
             .find_map(|c| {
                 latest
                     .depths
                     .iter()
+                    .filter(|d| d.received.elapsed() <= max_age)
                     .filter(|d| d.stamp_ns.abs_diff(c.stamp_ns) <= tolerance)
                     .min_by_key(|d| d.stamp_ns.abs_diff(c.stamp_ns))
                     .map(|d| (c, d))
@@ -483,13 +560,33 @@ impl Listener {
         self.shared.latest().joints.as_ref().map(|(_, joints, _)| *joints)
     }
 
-    /// Every topic DDS discovery has seen on the domain: (DDS name, DDS type).
-    pub fn discovered_topics(&self) -> Vec<(String, String)> {
-        self.context
-            .discovered_topics()
+    /// The writers and readers DDS discovery has seen in other participants.
+    pub fn remote_endpoints(&self) -> Vec<Endpoint> {
+        use ros2_client::dds::rustdds::RTPSEntity;
+        let participant = self.context.domain_participant();
+        let own = participant.guid().prefix;
+        let mut out: Vec<Endpoint> = participant
+            .discovered_writers()
             .into_iter()
-            .map(|t| (t.name, t.type_name))
-            .collect()
+            .filter(|w| w.publication_topic_data.key.prefix != own)
+            .map(|w| Endpoint {
+                topic: w.publication_topic_data.topic_name,
+                type_name: w.publication_topic_data.type_name,
+                writer: true,
+            })
+            .collect();
+        out.extend(
+            participant
+                .discovered_readers()
+                .into_iter()
+                .filter(|r| r.subscription_topic_data.key().prefix != own)
+                .map(|r| Endpoint {
+                    topic: r.subscription_topic_data.topic_name().clone(),
+                    type_name: r.subscription_topic_data.type_name().clone(),
+                    writer: false,
+                }),
+        );
+        out
     }
 }
 
@@ -497,8 +594,11 @@ impl Listener {
 pub struct Ros2Robot {
     listener: Listener,
     action: TrajectoryClient,
+    stop_the_robot: TriggerClient,
     sim_episode: TriggerClient,
     sim_reset: TriggerClient,
+    /// The simulator's fault injection: the camera off, on.
+    sim_camera: [TriggerClient; 2],
     kinematics: StretchKinematics,
     safety: SafetyLimits,
     ik: IkOptions,
@@ -539,9 +639,10 @@ impl Ros2Robot {
         let mut listener = Listener::start(dds)?;
         let node = &mut listener.node;
         let qos = topics::reliable_qos(10);
+        let mapping = options.service_layout.mapping();
         let action: TrajectoryClient = node
             .create_action_client(
-                ServiceMapping::Enhanced,
+                mapping,
                 &ros_name(topics::TRAJECTORY_ACTION.0, topics::TRAJECTORY_ACTION.1).map_err(from_ros2)?,
                 &ActionTypeName::new("control_msgs", "FollowJointTrajectory"),
                 ActionClientQosPolicies {
@@ -549,37 +650,34 @@ impl Ros2Robot {
                     result_service: qos.clone(),
                     cancel_service: qos.clone(),
                     feedback_subscription: topics::reliable_qos(1),
-                    status_subscription: topics::static_qos(),
+                    status_subscription: topics::static_qos(1),
                 },
             )
             .map_err(|e| driver_error("the trajectory action client", e))?;
-        let position_mode: TriggerClient = node
-            .create_client(
-                ServiceMapping::Enhanced,
-                &ros_name("/", topics::POSITION_MODE).map_err(from_ros2)?,
-                &ServiceTypeName::new("std_srvs", "Trigger"),
-                qos.clone(),
-                qos,
-            )
-            .map_err(|e| driver_error("the position mode client", e))?;
-        let sim_service = |node: &mut Node, base: &str| -> Result<TriggerClient, RobotError> {
+        let trigger = |node: &mut Node, namespace: &str, base: &str| -> Result<TriggerClient, RobotError> {
             let qos = topics::reliable_qos(10);
             node.create_client(
-                ServiceMapping::Enhanced,
-                &ros_name(topics::SIM_NAMESPACE, base).map_err(from_ros2)?,
+                mapping,
+                &ros_name(namespace, base).map_err(from_ros2)?,
                 &ServiceTypeName::new("std_srvs", "Trigger"),
                 qos.clone(),
                 qos,
             )
             .map_err(|e| driver_error(base, e))
         };
-        let sim_episode = sim_service(node, topics::SIM_EPISODE)?;
-        let sim_reset = sim_service(node, topics::SIM_RESET)?;
+        let position_mode = trigger(node, "/", topics::POSITION_MODE)?;
+        let stop_the_robot = trigger(node, "/", topics::STOP_THE_ROBOT)?;
+        let sim_episode = trigger(node, topics::SIM_NAMESPACE, topics::SIM_EPISODE)?;
+        let sim_reset = trigger(node, topics::SIM_NAMESPACE, topics::SIM_RESET)?;
+        let sim_camera_off = trigger(node, topics::SIM_NAMESPACE, topics::SIM_CAMERA_OFF)?;
+        let sim_camera_on = trigger(node, topics::SIM_NAMESPACE, topics::SIM_CAMERA_ON)?;
         let robot = Self {
             listener,
             action,
+            stop_the_robot,
             sim_episode,
             sim_reset,
+            sim_camera: [sim_camera_off, sim_camera_on],
             kinematics,
             safety,
             ik: IkOptions::default(),
@@ -600,21 +698,34 @@ impl Ros2Robot {
         let deadline = Instant::now() + timeout;
         let node = &self.listener.node;
         let action = &self.action;
+        // ros2-client's wait resolves on a match event, and one that comes while the wait is
+        // not listening is missed; a fresh wait looks at the matches made so far. So each
+        // wait is retried until the deadline.
         let services = async {
-            futures::join!(
-                action.goal_client().wait_for_service(node),
-                action.result_client().wait_for_service(node),
-                action.cancel_client().wait_for_service(node),
-                position_mode.wait_for_service(node),
-            )
+            for (name, client) in [
+                ("send_goal", action.goal_client() as &dyn ServiceWait),
+                ("get_result", action.result_client()),
+                ("cancel_goal", action.cancel_client()),
+                (topics::POSITION_MODE, position_mode),
+            ] {
+                loop {
+                    if tokio::time::timeout(Duration::from_millis(500), client.wait(node))
+                        .await
+                        .is_ok()
+                    {
+                        break;
+                    }
+                    if Instant::now() >= deadline {
+                        return Err(name);
+                    }
+                }
+            }
+            Ok(())
         };
-        let found = self
-            .listener
-            .runtime
-            .block_on(async { tokio::time::timeout(timeout, services).await.is_ok() });
+        let found = self.listener.runtime.block_on(services).is_ok();
         if !found {
             return Err(RobotError::Driver(format!(
-                "no FollowJointTrajectory action at {}/{} and {} service within {:.0} s: is the driver running (ros2 launch stretch_core stretch_driver.launch.py, or saner sim serve), on ROS_DOMAIN_ID {}?",
+                "no FollowJointTrajectory action at {}/{} and {} service within {:.0} s: is the driver running (ros2 launch stretch_core stretch_driver.launch.py, or saner sim serve), on ROS_DOMAIN_ID {}, reachable through --dds-interface (loopback by default)? saner robot --check lists what it sees",
                 topics::TRAJECTORY_ACTION.0,
                 topics::TRAJECTORY_ACTION.1,
                 topics::POSITION_MODE,
@@ -623,10 +734,11 @@ impl Ros2Robot {
             )));
         }
         loop {
-            match self
-                .listener
-                .observe(&self.kinematics, self.options.pair_tolerance_ms)
-            {
+            match self.listener.observe(
+                &self.kinematics,
+                self.options.pair_tolerance_ms,
+                self.options.stale_after(),
+            ) {
                 Ok(_) => break,
                 Err(e) if Instant::now() >= deadline => {
                     return Err(RobotError::Driver(format!(
@@ -647,7 +759,12 @@ impl Ros2Robot {
                 )
                 .await
             })
-            .map_err(|_| RobotError::Driver(format!("{} did not answer", topics::POSITION_MODE)))?
+            .map_err(|_| {
+                RobotError::Driver(format!(
+                    "{} did not answer: if the robot runs rmw_cyclonedds_cpp, pass --service-layout cyclonedds",
+                    topics::POSITION_MODE
+                ))
+            })?
             .map_err(|e| driver_error(topics::POSITION_MODE, e))?;
         if !response.0.success {
             return Err(RobotError::Driver(format!(
@@ -690,25 +807,38 @@ impl Ros2Robot {
 
     /// Start the simulated setting afresh; false on a real robot.
     pub fn sim_reset(&self) -> bool {
-        let reset = self
-            .call_sim(&self.sim_reset, Duration::from_secs(1))
-            .is_some_and(|r| r.success);
-        if reset {
-            // Frames from before the reset show the old scene: wait for the new one's.
-            let after = Instant::now();
-            let deadline = after + Duration::from_secs(5);
-            while Instant::now() < deadline {
-                let latest = self.listener.shared.latest();
-                let fresh_camera = latest.colors.back().is_some_and(|c| c.received > after);
-                let fresh_joints = latest.joints.as_ref().is_some_and(|(at, _, _)| *at > after);
-                drop(latest);
-                if fresh_camera && fresh_joints {
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(20));
-            }
+        let before = super::stamp_now().to_nanos().unwrap_or(0);
+        let Some(answer) = self.call_sim(&self.sim_reset, Duration::from_secs(1)) else {
+            return false;
+        };
+        if !answer.success {
+            tracing::error!("the simulator could not reset: {}", answer.message);
+            return false;
         }
-        reset
+        // Frames from before the reset show the old scene: wait for one stamped after the
+        // call (an image in flight may arrive after the reply).
+        let after = Instant::now();
+        let deadline = after + Duration::from_secs(5);
+        while Instant::now() < deadline {
+            let latest = self.listener.shared.latest();
+            let fresh_color = latest.colors.back().is_some_and(|c| c.stamp_ns > before);
+            let fresh_depth = latest.depths.back().is_some_and(|d| d.stamp_ns > before);
+            let fresh_joints = latest.joints.as_ref().is_some_and(|(at, _, _)| *at > after);
+            drop(latest);
+            if fresh_color && fresh_depth && fresh_joints {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        tracing::warn!("no camera frame from after the reset within 5 s");
+        true
+    }
+
+    /// The simulator's fault injection: turn its camera off (`false`) or on; false on a
+    /// real robot.
+    pub fn sim_camera(&self, on: bool) -> bool {
+        self.call_sim(&self.sim_camera[usize::from(on)], Duration::from_secs(1))
+            .is_some_and(|r| r.success)
     }
 
     /// What has arrived on each topic, and what was dropped.
@@ -742,11 +872,15 @@ impl Ros2Robot {
             Some((at, _, _)) => self.stale(topics::JOINT_STATES.base, *at),
             None => Some("no joint state yet".into()),
         };
-        let camera = match latest.colors.back() {
+        let color = match latest.colors.back() {
             Some(frame) => self.stale("colour image", frame.received),
             None => Some("no colour image yet".into()),
         };
-        joints.or(camera).map(RobotError::Stale)
+        let depth = match latest.depths.back() {
+            Some(frame) => self.stale("depth image", frame.received),
+            None => Some("no depth image yet".into()),
+        };
+        color.or(depth).or(joints).map(RobotError::Stale)
     }
 
     fn goal_message(&self, goal: &StretchJoints) -> FollowJointTrajectoryGoal {
@@ -775,6 +909,7 @@ impl Ros2Robot {
         }
     }
 
+    /// Cancel `goal_id`; when the driver does not confirm it, stop the robot outright.
     fn cancel(&self, goal_id: ros2_client::action::GoalId) {
         let cancelled = self.listener.runtime.block_on(async {
             tokio::time::timeout(
@@ -784,10 +919,29 @@ impl Ros2Robot {
             )
             .await
         });
-        match cancelled {
-            Ok(Ok(response)) => tracing::info!("goal cancelled ({:?})", response.return_code),
-            Ok(Err(e)) => tracing::error!("cancelling the goal failed: {e:?}"),
-            Err(_) => tracing::error!("the driver did not answer the cancel within {CALL_TIMEOUT:?}"),
+        let failure = match cancelled {
+            Ok(Ok(response)) => {
+                tracing::info!("goal cancelled ({:?})", response.return_code);
+                return;
+            }
+            Ok(Err(e)) => format!("cancelling the goal failed: {e:?}"),
+            Err(_) => format!("the driver did not answer the cancel within {CALL_TIMEOUT:?}"),
+        };
+        tracing::error!("{failure}; calling /{}", topics::STOP_THE_ROBOT);
+        let stopped = self.listener.runtime.block_on(async {
+            tokio::time::timeout(
+                CALL_TIMEOUT,
+                self.stop_the_robot
+                    .async_call_service(Ros(TriggerRequest::default())),
+            )
+            .await
+        });
+        match stopped {
+            Ok(Ok(Ros(r))) if r.success => tracing::warn!("the robot was stopped: {}", r.message),
+            other => tracing::error!(
+                "/{} failed too ({other:?}): the robot may still be moving; use its runstop",
+                topics::STOP_THE_ROBOT
+            ),
         }
     }
 }
@@ -839,6 +993,17 @@ fn subscribe_all(node: &mut Node, shared: &Arc<Shared>) -> Result<Vec<ReadLoop>,
         read_loop::<Image, _>(node, topics::COLOR, topics::sensor_qos(), shared, on_color)?,
         read_loop::<Image, _>(node, topics::DEPTH, topics::sensor_qos(), shared, on_depth)?,
         read_loop::<CameraInfo, _>(node, topics::COLOR_INFO, topics::sensor_qos(), shared, on_info)?,
+        // Only counted, for the check: the aligned depth image shares the colour image's K.
+        read_loop::<CameraInfo, _>(
+            node,
+            topics::DEPTH_INFO,
+            topics::sensor_qos(),
+            shared,
+            |s, info| match intrinsics_of(&info) {
+                Ok(_) => s.stats.received(&topics::DEPTH_INFO),
+                Err(e) => s.stats.dropped(&topics::DEPTH_INFO, e),
+            },
+        )?,
         // Best effort matches the driver's reliable writer too, and a late state is useless.
         read_loop::<JointState, _>(
             node,
@@ -850,9 +1015,13 @@ fn subscribe_all(node: &mut Node, shared: &Arc<Shared>) -> Result<Vec<ReadLoop>,
         read_loop::<TFMessage, _>(node, topics::TF, topics::reliable_qos(100), shared, |s, m| {
             on_tf(s, &topics::TF, m, false)
         })?,
-        read_loop::<TFMessage, _>(node, topics::TF_STATIC, topics::static_qos(), shared, |s, m| {
-            on_tf(s, &topics::TF_STATIC, m, true)
-        })?,
+        read_loop::<TFMessage, _>(
+            node,
+            topics::TF_STATIC,
+            topics::static_qos(100),
+            shared,
+            |s, m| on_tf(s, &topics::TF_STATIC, m, true),
+        )?,
     ])
 }
 
@@ -881,14 +1050,32 @@ impl JointDriver for Ros2Robot {
         let goal = *command.goal();
         let message = self.goal_message(&goal);
         let started = Instant::now();
-        let (goal_id, response) = self
-            .listener
-            .runtime
-            .block_on(async {
-                tokio::time::timeout(CALL_TIMEOUT, self.action.async_send_goal(Ros(message))).await
-            })
-            .map_err(|_| RobotError::Driver("the driver did not answer the trajectory goal".into()))?
+        // The goal's id is known before the driver answers, so a goal whose answer is lost
+        // can still be cancelled.
+        let (request, goal_id) = self
+            .action
+            .send_goal(Ros(message))
             .map_err(|e| driver_error("sending the trajectory goal", e))?;
+        let answer = self.listener.runtime.block_on(async {
+            tokio::time::timeout(
+                CALL_TIMEOUT,
+                self.action.goal_client().async_receive_response(request),
+            )
+            .await
+        });
+        let response = match answer {
+            Ok(Ok(response)) => response,
+            Ok(Err(e)) => {
+                self.cancel(goal_id);
+                return Err(driver_error("the driver's answer to the trajectory goal", e));
+            }
+            Err(_) => {
+                self.cancel(goal_id);
+                return Err(RobotError::Driver(
+                    "the driver did not answer the trajectory goal".into(),
+                ));
+            }
+        };
         if !response.accepted {
             return Err(RobotError::Driver(
                 "the driver rejected the trajectory goal".into(),
@@ -907,6 +1094,9 @@ impl JointDriver for Ros2Robot {
             let mut tick = tokio::time::interval(WATCH_EVERY);
             loop {
                 tokio::select! {
+                    // The result first: its first poll sends the request for it, which the
+                    // driver needs before it can answer.
+                    biased;
                     r = &mut result => break match r {
                         Ok((status, Ros(result))) => End::Result(status, result),
                         Err(e) => End::Failed(format!("{e:?}")),
@@ -922,27 +1112,44 @@ impl JointDriver for Ros2Robot {
                 }
             }
         });
+        let timed_out = |this: &Self| Motion {
+            reached: this.wait_until_reached(&goal, Duration::ZERO),
+            timed_out: true,
+            seconds: started.elapsed().as_secs_f64(),
+            limited: false,
+        };
         match end {
-            End::Result(status, result) => {
-                if result.error_code != FollowJointTrajectoryResult::SUCCESSFUL {
-                    return Err(RobotError::Driver(format!(
-                        "the driver ended the goal with error {}: {}",
-                        result.error_code, result.error_string
-                    )));
+            End::Result(status, result) => match result.error_code {
+                FollowJointTrajectoryResult::SUCCESSFUL if status == GoalStatusEnum::Succeeded => {
+                    // The goal's end is reported before the joint state that shows it may arrive.
+                    let reached = self.wait_until_reached(&goal, Duration::from_millis(300));
+                    Ok(Motion {
+                        reached,
+                        timed_out: false,
+                        seconds: started.elapsed().as_secs_f64(),
+                        limited: false,
+                    })
                 }
-                if status != GoalStatusEnum::Succeeded {
-                    return Err(RobotError::Driver(format!("the goal ended {status:?}")));
+                // The joints did not get there in time: as a time-out in the simulator, the
+                // episode goes on from wherever the arm is.
+                FollowJointTrajectoryResult::PATH_TOLERANCE_VIOLATED
+                | FollowJointTrajectoryResult::GOAL_TOLERANCE_VIOLATED => {
+                    tracing::warn!("the driver: {}", result.error_string);
+                    Ok(timed_out(self))
                 }
-                // The goal's end is reported before the joint state that shows it may arrive.
-                let reached = self.wait_until_reached(&goal, Duration::from_millis(300));
-                Ok(Motion {
-                    reached,
-                    timed_out: false,
-                    seconds: started.elapsed().as_secs_f64(),
-                    limited: false,
-                })
+                FollowJointTrajectoryResult::SUCCESSFUL => {
+                    Err(RobotError::Driver(format!("the goal ended {status:?}")))
+                }
+                code => Err(RobotError::Driver(format!(
+                    "the driver ended the goal with error {code}: {}",
+                    result.error_string
+                ))),
+            },
+            End::Failed(e) => {
+                // Whatever happened to the answer, the goal may still be running.
+                self.cancel(goal_id);
+                Err(RobotError::Driver(format!("waiting for the goal's result: {e}")))
             }
-            End::Failed(e) => Err(RobotError::Driver(format!("waiting for the goal's result: {e}"))),
             End::Hold(reason) => {
                 tracing::warn!("cancelling the motion: {reason}");
                 self.cancel(goal_id);
@@ -951,12 +1158,7 @@ impl JointDriver for Ros2Robot {
             End::TimedOut => {
                 tracing::warn!("the motion took longer than {goal_timeout:?}: cancelling it");
                 self.cancel(goal_id);
-                Ok(Motion {
-                    reached: false,
-                    timed_out: true,
-                    seconds: started.elapsed().as_secs_f64(),
-                    limited: false,
-                })
+                Ok(timed_out(self))
             }
         }
     }
@@ -985,7 +1187,11 @@ impl Robot for Ros2Robot {
             return Err(stale);
         }
         self.listener
-            .observe(&self.kinematics, self.options.pair_tolerance_ms)
+            .observe(
+                &self.kinematics,
+                self.options.pair_tolerance_ms,
+                self.options.stale_after(),
+            )
             .map(|(observation, _)| observation)
     }
 

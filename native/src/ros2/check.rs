@@ -3,7 +3,7 @@
 //! driver's trajectory action and mode service are there.
 
 use super::DdsArgs;
-use super::bridge::{Listener, TopicCounts};
+use super::bridge::{Endpoint, Listener, TopicCounts};
 use super::topics::{self, TopicSpec};
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -33,6 +33,9 @@ pub enum Verdict {
     WrongType {
         published: String,
     },
+    /// Someone publishes it, but nothing arrived: QoS that do not match, or a network that
+    /// does not carry the data.
+    Silent,
     /// Nothing arrived; `required` says whether the agent can do without it.
     Missing {
         required: bool,
@@ -51,7 +54,7 @@ impl CheckReport {
     pub fn ready(&self) -> bool {
         self.lines.iter().all(|l| match &l.verdict {
             Verdict::Missing { required } => !required,
-            Verdict::WrongType { .. } => false,
+            Verdict::WrongType { .. } | Verdict::Silent => false,
             Verdict::Malformed { .. } => false,
             Verdict::Ok | Verdict::Slow { .. } => true,
         })
@@ -75,6 +78,9 @@ impl CheckReport {
                 Verdict::WrongType { published } => {
                     format!("published as {published}, not the driver's type")
                 }
+                Verdict::Silent => {
+                    "published, but nothing arrived: QoS mismatch, or a network that drops it?".to_owned()
+                }
                 Verdict::Missing { required: true } => "MISSING: the agent cannot run without it".to_owned(),
                 Verdict::Missing { required: false } => "not published (optional)".to_owned(),
             };
@@ -93,35 +99,38 @@ impl CheckReport {
     }
 }
 
-/// The verdicts for what arrived (`counts`, by ROS name) and what discovery saw
-/// (`discovered`: DDS name and type) over `seconds`.
+/// The verdicts for what arrived (`counts`, by ROS name) and what discovery saw in other
+/// participants (`remote`) over `seconds`.
 pub fn assess(
     expected: &[TopicSpec],
     counts: &BTreeMap<String, TopicCounts>,
-    discovered: &[(String, String)],
+    remote: &[Endpoint],
     seconds: f64,
 ) -> CheckReport {
     let mut lines = Vec::new();
     for spec in expected {
         let c = counts.get(&spec.ros_name()).cloned().unwrap_or_default();
-        let rate = (c.received > 0).then(|| c.received as f64 / seconds.max(1e-9));
-        let published_as = discovered
+        let rate = c.rate_hz();
+        let writers: Vec<&Endpoint> = remote
             .iter()
-            .find(|(name, _)| *name == spec.dds_name())
-            .map(|(_, t)| t.clone());
-        let verdict = match (&published_as, c.received, c.dropped) {
-            (Some(t), _, _) if *t != spec.dds_type() => Verdict::WrongType { published: t.clone() },
-            (_, 0, 0) => Verdict::Missing {
+            .filter(|e| e.writer && e.topic == spec.dds_name())
+            .collect();
+        let wrong_type = writers.iter().find(|w| w.type_name != spec.dds_type());
+        let verdict = match (wrong_type, c.received, c.dropped) {
+            (Some(w), _, _) => Verdict::WrongType {
+                published: w.type_name.clone(),
+            },
+            (None, 0, 0) if !writers.is_empty() => Verdict::Silent,
+            (None, 0, 0) => Verdict::Missing {
                 required: spec.required,
             },
-            (_, received, dropped) if dropped > 0 && (received == 0 || dropped * 10 > received) => {
+            (None, received, dropped) if dropped > 0 && (received == 0 || dropped * 10 > received) => {
                 Verdict::Malformed {
                     dropped,
                     problem: c.last_problem.clone().unwrap_or_default(),
                 }
             }
-            // A transform tree that changes only with the joints, or a latched topic, has
-            // no rate to meet.
+            // A latched topic has no rate to meet.
             _ if spec.expected_hz > 0.0 && rate.is_some_and(|r| r < spec.expected_hz * 0.8) => {
                 Verdict::Slow {
                     expected_hz: spec.expected_hz,
@@ -136,8 +145,9 @@ pub fn assess(
             verdict,
         });
     }
+    // A server reads its requests: a reader of the request topic in another participant.
     let action = format!("{}/{}", topics::TRAJECTORY_ACTION.0, topics::TRAJECTORY_ACTION.1);
-    for (what, kind, dds_name) in [
+    for (what, kind, request_topic) in [
         (
             action.clone(),
             "FollowJointTrajectory",
@@ -149,12 +159,12 @@ pub fn assess(
             format!("rq/{}Request", topics::POSITION_MODE),
         ),
     ] {
-        let found = discovered.iter().any(|(name, _)| *name == dds_name);
+        let served = remote.iter().any(|e| !e.writer && e.topic == request_topic);
         lines.push(CheckLine {
             what,
             kind: kind.to_owned(),
             rate_hz: None,
-            verdict: if found {
+            verdict: if served {
                 Verdict::Ok
             } else {
                 Verdict::Missing { required: true }
@@ -175,7 +185,7 @@ pub fn check(dds: &DdsArgs, seconds: f64) -> anyhow::Result<CheckReport> {
     Ok(assess(
         &topics::OBSERVED,
         &listener.stats().all(),
-        &listener.discovered_topics(),
+        &listener.remote_endpoints(),
         seconds,
     ))
 }
@@ -187,30 +197,48 @@ mod tests {
 
     #[test]
     fn each_topic_gets_the_verdict_its_traffic_earns() {
-        let mut counts = BTreeMap::new();
-        let count = |received, dropped, problem: Option<&str>| TopicCounts {
+        let t0 = std::time::Instant::now();
+        let count = |received, dropped, problem: Option<&str>, span_ms: u64| TopicCounts {
             received,
             dropped,
             last_problem: problem.map(str::to_owned),
+            first: (received > 0).then_some(t0),
+            last: (received > 0).then(|| t0 + Duration::from_millis(span_ms)),
         };
-        counts.insert(topics::COLOR.ros_name(), count(30, 0, None));
-        counts.insert(topics::DEPTH.ros_name(), count(10, 0, None));
+        let mut counts = BTreeMap::new();
+        // 31 frames over 2 s is 15 Hz, however long discovery took before the first.
+        counts.insert(topics::COLOR.ros_name(), count(31, 0, None, 2000));
+        counts.insert(topics::DEPTH.ros_name(), count(11, 0, None, 2000));
         counts.insert(
             topics::COLOR_INFO.ros_name(),
-            count(0, 5, Some("K: bad focal length")),
+            count(0, 5, Some("K: bad focal length"), 0),
         );
-        counts.insert(topics::TF.ros_name(), count(60, 0, None));
-        let discovered = vec![
-            (
+        counts.insert(topics::TF.ros_name(), count(61, 0, None, 2000));
+        let endpoint = |topic: String, type_name: &str, writer| Endpoint {
+            topic,
+            type_name: type_name.to_owned(),
+            writer,
+        };
+        let remote = vec![
+            endpoint(
                 topics::JOINT_STATES.dds_name(),
-                "std_msgs::msg::dds_::String_".to_owned(),
+                "std_msgs::msg::dds_::String_",
+                true,
             ),
-            (
+            endpoint(
+                topics::DEPTH_INFO.dds_name(),
+                &topics::DEPTH_INFO.dds_type(),
+                true,
+            ),
+            endpoint(
                 "rq/stretch_controller/follow_joint_trajectory/_action/send_goalRequest".to_owned(),
-                "x".to_owned(),
+                "x",
+                false,
             ),
+            // Another client of the service is not a server.
+            endpoint("rq/switch_to_position_modeRequest".to_owned(), "x", true),
         ];
-        let report = assess(&topics::OBSERVED, &counts, &discovered, 2.0);
+        let report = assess(&topics::OBSERVED, &counts, &remote, 3.0);
         let verdict = |what: &str| {
             report
                 .lines
@@ -228,6 +256,10 @@ mod tests {
             verdict("/camera/color/camera_info"),
             Verdict::Malformed { dropped: 5, .. }
         ));
+        assert_eq!(
+            verdict("/camera/aligned_depth_to_color/camera_info"),
+            Verdict::Silent
+        );
         assert!(matches!(
             verdict("/stretch/joint_states"),
             Verdict::WrongType { .. }
@@ -241,6 +273,12 @@ mod tests {
             verdict("/switch_to_position_mode"),
             Verdict::Missing { required: true }
         );
+        let color = report
+            .lines
+            .iter()
+            .find(|l| l.what == "/camera/color/image_raw")
+            .unwrap();
+        assert!((color.rate_hz.unwrap() - 15.0).abs() < 1e-9);
         assert!(!report.ready());
         let text = report.render();
         assert!(text.contains("MISSING"), "{text}");

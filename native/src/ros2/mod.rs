@@ -153,6 +153,8 @@ pub mod topics {
         pub fn qos(&self) -> QosProfile {
             if self.sensor {
                 sensor_qos()
+            } else if self.expected_hz == 0.0 {
+                static_qos(100)
             } else {
                 reliable_qos(10)
             }
@@ -238,6 +240,9 @@ pub mod topics {
     pub const SIM_NAMESPACE: &str = "/saner/sim";
     pub const SIM_EPISODE: &str = "episode";
     pub const SIM_RESET: &str = "reset";
+    /// Fault injection: the simulated camera stops, or starts again, publishing.
+    pub const SIM_CAMERA_OFF: &str = "camera_off";
+    pub const SIM_CAMERA_ON: &str = "camera_on";
 
     /// The QoS of a camera stream: best effort, the latest sample only. A best-effort reader
     /// matches both best-effort and reliable writers.
@@ -256,12 +261,13 @@ pub mod topics {
             .history(History::KeepLast { depth })
     }
 
-    /// `/tf_static`: reliable and transient-local, so a late reader gets the tree.
-    pub fn static_qos() -> QosProfile {
+    /// Reliable and transient-local, so a late reader gets the latest `depth` samples:
+    /// `/tf_static` (several broadcasters each latch a tree) and an action's status.
+    pub fn static_qos(depth: usize) -> QosProfile {
         QosProfile::publisher_default()
             .reliability_reliable(WhenFull::DEFAULT)
             .durability(Durability::TransientLocal)
-            .history(History::KeepLast { depth: 1 })
+            .history(History::KeepLast { depth })
     }
 }
 

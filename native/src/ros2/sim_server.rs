@@ -3,9 +3,11 @@
 //! It publishes what the stretch_ros2 driver and the RealSense node publish (the colour and
 //! aligned depth images with their camera info, `/stretch/joint_states`, `/tf`), and serves
 //! what the driver serves: the FollowJointTrajectory action in position mode, the mode
-//! switches and `/stop_the_robot`. Two services of its own, `/saner/sim/episode` (the task's
-//! rubric score so far, as JSON in the Trigger's message) and `/saner/sim/reset` (the same
-//! setting afresh), let an agent score an episode the way `saner sim eval` does.
+//! switches and `/stop_the_robot`. Services of its own, under `/saner/sim`: `episode` (the
+//! task's rubric score so far, as JSON in the Trigger's message) and `reset` (the same
+//! setting afresh) let an agent score an episode the way `saner sim eval` does;
+//! `camera_off` and `camera_on` inject a fault, a camera that stops publishing while the
+//! joints go on, as a RealSense that drops off USB does.
 //!
 //! The physics runs on this thread against the wall clock (`--speed` times real time); the
 //! action and the services run on an async runtime and hand their work to it over a channel.
@@ -23,7 +25,7 @@ use crate::store::recording::convert::frame_messages;
 use crate::store::recording::topics::{BASE_FRAME, CAMERA_FRAME, END_EFFECTOR_FRAME};
 use anyhow::{Context as _, bail};
 use clap::Args;
-use ros2_client::action::{ActionServerQosPolicies, AsyncActionServer, GoalEndStatus};
+use ros2_client::action::{ActionServerQosPolicies, AsyncActionServer, GoalEndStatus, GoalId};
 use ros2_client::{ActionTypeName, Node, Publisher, ServiceMapping, ServiceTypeName};
 use saner_shared::camera::ImageOrientation;
 use saner_shared::geometry::pose_to_translation_quaternion;
@@ -35,9 +37,9 @@ use saner_shared::ros::sensor_msgs::{CameraInfo, Image, JointState};
 use saner_shared::ros::std_msgs::Header;
 use saner_shared::ros::std_srvs::{TriggerRequest, TriggerResponse};
 use saner_shared::ros::tf2_msgs::TFMessage;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
 
@@ -65,11 +67,6 @@ pub struct SimServeArgs {
     /// Simulated seconds per wall-clock second.
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
-
-    /// Fault injection: the camera stops publishing this many seconds after the start, as a
-    /// RealSense that drops off the USB bus does; joint states go on.
-    #[arg(long, value_name = "S")]
-    pub camera_dropout_after: Option<f64>,
 
     #[command(flatten)]
     pub sim: SimArgs,
@@ -115,6 +112,9 @@ pub fn goal_targets(goal: &FollowJointTrajectoryGoal) -> Result<Vec<PointTargets
         ));
     }
     let names = &trajectory.joint_names;
+    if names.is_empty() {
+        return Err(invalid_joints("the trajectory names no joints".into()));
+    }
     let has = |n: &str| names.iter().any(|x| x == n);
     if has("joint_arm") && has("wrist_extension") {
         return Err(invalid_joints("joint_arm and wrist_extension together".into()));
@@ -205,6 +205,7 @@ enum Work {
     Stop(oneshot::Sender<TriggerResponse>),
     Mode(Mode, oneshot::Sender<TriggerResponse>),
     Episode(oneshot::Sender<TriggerResponse>),
+    Camera(bool, oneshot::Sender<TriggerResponse>),
     Reset(oneshot::Sender<TriggerResponse>),
 }
 
@@ -346,6 +347,12 @@ pub fn serve(args: &SimServeArgs, quit: &AtomicBool) -> anyhow::Result<()> {
         ("/", topics::STOP_THE_ROBOT, Work::Stop),
         (topics::SIM_NAMESPACE, topics::SIM_EPISODE, Work::Episode),
         (topics::SIM_NAMESPACE, topics::SIM_RESET, Work::Reset),
+        (topics::SIM_NAMESPACE, topics::SIM_CAMERA_OFF, |tx| {
+            Work::Camera(false, tx)
+        }),
+        (topics::SIM_NAMESPACE, topics::SIM_CAMERA_ON, |tx| {
+            Work::Camera(true, tx)
+        }),
     ] {
         serve_trigger(&runtime, &mut node, namespace, service, make, work_tx.clone())?;
     }
@@ -381,7 +388,7 @@ pub fn serve(args: &SimServeArgs, quit: &AtomicBool) -> anyhow::Result<()> {
     let mut mode = Mode::Position;
     let mut running: Option<Running> = None;
     let mut frames = 0u64;
-    let mut dropped_out = false;
+    let mut camera_forced_off = false;
     let mut last_report = started;
     while !quit.load(Ordering::Relaxed) {
         // Work from the action and the services.
@@ -430,6 +437,11 @@ pub fn serve(args: &SimServeArgs, quit: &AtomicBool) -> anyhow::Result<()> {
                             .send((GoalEndStatus::Aborted, result(-1, "stopped by /stop_the_robot")));
                     }
                     let _ = reply.send(trigger(true, "stopped"));
+                }
+                Work::Camera(on, reply) => {
+                    camera_forced_off = !on;
+                    tracing::warn!("fault injection: the camera is {}", if on { "on" } else { "off" });
+                    let _ = reply.send(trigger(true, if on { "camera on" } else { "camera off" }));
                 }
                 Work::Mode(new, reply) => {
                     mode = new;
@@ -512,6 +524,8 @@ pub fn serve(args: &SimServeArgs, quit: &AtomicBool) -> anyhow::Result<()> {
                 None => {}
                 Some(Ok(Motion { timed_out: false, .. })) => goal.motion = None,
                 Some(Ok(Motion { timed_out: true, .. })) => {
+                    // The controls still point at the unreached waypoint: hold here instead.
+                    sim.halt();
                     if let Some(goal) = running.take() {
                         let _ = goal.done.send((
                             GoalEndStatus::Aborted,
@@ -523,6 +537,7 @@ pub fn serve(args: &SimServeArgs, quit: &AtomicBool) -> anyhow::Result<()> {
                     }
                 }
                 Some(Err(e)) => {
+                    sim.halt();
                     let text = match e {
                         RobotError::Driver(text) => text,
                         other => other.to_string(),
@@ -545,15 +560,7 @@ pub fn serve(args: &SimServeArgs, quit: &AtomicBool) -> anyhow::Result<()> {
             next_joints = (next_joints + joints_every).max(now);
             publish_state(&sim, &publishers);
         }
-        let camera_on = match args.camera_dropout_after {
-            Some(after) => started.elapsed().as_secs_f64() < after,
-            None => true,
-        };
-        if !camera_on && !dropped_out {
-            dropped_out = true;
-            tracing::warn!("fault injection: the camera stops publishing now");
-        }
-        if camera_on && now >= next_camera {
+        if !camera_forced_off && now >= next_camera {
             next_camera = (next_camera + camera_every).max(now);
             publish_camera(&mut sim, &publishers)?;
             frames += 1;
@@ -705,25 +712,51 @@ fn serve_action(
                 result_service: qos.clone(),
                 cancel_service: qos,
                 feedback_publisher: topics::reliable_qos(1),
-                status_publisher: topics::static_qos(),
+                status_publisher: topics::static_qos(1),
             },
         )
         .map_err(|e| anyhow::anyhow!("the trajectory action: {e:?}"))?;
-    let server: TrajectoryServer = AsyncActionServer::new(server);
+    let server = Arc::new(AsyncActionServer::new(server) as TrajectoryServer);
+    // The goal being executed, for the cancel task to match requests against.
+    let current: Arc<Mutex<Option<GoalId>>> = Arc::default();
+    runtime.spawn({
+        let (server, current, work) = (server.clone(), current.clone(), work.clone());
+        async move {
+            loop {
+                if let Err(e) = serve_one_goal(&server, &current, &work).await {
+                    tracing::warn!("the trajectory action: {e}");
+                }
+            }
+        }
+    });
+    // Cancels are answered whenever they come, against the goal running at that moment.
     runtime.spawn(async move {
         loop {
-            if let Err(e) = serve_one_goal(&server, &work).await {
-                tracing::warn!("the trajectory action: {e}");
-                if work.send(Work::Cancel).is_err() {
-                    break;
+            let cancel = match server.receive_cancel_request().await {
+                Ok(cancel) => cancel,
+                Err(e) => {
+                    tracing::warn!("a cancel request that could not be read: {e:?}");
+                    continue;
                 }
+            };
+            let running = *current.lock().unwrap_or_else(|e| e.into_inner());
+            let mine = running.filter(|goal| cancel.contains_goal(goal));
+            if mine.is_some() && work.send(Work::Cancel).is_err() {
+                break;
+            }
+            if let Err(e) = server.respond_to_cancel_requests(&cancel, mine.into_iter()).await {
+                tracing::warn!("answering a cancel: {e:?}");
             }
         }
     });
     Ok(())
 }
 
-async fn serve_one_goal(server: &TrajectoryServer, work: &mpsc::Sender<Work>) -> Result<(), String> {
+async fn serve_one_goal(
+    server: &TrajectoryServer,
+    current: &Mutex<Option<GoalId>>,
+    work: &mpsc::Sender<Work>,
+) -> Result<(), String> {
     let handle = server
         .receive_new_goal()
         .await
@@ -739,36 +772,23 @@ async fn serve_one_goal(server: &TrajectoryServer, work: &mpsc::Sender<Work>) ->
         .start_executing_goal(accepted)
         .await
         .map_err(|e| format!("starting: {e:?}"))?;
+    // From here on the goal always ends with a result.
     let (status, outcome) = match goal_targets(&goal) {
         Err((code, text)) => {
             tracing::warn!("refusing a trajectory goal: {text}");
             (GoalEndStatus::Aborted, result(code, text))
         }
         Ok(points) => {
-            let (done, mut finished) = oneshot::channel();
-            work.send(Work::Goal { points, done })
-                .map_err(|_| "the simulation stopped".to_owned())?;
-            loop {
-                tokio::select! {
-                    end = &mut finished => break end.unwrap_or((GoalEndStatus::Aborted, result(-100, "the simulation stopped"))),
-                    cancel = server.receive_cancel_request() => {
-                        let cancel = cancel.map_err(|e| format!("a cancel request: {e:?}"))?;
-                        let mine = executing.goal_id();
-                        if cancel.contains_goal(&mine) {
-                            work.send(Work::Cancel).map_err(|_| "the simulation stopped".to_owned())?;
-                            server
-                                .respond_to_cancel_requests(&cancel, std::iter::once(mine))
-                                .await
-                                .map_err(|e| format!("answering a cancel: {e:?}"))?;
-                        } else {
-                            server
-                                .respond_to_cancel_requests(&cancel, std::iter::empty())
-                                .await
-                                .map_err(|e| format!("answering a cancel: {e:?}"))?;
-                        }
-                    }
-                }
-            }
+            let (done, finished) = oneshot::channel();
+            *current.lock().unwrap_or_else(|e| e.into_inner()) = Some(executing.goal_id());
+            let stopped = (GoalEndStatus::Aborted, result(-100, "the simulation stopped"));
+            let end = if work.send(Work::Goal { points, done }).is_ok() {
+                finished.await.unwrap_or(stopped)
+            } else {
+                stopped
+            };
+            *current.lock().unwrap_or_else(|e| e.into_inner()) = None;
+            end
         }
     };
     // A client that never asks for the result must not hold the action forever.

@@ -119,7 +119,7 @@ pub fn rgb_pixels(image: &Image) -> Result<Vec<u8>, ImageError> {
 pub fn depth_units(image: &Image) -> Result<Vec<u16>, ImageError> {
     let big = image.is_bigendian != 0;
     match image.encoding.as_str() {
-        "16UC1" | "mono16" => {
+        "16UC1" => {
             let bytes = packed_rows(image, 2)?;
             Ok(bytes
                 .chunks_exact(2)

@@ -5,6 +5,9 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use saner_shared::ros::geometry_msgs::Transform;
 use std::collections::HashMap;
 
+/// The most frames a live buffer keeps (a Stretch's tree has about 60).
+pub(crate) const MAX_LIVE_FRAMES: usize = 1024;
+
 /// Longer parent chains than this are taken for a cycle.
 const MAX_CHAIN: usize = 64;
 
@@ -56,14 +59,38 @@ impl TfBuffer {
 
     /// Add a transform as it arrives live: kept in stamp order, and at most `keep` per frame
     /// (the oldest go), so a buffer fed for hours stays small.
-    pub fn insert_live(&mut self, stamp_ns: u64, parent: &str, child: &str, pose: Pose64, keep: usize) {
-        let list = self.moving.entry(frame_name(child).to_owned()).or_default();
+    /// Frames from the network beyond [`MAX_LIVE_FRAMES`] are ignored (false), so a
+    /// publisher of ever new frame names cannot grow the buffer without bound.
+    pub fn insert_live(
+        &mut self,
+        stamp_ns: u64,
+        parent: &str,
+        child: &str,
+        pose: Pose64,
+        keep: usize,
+    ) -> bool {
+        let child = frame_name(child);
+        if !self.moving.contains_key(child) && self.moving.len() >= MAX_LIVE_FRAMES {
+            return false;
+        }
+        let list = self.moving.entry(child.to_owned()).or_default();
         let at = list.partition_point(|(stamp, _, _)| *stamp <= stamp_ns);
         list.insert(at, (stamp_ns, frame_name(parent).to_owned(), pose));
         if list.len() > keep.max(1) {
             let excess = list.len() - keep.max(1);
             list.drain(..excess);
         }
+        true
+    }
+
+    /// [`TfBuffer::insert_static`] for transforms from the network: false, and ignored,
+    /// beyond [`MAX_LIVE_FRAMES`] frames.
+    pub fn insert_static_live(&mut self, parent: &str, child: &str, pose: Pose64) -> bool {
+        if !self.fixed.contains_key(frame_name(child)) && self.fixed.len() >= MAX_LIVE_FRAMES {
+            return false;
+        }
+        self.insert_static(parent, child, pose);
+        true
     }
 
     /// Sort by stamp (stable, so of equal stamps the later message wins).

@@ -13,11 +13,14 @@ fn init_logging(filter: &str) {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(filter));
     // RustDDS warns about every datagram over 32 kB and every reader it has no locator for
-    // yet, dozens a second with a camera; its errors still show.
-    let filter = match "rustdds=error".parse() {
-        Ok(quiet) if !filter.to_string().contains("rustdds") => filter.add_directive(quiet),
-        _ => filter,
-    };
+    // yet, dozens a second with a camera, and ros2-client tells of every topic it creates;
+    // their errors (and ros2-client's warnings) still show. A filter naming them wins.
+    let named = filter.to_string();
+    let filter = ["rustdds=error", "ros2_client=warn"]
+        .into_iter()
+        .filter(|d| !named.contains(d.split('=').next().unwrap_or(d)))
+        .filter_map(|d| d.parse().ok())
+        .fold(filter, |f, d| f.add_directive(d));
     // Colour codes only for a person at a terminal, not in logs that CI or a file keeps.
     let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     tracing_subscriber::fmt()

@@ -34,12 +34,12 @@ pub struct RobotArgs {
 
 pub fn run(args: &RobotArgs) -> anyhow::Result<()> {
     if args.check {
-        let report = crate::ros2::check::check(&args.dds, args.seconds)?;
+        let (report, _listener) = crate::ros2::check::check(&args.dds, args.seconds)?;
         print!("{}", report.render());
-        if !report.ready() {
-            std::process::exit(1);
-        }
-        return Ok(());
+        use std::io::Write;
+        let _ = std::io::stdout().flush();
+        // Exits with the listener still joined (see `check`).
+        std::process::exit(if report.ready() { 0 } else { 1 });
     }
     run_on(
         &args.agent,

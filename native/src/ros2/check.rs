@@ -174,20 +174,23 @@ pub fn assess(
     CheckReport { lines, seconds }
 }
 
-/// Listen for `seconds` and assess what arrived.
-pub fn check(dds: &DdsArgs, seconds: f64) -> anyhow::Result<CheckReport> {
+/// Listen for `seconds` and assess what arrived. The listener is handed back still joined:
+/// RustDDS logs errors as a loopback-only participant leaves its multicast groups, which a
+/// command that exits right after need not show.
+pub fn check(dds: &DdsArgs, seconds: f64) -> anyhow::Result<(CheckReport, Listener)> {
     let listen = Duration::try_from_secs_f64(seconds)
         .ok()
         .filter(|d| !d.is_zero())
         .ok_or_else(|| anyhow::anyhow!("--seconds must be a positive number, not {seconds}"))?;
     let listener = Listener::start(dds)?;
     std::thread::sleep(listen);
-    Ok(assess(
+    let report = assess(
         &topics::OBSERVED,
         &listener.stats().all(),
         &listener.remote_endpoints(),
         seconds,
-    ))
+    );
+    Ok((report, listener))
 }
 
 #[cfg(test)]

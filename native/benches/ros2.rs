@@ -102,6 +102,21 @@ impl Camera {
     }
 }
 
+/// What the policy acts on: the observation's cloud, cropped and pooled, in the base frame.
+fn current_cloud(pipeline: &CloudPipeline, observation: &saner_shared::demo::Observation, rng: &mut Rng) {
+    let image = observation.image().expect("an image");
+    let cloud = pipeline
+        .frame_cloud(
+            &image,
+            &observation.intrinsics,
+            &observation.base_from_camera,
+            FrameRole::Current,
+            rng,
+        )
+        .expect("a cloud");
+    std::hint::black_box(cloud);
+}
+
 fn stamp_of(i: u64) -> Time {
     Time {
         sec: 1_000 + (i / 1000) as i32,
@@ -156,17 +171,7 @@ fn bench(c: &mut Criterion) {
             if let Ok((observation, got)) = listener.observe(&kinematics, 20, MAX_AGE)
                 && got >= stamp
             {
-                let image = observation.image().expect("an image");
-                let cloud = pipeline
-                    .frame_cloud(
-                        &image,
-                        &observation.intrinsics,
-                        &observation.base_from_camera,
-                        FrameRole::Current,
-                        &mut rng,
-                    )
-                    .expect("a cloud");
-                std::hint::black_box(cloud);
+                current_cloud(&pipeline, &observation, &mut rng);
                 return true;
             }
             if Instant::now() > deadline {
@@ -231,17 +236,7 @@ fn bench(c: &mut Criterion) {
                 match listener.observe(kinematics, 20, MAX_AGE) {
                     Ok((observation, stamp)) if stamp > last => {
                         last = stamp;
-                        let image = observation.image().expect("an image");
-                        let cloud = pipeline
-                            .frame_cloud(
-                                &image,
-                                &observation.intrinsics,
-                                &observation.base_from_camera,
-                                FrameRole::Current,
-                                &mut rng,
-                            )
-                            .expect("a cloud");
-                        std::hint::black_box(cloud);
+                        current_cloud(&pipeline, &observation, &mut rng);
                         made += 1;
                     }
                     _ => std::thread::sleep(Duration::from_millis(1)),

@@ -772,6 +772,22 @@ pub fn run_on(args: &ServeArgs, backend: &Backend) -> anyhow::Result<()> {
     result
 }
 
+/// The page's episode status before the first step; `n` is the keyframe count of the
+/// stopping rule.
+fn starting_episode(episode: u64, setting: String, n: usize) -> EpisodeStatus {
+    EpisodeStatus {
+        episode,
+        task_guess: None,
+        setting: Some(setting),
+        module: 0,
+        step: 0,
+        max_steps: 2 * n + 1,
+        completion: 0.0,
+        score: None,
+        end: None,
+    }
+}
+
 fn agent_loop(args: &ServeArgs, link: &Link, control: &Control) -> anyhow::Result<()> {
     let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
     let selected = select(args.device)?;
@@ -809,17 +825,7 @@ fn agent_loop(args: &ServeArgs, link: &Link, control: &Control) -> anyhow::Resul
             rng: Rng::seed_from_u64(args.seed ^ setting.seed),
             module: None,
             scores: Vec::new(),
-            episode: EpisodeStatus {
-                episode,
-                task_guess: None,
-                setting: Some(format!("{task} {}", setting.name)),
-                module: 0,
-                step: 0,
-                max_steps: 2 * n + 1,
-                completion: 0.0,
-                score: None,
-                end: None,
-            },
+            episode: starting_episode(episode, format!("{task} {}", setting.name), n),
             points: args.points,
             sequence: &sequence,
             demo_tasks: &demo_tasks,
@@ -892,17 +898,7 @@ fn ros2_loop(
             rng: Rng::seed_from_u64(args.seed ^ episode),
             module: None,
             scores: Vec::new(),
-            episode: EpisodeStatus {
-                episode,
-                task_guess: None,
-                setting: Some("live".into()),
-                module: 0,
-                step: 0,
-                max_steps: 2 * n + 1,
-                completion: 0.0,
-                score: None,
-                end: None,
-            },
+            episode: starting_episode(episode, "live".into(), n),
             points: args.points,
             sequence: &sequence,
             demo_tasks: &demo_tasks,

@@ -6,6 +6,7 @@
 //! without hearing each other. Stops and faults come when a second agent on the domain sees
 //! the lift moving, not at a guessed moment.
 
+use saner_native::robot::kinematics::StretchJoints;
 use saner_native::robot::{JointDriver, Robot, RobotError};
 use saner_native::ros2::DdsArgs;
 use saner_native::ros2::bridge::{BridgeOptions, Ros2Robot};
@@ -96,6 +97,27 @@ fn when_lift_moves(
     handle
 }
 
+/// The joints once the lift, sent 0.25 m down from `start`, has been halted on the way: it
+/// went part of the way, and a second later it has not moved on.
+fn halted_part_way(robot: &Ros2Robot, start: &StretchJoints) -> StretchJoints {
+    std::thread::sleep(Duration::from_millis(1000));
+    let halted = robot.joints();
+    std::thread::sleep(Duration::from_millis(1000));
+    let later = robot.joints();
+    let travelled = start.arm.lift - halted.arm.lift;
+    assert!(
+        travelled > 0.005 && travelled < 0.24,
+        "the lift went {travelled} m of 0.25"
+    );
+    assert!(
+        (later.arm.lift - halted.arm.lift).abs() < 2e-3,
+        "the lift kept moving after the halt: {} then {}",
+        halted.arm.lift,
+        later.arm.lift
+    );
+    later
+}
+
 #[test]
 fn the_agent_runs_a_whole_expert_episode_over_dds_and_the_rubric_scores_it_one() {
     let domain = 61;
@@ -163,19 +185,7 @@ fn a_camera_that_stops_in_the_middle_of_a_motion_stops_the_robot() {
     }
     fault.join().expect("the fault thread");
     // The simulator halted the lift part of the way, and it stays there.
-    std::thread::sleep(Duration::from_millis(1000));
-    let halted = robot.joints();
-    std::thread::sleep(Duration::from_millis(1000));
-    let later = robot.joints();
-    let travelled = start.arm.lift - halted.arm.lift;
-    assert!(
-        travelled > 0.005 && travelled < 0.24,
-        "the lift went {travelled} m of 0.25"
-    );
-    assert!(
-        (later.arm.lift - halted.arm.lift).abs() < 2e-3,
-        "the lift kept moving"
-    );
+    let later = halted_part_way(&robot, &start);
 
     // While the camera is off the robot is not commanded at all.
     match robot.observe() {
@@ -225,21 +235,7 @@ fn a_stop_cancels_the_motion_in_progress() {
         other => panic!("the stop must cancel the motion, got {other:?}"),
     }
     // The simulator halted the arm where it was: part of the way, and no longer moving.
-    std::thread::sleep(Duration::from_millis(1000));
-    let halted = robot.joints();
-    std::thread::sleep(Duration::from_millis(1000));
-    let later = robot.joints();
-    let travelled = start.arm.lift - halted.arm.lift;
-    assert!(
-        travelled > 0.005 && travelled < 0.24,
-        "the lift went {travelled} m of 0.25"
-    );
-    assert!(
-        (later.arm.lift - halted.arm.lift).abs() < 2e-3,
-        "the lift kept moving after the cancel: {} then {}",
-        halted.arm.lift,
-        later.arm.lift
-    );
+    let later = halted_part_way(&robot, &start);
     // While the stop is raised nothing is commanded; once lowered the robot obeys again.
     let mut small = later;
     small.arm.lift += 0.02;

@@ -283,10 +283,18 @@ fn push_frame<T>(queue: &mut VecDeque<Frame<T>>, frame: Frame<T>) {
     queue.push_back(frame);
 }
 
-fn on_color(shared: &Shared, image: Image) {
-    match rgb_pixels(&image) {
+/// A camera image, decoded by `decode` and queued by `queue` for pairing, or dropped and
+/// counted under `spec`.
+fn on_image<T>(
+    shared: &Shared,
+    spec: &TopicSpec,
+    image: Image,
+    decode: fn(&Image) -> Result<Vec<T>, saner_shared::ros::image::ImageError>,
+    queue: fn(&mut Latest) -> &mut VecDeque<Frame<T>>,
+) {
+    match decode(&image) {
         Ok(pixels) => {
-            shared.stats.received(&topics::COLOR);
+            shared.stats.received(spec);
             let frame = Frame {
                 stamp_ns: stamp_ns(&image.header.stamp),
                 received: Instant::now(),
@@ -295,28 +303,18 @@ fn on_color(shared: &Shared, image: Image) {
                 height: image.height,
                 pixels,
             };
-            push_frame(&mut shared.latest().colors, frame);
+            push_frame(queue(&mut shared.latest()), frame);
         }
-        Err(e) => shared.stats.dropped(&topics::COLOR, e.to_string()),
+        Err(e) => shared.stats.dropped(spec, e.to_string()),
     }
 }
 
+fn on_color(shared: &Shared, image: Image) {
+    on_image(shared, &topics::COLOR, image, rgb_pixels, |l| &mut l.colors);
+}
+
 fn on_depth(shared: &Shared, image: Image) {
-    match depth_units(&image) {
-        Ok(pixels) => {
-            shared.stats.received(&topics::DEPTH);
-            let frame = Frame {
-                stamp_ns: stamp_ns(&image.header.stamp),
-                received: Instant::now(),
-                frame_id: image.header.frame_id,
-                width: image.width,
-                height: image.height,
-                pixels,
-            };
-            push_frame(&mut shared.latest().depths, frame);
-        }
-        Err(e) => shared.stats.dropped(&topics::DEPTH, e.to_string()),
-    }
+    on_image(shared, &topics::DEPTH, image, depth_units, |l| &mut l.depths);
 }
 
 /// The pinhole model of a `CameraInfo`, or why it is not one.

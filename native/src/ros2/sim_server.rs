@@ -21,18 +21,16 @@ use crate::sim::episode;
 use crate::sim::task::{Setting, Task, setting};
 use crate::sim::world::{SimKitchen, SimMotion, to_pose};
 use crate::sim_cmd::SimArgs;
-use crate::store::recording::convert::frame_messages;
-use crate::store::recording::topics::{BASE_FRAME, CAMERA_FRAME, END_EFFECTOR_FRAME};
+use crate::store::recording::convert::{frame_messages, transform};
+use crate::store::recording::topics::{CAMERA_FRAME, END_EFFECTOR_FRAME};
 use anyhow::{Context as _, bail};
 use clap::Args;
 use ros2_client::action::{ActionServerQosPolicies, AsyncActionServer, GoalEndStatus, GoalId};
 use ros2_client::{ActionTypeName, Node, Publisher, ServiceMapping, ServiceTypeName};
 use saner_shared::camera::ImageOrientation;
-use saner_shared::geometry::pose_to_translation_quaternion;
 use saner_shared::ros::control_msgs::{
     FollowJointTrajectoryFeedback, FollowJointTrajectoryGoal, FollowJointTrajectoryResult,
 };
-use saner_shared::ros::geometry_msgs::{Quaternion, Transform, TransformStamped, Vector3};
 use saner_shared::ros::sensor_msgs::{CameraInfo, Image, JointState};
 use saner_shared::ros::std_msgs::Header;
 use saner_shared::ros::std_srvs::{TriggerRequest, TriggerResponse};
@@ -242,34 +240,6 @@ struct Publishers {
 
 fn publisher<M: serde::Serialize>(node: &mut Node, spec: &TopicSpec) -> anyhow::Result<Publisher<Ros<M>>> {
     topic_publisher(node, spec).with_context(|| format!("publishing {}", spec.ros_name()))
-}
-
-fn transform(
-    stamp: saner_shared::ros::builtin_interfaces::Time,
-    child: &str,
-    pose: &saner_shared::geometry::Pose,
-) -> TransformStamped {
-    let (t, q) = pose_to_translation_quaternion(pose);
-    TransformStamped {
-        header: Header {
-            stamp,
-            frame_id: BASE_FRAME.to_owned(),
-        },
-        child_frame_id: child.to_owned(),
-        transform: Transform {
-            translation: Vector3 {
-                x: f64::from(t[0]),
-                y: f64::from(t[1]),
-                z: f64::from(t[2]),
-            },
-            rotation: Quaternion {
-                x: f64::from(q[0]),
-                y: f64::from(q[1]),
-                z: f64::from(q[2]),
-                w: f64::from(q[3]),
-            },
-        },
-    }
 }
 
 /// Serve the simulated robot until Ctrl-C (or `quit` is raised).

@@ -70,7 +70,8 @@ fn check_pose(pose: &Pose, what: &str) -> Result<(), String> {
     }
 }
 
-fn transform(stamp: Time, child: &str, pose: &Pose) -> TransformStamped {
+/// `base_link <- child` at `stamp`, as `/tf` carries it.
+pub(crate) fn transform(stamp: Time, child: &str, pose: &Pose) -> TransformStamped {
     let (t, q) = pose_to_translation_quaternion(pose);
     TransformStamped {
         header: Header {

@@ -143,7 +143,8 @@ impl Control {
     }
 }
 
-fn unix_ns() -> u64 {
+/// Wall-clock nanoseconds since 1970 (0 for a clock before it).
+pub(crate) fn unix_ns() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_nanos() as u64)
@@ -788,6 +789,20 @@ fn starting_episode(episode: u64, setting: String, n: usize) -> EpisodeStatus {
     }
 }
 
+/// A skill library to act with: its learner, its demonstrations' tasks, and the keyframe
+/// count of the episodes' stopping rule.
+fn load_skills(
+    dir: &Path,
+    device: &burn::prelude::Device,
+    control: &Control,
+) -> anyhow::Result<(Box<dyn ContinualLearner>, Vec<String>, usize)> {
+    control.set_activity("loading the skill library");
+    let loaded = library::load_library(dir, device).with_context(|| format!("loading {}", dir.display()))?;
+    let tasks = loaded.demonstrations.iter().map(|d| d.task.clone()).collect();
+    let keyframes = loaded.demonstrations.first().map_or(10, |d| d.keyframes);
+    Ok((loaded.learner, tasks, keyframes))
+}
+
 fn agent_loop(args: &ServeArgs, link: &Link, control: &Control) -> anyhow::Result<()> {
     let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
     let selected = select(args.device)?;
@@ -795,14 +810,7 @@ fn agent_loop(args: &ServeArgs, link: &Link, control: &Control) -> anyhow::Resul
     let profile = Profile::named(ProfileName::Quick);
     let (mut learner, demo_tasks, keyframes): (Box<dyn ContinualLearner>, Vec<String>, usize) =
         match &args.library {
-            Some(dir) => {
-                control.set_activity("loading the skill library");
-                let loaded = library::load_library(dir, &device)
-                    .with_context(|| format!("loading {}", dir.display()))?;
-                let tasks: Vec<String> = loaded.demonstrations.iter().map(|d| d.task.clone()).collect();
-                let keyframes = loaded.demonstrations.first().map_or(10, |d| d.keyframes);
-                (loaded.learner, tasks, keyframes)
-            }
+            Some(dir) => load_skills(dir, &device, control)?,
             None => train_live(args, link, control, &urdf, &profile, &device)?,
         };
     let sequence = AtomicU64::new(0);
@@ -874,11 +882,7 @@ fn ros2_loop(
     let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
     let selected = select(args.device)?;
     let device = selected.device.clone().autodiff();
-    control.set_activity("loading the skill library");
-    let loaded = library::load_library(dir, &device).with_context(|| format!("loading {}", dir.display()))?;
-    let demo_tasks: Vec<String> = loaded.demonstrations.iter().map(|d| d.task.clone()).collect();
-    let keyframes = loaded.demonstrations.first().map_or(10, |d| d.keyframes);
-    let mut learner = loaded.learner;
+    let (mut learner, demo_tasks, keyframes) = load_skills(dir, &device, control)?;
     control.set_activity("connecting to the robot over ROS 2");
     let mut robot =
         crate::ros2::bridge::Ros2Robot::connect(dds, &urdf, bridge.clone(), control.stopped.clone())?

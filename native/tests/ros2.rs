@@ -100,7 +100,18 @@ fn when_lift_moves(
 /// The joints once the lift, sent 0.25 m down from `start`, has been halted on the way: it
 /// went part of the way, and a second later it has not moved on.
 fn halted_part_way(robot: &Ros2Robot, start: &StretchJoints) -> StretchJoints {
-    std::thread::sleep(Duration::from_millis(1000));
+    // Settled: the lift moved under half a millimetre in 0.2 s (or ten seconds passed, and
+    // the assertion below says it did not stop).
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut before = robot.joints();
+    loop {
+        std::thread::sleep(Duration::from_millis(200));
+        let now = robot.joints();
+        if (now.arm.lift - before.arm.lift).abs() < 5e-4 || Instant::now() > deadline {
+            break;
+        }
+        before = now;
+    }
     let halted = robot.joints();
     std::thread::sleep(Duration::from_millis(1000));
     let later = robot.joints();
@@ -141,9 +152,14 @@ fn the_agent_runs_a_whole_expert_episode_over_dds_and_the_rubric_scores_it_one()
     assert_eq!(end, EpisodeEnd::Completed, "after {steps} steps");
     // The first keyframe is where the episode starts; each later one is a step.
     assert!(steps + 1 >= keyframes, "{steps} steps for {keyframes} keyframes");
-    // What falls or rolls comes to rest (at --speed 3, three seconds of simulated time at
-    // most), then the rubric.
-    std::thread::sleep(Duration::from_millis(1000));
+    // What falls or rolls comes to rest (a second of simulated time, as `run_episode`
+    // gives it), then the rubric.
+    let (_, ended_at) = robot.sim_report().expect("the simulator reports its clock");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while robot.sim_report().is_none_or(|(_, t)| t < ended_at + 1.0) {
+        assert!(Instant::now() < deadline, "the simulated clock stopped");
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let score = robot.sim_score().expect("the simulator reports its rubric");
     assert_eq!(
         score,

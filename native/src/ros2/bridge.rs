@@ -319,8 +319,7 @@ fn on_depth(shared: &Shared, image: Image) {
 
 /// The pinhole model of a `CameraInfo`, or why it is not one.
 pub fn intrinsics_of(info: &CameraInfo) -> Result<Intrinsics, String> {
-    let k = info.k;
-    Intrinsics::new(k[0] as f32, k[4] as f32, k[2] as f32, k[5] as f32).map_err(|e| format!("K: {e}"))
+    info.intrinsics().map_err(|e| format!("K: {e}"))
 }
 
 fn on_info(shared: &Shared, info: CameraInfo) {
@@ -798,9 +797,16 @@ impl Ros2Robot {
     /// The rubric's score of the episode so far, when the robot is `saner sim serve` (a real
     /// robot has no rubric: `None`).
     pub fn sim_score(&self) -> Option<f32> {
+        self.sim_report().map(|(score, _)| score)
+    }
+
+    /// The simulator's rubric score so far and the simulated seconds since its start (or
+    /// reset); `None` on a real robot.
+    pub fn sim_report(&self) -> Option<(f32, f64)> {
         let response = self.call_sim(&self.sim_episode, Duration::from_secs(1))?;
         let report: serde_json::Value = serde_json::from_str(&response.message).ok()?;
-        report.get("score")?.as_f64().map(|s| s as f32)
+        let score = report.get("score")?.as_f64()? as f32;
+        Some((score, report.get("sim_seconds")?.as_f64()?))
     }
 
     /// Start the simulated setting afresh; false on a real robot.

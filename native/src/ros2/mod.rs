@@ -144,10 +144,7 @@ pub mod topics {
         }
 
         pub fn name(&self) -> Result<Name, Ros2Error> {
-            Name::new(self.namespace, self.base).map_err(|e| Ros2Error::Name {
-                name: self.ros_name(),
-                message: format!("{e:?}"),
-            })
+            ros_name(self.namespace, self.base)
         }
 
         pub fn qos(&self) -> QosProfile {
@@ -293,16 +290,12 @@ pub fn topic_publisher<T: Serialize>(
 /// A ROS name from a namespace and a base name, with the error naming both.
 pub fn ros_name(namespace: &str, base: &str) -> Result<Name, Ros2Error> {
     Name::new(namespace, base).map_err(|e| Ros2Error::Name {
-        name: format!("{namespace}/{base}"),
+        name: format!("{}/{base}", namespace.trim_end_matches('/')),
         message: format!("{e:?}"),
     })
 }
 
 /// Now as a ROS stamp (wall clock; stamps before 1970 or after 2038 are zero).
 pub fn stamp_now() -> saner_shared::ros::builtin_interfaces::Time {
-    let ns = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0);
-    saner_shared::ros::builtin_interfaces::Time::from_nanos(ns).unwrap_or_default()
+    saner_shared::ros::builtin_interfaces::Time::from_nanos(crate::serve::unix_ns()).unwrap_or_default()
 }

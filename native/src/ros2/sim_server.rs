@@ -345,7 +345,7 @@ pub fn serve(args: &SimServeArgs, quit: &AtomicBool) -> anyhow::Result<()> {
         args.speed
     );
 
-    let dt = sim_timestep(&mut sim);
+    let dt = sim.timestep();
     let started = Instant::now();
     let mut sim_started = sim.time();
     // The physics' own clock: steps taken since `clock`, which a reset restarts.
@@ -370,12 +370,7 @@ pub fn serve(args: &SimServeArgs, quit: &AtomicBool) -> anyhow::Result<()> {
             };
             match work {
                 Work::Goal { points, done } => {
-                    if let Some(previous) = running.take() {
-                        sim.halt();
-                        let _ = previous
-                            .done
-                            .send((GoalEndStatus::Aborted, result(-1, "preempted by a newer goal")));
-                    }
+                    // The action serves one goal at a time, so none is running here.
                     if mode != Mode::Position {
                         let _ = done.send((
                             GoalEndStatus::Aborted,
@@ -550,13 +545,6 @@ pub fn serve(args: &SimServeArgs, quit: &AtomicBool) -> anyhow::Result<()> {
     // orderly close.
     runtime.shutdown_background();
     Ok(())
-}
-
-fn sim_timestep(sim: &mut SimKitchen) -> f64 {
-    let before = sim.time();
-    sim.step(1);
-    let dt = sim.time() - before;
-    if dt > 0.0 { dt } else { 0.002 }
 }
 
 fn publish_state(sim: &SimKitchen, publishers: &Publishers) {

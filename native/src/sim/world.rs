@@ -279,6 +279,11 @@ impl SimKitchen {
         named
     }
 
+    /// The physics time step, s.
+    pub fn timestep(&self) -> f64 {
+        self.data.model().opt().timestep
+    }
+
     /// Simulated time, s.
     pub fn time(&self) -> f64 {
         self.data.time()
@@ -410,7 +415,7 @@ impl SimKitchen {
         let goal = goal.to_array();
         let far = (0..8).any(|k| (goal[k] - start[k]).abs() > EXEC_TOLERANCE[k]);
         let waypoints = if far { WAYPOINTS } else { 1 };
-        let dt = self.data.model().opt().timestep;
+        let dt = self.timestep();
         let started = self.data.time();
         let look_every = (0.1 / dt).round().max(1.0) as usize;
         let mut motion = SimMotion {

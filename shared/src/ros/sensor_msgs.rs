@@ -66,6 +66,15 @@ ros_message!(
     [Header, RegionOfInterest]
 );
 
+impl CameraInfo {
+    /// The pinhole model K describes (fx, fy, cx, cy), checked: finite, positive focal
+    /// lengths.
+    pub fn intrinsics(&self) -> Result<crate::camera::Intrinsics, crate::camera::CameraError> {
+        let k = self.k;
+        crate::camera::Intrinsics::new(k[0] as f32, k[4] as f32, k[2] as f32, k[5] as f32)
+    }
+}
+
 /// `sensor_msgs/msg/JointState`: look joints up by name; `velocity` and `effort` may be empty.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct JointState {

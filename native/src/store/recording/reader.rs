@@ -291,13 +291,9 @@ fn collect_file(path: &Path, file_index: usize, c: &mut Collected) -> Result<(),
                         what: "the camera matrix K".to_owned(),
                     });
                 }
-                let k = Intrinsics::new(
-                    info.k[0] as f32,
-                    info.k[4] as f32,
-                    info.k[2] as f32,
-                    info.k[5] as f32,
-                )
-                .map_err(|e| bad(format!("camera matrix K: {e}")))?;
+                let k = info
+                    .intrinsics()
+                    .map_err(|e| bad(format!("camera matrix K: {e}")))?;
                 c.infos.push(Stamped {
                     stamp,
                     file: file_index,

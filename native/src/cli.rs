@@ -3,6 +3,7 @@
 use crate::device::DeviceChoice;
 use crate::{
     act_report, cloud_report, demos_cmd, experiment, library_train, robot_cmd, serve, sim_cmd, train,
+    users_cmd,
 };
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use saner_shared::model::AbipVariant;
@@ -61,6 +62,9 @@ pub enum Command {
     /// `--ros2` acts with a skill library, with the supervisor page, as `saner serve` does in
     /// the simulator; `--check` lists the robot's topics, their rates and what is missing.
     Robot(robot_cmd::RobotArgs),
+    /// Who may sign in to the supervisor page, and as what: viewer, labeler or operator.
+    /// Needed when the page is served beyond loopback (`saner serve --http 0.0.0.0:8443`).
+    Users(users_cmd::UsersArgs),
     /// Recompute the five continual-learning metrics from a file of R values and print the
     /// paper-style table.
     Metrics(experiment::MetricsArgs),
@@ -182,5 +186,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Metrics(args) => experiment::metrics(&args),
         Command::Serve(args) => serve::run(&args),
         Command::Robot(args) => robot_cmd::run(&args),
+        Command::Users(args) => users_cmd::run(&args),
     }
 }

@@ -19,3 +19,4 @@ pub mod sim;
 pub mod sim_cmd;
 pub mod store;
 pub mod train;
+pub mod users_cmd;

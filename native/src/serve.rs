@@ -44,10 +44,14 @@ pub struct ServeArgs {
     #[arg(long, default_value = "stretch")]
     pub robot: String,
 
-    /// The page's address. Loopback by default: anything else reaches other machines, and
-    /// the page has no login yet.
+    /// The page's address. Loopback by default, with no sign-in (a person at the robot's
+    /// desk). Any other address reaches other machines and needs TLS and a sign-in: add users
+    /// with `saner users add` first.
     #[arg(long, default_value = "127.0.0.1:8080")]
     pub http: SocketAddr,
+
+    #[command(flatten)]
+    pub access: AccessArgs,
 
     /// A Zenoh endpoint to listen on for other agents or a router, e.g. tcp/127.0.0.1:7448
     /// (repeatable; none by default).
@@ -57,6 +61,11 @@ pub struct ServeArgs {
     /// A Zenoh peer or router to connect to (repeatable).
     #[arg(long, value_name = "ENDPOINT")]
     pub zenoh_connect: Vec<String>,
+
+    /// Let --zenoh-listen name an address beyond loopback. Zenoh's listeners have no
+    /// sign-in or roles: anyone who reaches them may command the robot.
+    #[arg(long)]
+    pub zenoh_listen_open: bool,
 
     /// Find Zenoh peers by UDP multicast (it sends on every interface; off by default).
     #[arg(long)]
@@ -113,6 +122,100 @@ pub struct ServeArgs {
 
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+}
+
+/// Who may reach the supervisor page, and how much a page may ask.
+#[derive(Debug, Args)]
+#[command(next_help_heading = "Supervisor access")]
+pub struct AccessArgs {
+    /// Require a sign-in, over TLS, on loopback too. Always on for any other --http address.
+    #[arg(long)]
+    pub login: bool,
+
+    /// The users who may sign in (`saner users add`). Default: $SANER_CONFIG_DIR/users.json,
+    /// else $XDG_CONFIG_HOME/saner/users.json, else ~/.config/saner/users.json.
+    #[arg(long, value_name = "FILE")]
+    pub users: Option<PathBuf>,
+
+    /// The TLS certificate chain, PEM (implies --login). Without it, a self-signed pair is
+    /// generated on the first start beside the users file, and its SHA-256 fingerprint is
+    /// printed at every start: compare it with what the browser shows.
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+
+    /// The TLS certificate's private key, PEM.
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+
+    /// Frames one page may send per second, twice as many in a burst; over it they are
+    /// refused. An operator's stop is never counted.
+    #[arg(long, default_value_t = 50)]
+    pub max_messages_per_second: u32,
+
+    /// Pages linked at once; more are refused until one closes.
+    #[arg(long, default_value_t = 32)]
+    pub max_pages: u64,
+}
+
+impl AccessArgs {
+    /// The front's TLS and sign-in, when `http` or the flags need them.
+    pub fn secure_front(&self, http: SocketAddr) -> anyhow::Result<Option<crate::link::SecureFront>> {
+        use crate::link::{tls, users};
+        if !(self.login || self.tls_cert.is_some() || !http.ip().is_loopback()) {
+            return Ok(None);
+        }
+        let users = users::users_path(self.users.as_deref());
+        // Before any certificate is made: an agent nobody can sign in to does not start.
+        if users::Users::load(&users)?.users.is_empty() {
+            return Err(crate::link::LinkError::NoUsers { path: users }.into());
+        }
+        let tls = match (&self.tls_cert, &self.tls_key) {
+            (Some(cert), Some(key)) => tls::load(cert, key)?,
+            _ => {
+                let dir = users
+                    .parent()
+                    .filter(|p| !p.as_os_str().is_empty())
+                    .map_or_else(|| PathBuf::from("."), Path::to_owned);
+                let mut names = vec!["localhost".to_owned(), "127.0.0.1".to_owned()];
+                if !http.ip().is_unspecified() && !http.ip().is_loopback() {
+                    names.push(http.ip().to_string());
+                }
+                if let Ok(host) = std::fs::read_to_string("/etc/hostname") {
+                    let host = host.trim();
+                    if !host.is_empty()
+                        && host
+                            .bytes()
+                            .all(|b| b.is_ascii_alphanumeric() || b"-.".contains(&b))
+                    {
+                        names.push(host.to_owned());
+                    }
+                }
+                let identity = tls::load_or_generate(&dir, &names)?;
+                if identity.generated {
+                    println!(
+                        "Generated a self-signed TLS certificate for {} in {}",
+                        names.join(", "),
+                        identity.cert_path.display()
+                    );
+                }
+                identity
+            }
+        };
+        println!(
+            "TLS certificate {} SHA-256 fingerprint: {}",
+            tls.cert_path.display(),
+            tls.fingerprint
+        );
+        Ok(Some(crate::link::SecureFront { users, tls }))
+    }
+
+    pub fn limits(&self) -> crate::link::FrontLimits {
+        crate::link::FrontLimits {
+            messages_per_second: self.max_messages_per_second,
+            max_links: self.max_pages,
+            ..crate::link::FrontLimits::default()
+        }
+    }
 }
 
 /// What the page's commands and the agent's loop share.
@@ -680,13 +783,10 @@ pub fn run_on(args: &ServeArgs, backend: &Backend) -> anyhow::Result<()> {
     config.http = args.http;
     config.zenoh_listen = args.zenoh_listen.clone();
     config.zenoh_connect = args.zenoh_connect.clone();
+    config.zenoh_listen_open = args.zenoh_listen_open;
     config.multicast_scouting = args.multicast_scouting;
-    if !args.http.ip().is_loopback() {
-        tracing::warn!(
-            "the page is served on {}, reachable from other machines, and has no login yet",
-            args.http
-        );
-    }
+    config.limits = args.access.limits();
+    config.secure = args.access.secure_front(args.http)?;
     if !www.join("pkg").join("saner_web.js").exists() {
         tracing::warn!(
             "{} has no built page (pkg/saner_web.js): run scripts/build-web",
@@ -694,7 +794,7 @@ pub fn run_on(args: &ServeArgs, backend: &Backend) -> anyhow::Result<()> {
         );
     }
     let link = Arc::new(runtime.block_on(Link::start(&config))?);
-    println!("Saner supervisor page: http://{}/", link.http_addr());
+    println!("Saner supervisor page: {}", link.page_url());
     let control = Arc::new(Control::default());
     {
         let control = control.clone();

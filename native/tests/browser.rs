@@ -56,18 +56,46 @@ async fn watch_modules(url: String, names: std::sync::Arc<std::sync::Mutex<BTree
     }
 }
 
+/// Run one of `tests/browser/`'s drivers in Chromium with `env`; the JSON it printed last as
+/// `RESULT …`, which must carry no `error`.
+fn run_driver(script: &str, artifacts: &Path, env: &[(&str, &str)]) -> serde_json::Value {
+    let chromium = std::env::var("SANER_CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
+    let driver = repo().join("tests/browser");
+    assert!(
+        driver.join("node_modules/playwright-core").exists(),
+        "playwright-core is not installed: run scripts/setup"
+    );
+    let started = Instant::now();
+    let output = Command::new("node")
+        .arg(driver.join(script))
+        .current_dir(&driver)
+        .envs(env.iter().copied())
+        .env("SANER_ARTIFACTS", artifacts)
+        .env("CHROMIUM", &chromium)
+        .output()
+        .expect("node runs the driver");
+    let text = String::from_utf8_lossy(&output.stdout);
+    eprintln!("{text}{}", String::from_utf8_lossy(&output.stderr));
+    eprintln!(
+        "browser run: {:.1} s; screenshots in {}",
+        started.elapsed().as_secs_f64(),
+        artifacts.display()
+    );
+    let result: serde_json::Value = text
+        .lines()
+        .find_map(|l| l.strip_prefix("RESULT "))
+        .and_then(|j| serde_json::from_str(j).ok())
+        .expect("the driver printed its result");
+    assert!(result.get("error").is_none(), "the page failed: {result}");
+    result
+}
+
 #[test]
 fn the_page_in_chromium_shows_the_agent_and_labels_reach_the_disk() {
     let www = repo().join("www");
     assert!(
         www.join("pkg/saner_web.js").exists(),
         "the page is not built: run scripts/build-web (scripts/test does)"
-    );
-    let chromium = std::env::var("SANER_CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
-    let driver = repo().join("tests/browser");
-    assert!(
-        driver.join("node_modules/playwright-core").exists(),
-        "playwright-core is not installed: run scripts/setup"
     );
     let work = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("browser");
     let _ = std::fs::remove_dir_all(&work);
@@ -113,28 +141,7 @@ fn the_page_in_chromium_shows_the_agent_and_labels_reach_the_disk() {
         names.clone(),
     ));
 
-    let started = Instant::now();
-    let output = Command::new("node")
-        .arg(driver.join("page.mjs"))
-        .current_dir(&driver)
-        .env("SANER_URL", &url)
-        .env("SANER_ARTIFACTS", &artifacts)
-        .env("CHROMIUM", &chromium)
-        .output()
-        .expect("node runs the driver");
-    let text = String::from_utf8_lossy(&output.stdout);
-    eprintln!("{text}{}", String::from_utf8_lossy(&output.stderr));
-    eprintln!(
-        "browser run: {:.1} s; screenshots in {}",
-        started.elapsed().as_secs_f64(),
-        artifacts.display()
-    );
-    let result: serde_json::Value = text
-        .lines()
-        .find_map(|l| l.strip_prefix("RESULT "))
-        .and_then(|j| serde_json::from_str(j).ok())
-        .expect("the driver printed its result");
-    assert!(result.get("error").is_none(), "the page failed: {result}");
+    let result = run_driver("page.mjs", &artifacts, &[("SANER_URL", &url)]);
 
     assert!(result["pointCount"].as_u64().unwrap_or(0) > 0, "{result}");
     let active = result["activeModule"].as_str().unwrap_or_default().to_owned();
@@ -187,5 +194,218 @@ fn the_page_in_chromium_shows_the_agent_and_labels_reach_the_disk() {
         (result["stopped"].as_bool(), result["resumed"].as_bool()),
         (Some(true), Some(true))
     );
+    drop(agent);
+}
+
+/// `saner users add NAME --role R --password-stdin --users FILE`.
+fn add_user(users: &Path, name: &str, role: &str, password: &str) {
+    use std::io::Write;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_saner"))
+        .args(["users", "--users"])
+        .arg(users)
+        .args(["add", name, "--role", role, "--password-stdin"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("saner users runs");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(format!("{password}\n").as_bytes())
+        .expect("the password");
+    let out = child.wait_with_output().expect("saner users ends");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
+}
+
+/// Every file under `dir` with its bytes, to tell whether anything changed on disk.
+fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut files = Vec::new();
+    let mut stack = vec![dir.to_owned()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).expect("a folder").flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                files.push((path.clone(), std::fs::read(&path).unwrap_or_default()));
+            }
+        }
+    }
+    files.sort();
+    files
+}
+
+#[test]
+fn over_tls_each_role_signs_in_and_gets_what_it_may() {
+    use saner_shared::wire::keys::{RequestKey, RobotKeys};
+    use saner_shared::wire::messages::{Request, RequestBody};
+    use saner_shared::wire::remote_api::{Encoding, Qos};
+    let www = repo().join("www");
+    assert!(
+        www.join("pkg/saner_web.js").exists(),
+        "the page is not built: run scripts/build-web (scripts/test does)"
+    );
+    let work = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("browser-tls");
+    let _ = std::fs::remove_dir_all(&work);
+    let demos = work.join("demos");
+    let artifacts = work.join("screenshots");
+    std::fs::create_dir_all(&artifacts).expect("folders");
+    let users = work.join("access").join("users.json");
+    let password = "correct horse battery staple";
+    for role in ["viewer", "labeler", "operator"] {
+        add_user(&users, role, role, password);
+    }
+    let listed = Command::new(env!("CARGO_BIN_EXE_saner"))
+        .args(["users", "--users"])
+        .arg(&users)
+        .arg("list")
+        .output()
+        .expect("saner users list");
+    let listed = String::from_utf8_lossy(&listed.stdout).into_owned();
+    for role in ["viewer", "labeler", "operator"] {
+        assert!(
+            listed.lines().any(|l| l.starts_with(role) && l.ends_with(role)),
+            "{listed}"
+        );
+    }
+    assert!(!std::fs::read_to_string(&users).expect("users").contains(password));
+
+    let port = saner_native::link::free_loopback_port().expect("a port");
+    let robot = "tls-test";
+    let mut child = Command::new(env!("CARGO_BIN_EXE_saner"))
+        .args([
+            "serve",
+            "--robot",
+            robot,
+            "--tasks",
+            "bottle-to-sink",
+            "--train-steps",
+            "8",
+        ])
+        .args([
+            "--width", "160", "--points", "20000", "--device", "ndarray", "--login",
+        ])
+        .arg("--users")
+        .arg(&users)
+        .arg("--http")
+        .arg(format!("127.0.0.1:{port}"))
+        .arg("--demos")
+        .arg(&demos)
+        .arg("--www")
+        .arg(&www)
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("saner serve starts");
+    let stdout = child.stdout.take().expect("stdout");
+    let agent = Agent(child);
+    let mut lines = BufReader::new(stdout).lines();
+    let mut fingerprint = None;
+    let url = loop {
+        let line = lines.next().expect("saner serve prints its URL").expect("a line");
+        if let Some((_, f)) = line.split_once("SHA-256 fingerprint: ") {
+            fingerprint = Some(f.to_owned());
+        }
+        if let Some(url) = line.strip_prefix("Saner supervisor page: ") {
+            break url.to_owned();
+        }
+    };
+    assert!(url.starts_with("https://"), "{url}");
+    let printed = fingerprint.expect("the certificate's fingerprint is printed");
+    let pem = std::fs::read(users.with_file_name("tls-cert.pem")).expect("the generated certificate");
+    use rustls_pki_types::pem::PemObject;
+    let der = rustls_pki_types::CertificateDer::from_pem_slice(&pem).expect("a certificate");
+    assert_eq!(printed, saner_native::link::tls::fingerprint(der.as_ref()));
+
+    // The viewer's forged request names a recording the agent holds: the last by name, as
+    // the labeller below opens the first the page lists (the page sorts them by name).
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let target = loop {
+        let mut names: Vec<String> = std::fs::read_dir(&demos)
+            .map(|d| {
+                d.flatten()
+                    .filter(|e| e.path().is_dir())
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| !n.starts_with('.'))
+                    .collect()
+            })
+            .unwrap_or_default();
+        names.sort();
+        if names.len() >= 2 {
+            break names.pop().expect("two names");
+        }
+        assert!(
+            Instant::now() < deadline,
+            "not two recordings in {}",
+            demos.display()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let keys = RobotKeys::new(robot).expect("a name");
+    let forged = ClientFrame::new(ClientMessage::Put {
+        key: keys.request(RequestKey::Label),
+        payload: Request {
+            id: 99,
+            body: RequestBody::Label {
+                name: target.clone(),
+                task: Some("named-by-viewer".into()),
+                mark: vec![],
+                unmark: vec![],
+                verdict: None,
+                by: None,
+            },
+        }
+        .encode(),
+        encoding: Encoding::json(),
+        attachment: None,
+        timestamp: None,
+        qos: Qos::default(),
+    })
+    .encode();
+    let hex: String = forged.iter().map(|b| format!("{b:02x}")).collect();
+    // A recording is renamed into place whole, so what is there now is complete.
+    let before = snapshot(&demos.join(&target));
+
+    let result = run_driver(
+        "access.mjs",
+        &artifacts,
+        &[
+            ("SANER_URL", &url),
+            ("SANER_PASSWORD", password),
+            ("SANER_FORGED_LABEL", &hex),
+        ],
+    );
+
+    assert_eq!(result["loginUrl"], "/login", "no cookie: the login page");
+    assert_eq!(result["linkWithoutSession"], "refused");
+    assert_eq!(result["wrongPassword"], "wrong name or password");
+    assert!(result["viewerPoints"].as_u64().unwrap_or(0) > 0, "{result}");
+    assert_eq!(result["viewerRole"], "viewer");
+    assert_eq!(
+        (&result["viewerSaveDisabled"], &result["viewerStopDisabled"]),
+        (&serde_json::Value::Bool(true), &serde_json::Value::Bool(true))
+    );
+    let refusal = result["viewerRefusal"].as_str().unwrap_or_default();
+    assert!(refusal.contains("a viewer may not publish"), "{refusal}");
+    assert_eq!(result["afterLogout"], "/login");
+    let after = snapshot(&demos.join(&target));
+    assert_eq!(before, after, "the viewer's label changed nothing on disk");
+
+    assert_eq!(result["labelerStopDisabled"], true);
+    let labelled = result["recording"].as_str().expect("a recording");
+    assert_ne!(
+        labelled, target,
+        "the labeller works on another recording than the forged request"
+    );
+    let recording = demos.join(labelled);
+    let labels = Labels::from_json(&std::fs::read(recording.join("labels.json")).expect("labels.json"))
+        .expect("valid labels");
+    assert_eq!(labels.task.as_deref(), Some("named-by-labeler"));
+    assert!(
+        labels.history.iter().any(|h| h.by == "labeler via page"),
+        "the change is signed by the signed-in user: {:?}",
+        labels.history
+    );
+    assert_eq!(result["operatorStopped"], true);
     drop(agent);
 }

@@ -433,3 +433,66 @@ fn a_policy_trained_on_the_simulators_demonstrations_runs_scored_episodes() {
     assert!((1..=21).contains(&steps), "{episode}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn users_are_added_listed_and_removed_and_a_corrupt_file_is_left_alone() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("cli-users");
+    let _ = std::fs::remove_dir_all(&dir);
+    let file = dir.join("users.json");
+    let path = file.to_string_lossy().into_owned();
+    let users = |args: &[&str]| {
+        let mut all = vec!["users", "--users", path.as_str()];
+        all.extend_from_slice(args);
+        saner(&all)
+    };
+    // Without --password-stdin a password is generated and shown once.
+    let out = users(&["add", "ada", "--role", "operator"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    let password = text
+        .lines()
+        .find_map(|l| l.strip_prefix("password (shown once): "))
+        .expect("the generated password");
+    assert_eq!(password.len(), 32);
+    assert!(
+        !std::fs::read_to_string(&file)
+            .expect("the file")
+            .contains(password)
+    );
+    let again = users(&["add", "ada", "--role", "viewer"]);
+    assert!(!again.status.success());
+    assert!(stderr(&again).contains("--replace"), "{}", stderr(&again));
+    let bad = users(&["add", "not a name", "--role", "viewer"]);
+    assert!(!bad.status.success());
+    let out = users(&["add", "bo", "--role", "labeler"]);
+    assert!(out.status.success());
+    let listed = stdout(&users(&["list"]));
+    assert!(
+        listed.contains("ada") && listed.contains("operator") && listed.contains("labeler"),
+        "{listed}"
+    );
+    assert!(users(&["remove", "bo"]).status.success());
+    assert!(!stdout(&users(&["list"])).contains("bo "));
+    assert!(!users(&["remove", "bo"]).status.success());
+
+    std::fs::write(&file, b"{ half a file").expect("write");
+    let out = users(&["add", "cy", "--role", "viewer"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("nothing was changed"), "{}", stderr(&out));
+    assert_eq!(std::fs::read(&file).expect("read"), b"{ half a file");
+
+    // Serving beyond loopback without users is refused before anything starts.
+    std::fs::remove_file(&file).expect("remove");
+    let out = saner(&[
+        "serve",
+        "--http",
+        "0.0.0.0:0",
+        "--users",
+        path.as_str(),
+        "--cloud-test",
+        "10",
+    ]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("saner users add"), "{}", stderr(&out));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -37,7 +37,9 @@ async fn start_link() -> Link {
     std::fs::write(www.join("index.html"), "<!doctype html><p>Saner</p>").expect("index");
     let mut config = LinkConfig::loopback("test-robot", www);
     config.http = SocketAddr::from((Ipv4Addr::LOCALHOST, 0));
-    config.max_client_frame = 64 * 1024;
+    config.limits.max_client_frame = 64 * 1024;
+    // These tests send hundreds of bad frames on purpose: the rate is tested in access.rs.
+    config.limits.messages_per_second = 100_000;
     Link::start(&config).await.expect("the link starts")
 }
 
@@ -408,7 +410,7 @@ async fn the_front_serves_the_page_and_only_upgrades_link_body() {
         let addr = link.http_addr();
         async move {
             let mut s = TcpStream::connect(addr).await.expect("connects");
-            s.write_all(format!("GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").as_bytes())
+            s.write_all(format!("GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n").as_bytes())
                 .await
                 .expect("writes");
             let mut out = String::new();
@@ -423,8 +425,27 @@ async fn the_front_serves_the_page_and_only_upgrades_link_body() {
     assert!(get("/../Cargo.toml").await.starts_with("HTTP/1.1 404"));
     let missing = get("/pkg/saner_web.js").await;
     assert!(missing.contains("scripts/build-web"), "{missing}");
+    // The plugin's private port speaks TLS with a certificate only the front trusts: a plain
+    // WebSocket (what a web page would try after scanning loopback) gets nowhere.
+    assert!(
+        tokio_tungstenite::connect_async(format!("ws://{}", link.plugin_addr()))
+            .await
+            .is_err()
+    );
     let info = get("/link-info").await;
     assert!(info.contains("\"robot\":\"test-robot\""), "{info}");
+    assert!(
+        info.contains("\"role\":\"operator\""),
+        "no login: an operator: {info}"
+    );
+    // A site whose DNS name was rebound to 127.0.0.1 sends its own name as the Host.
+    let mut s = TcpStream::connect(link.http_addr()).await.expect("connects");
+    s.write_all(b"GET /link-info HTTP/1.1\r\nHost: evil.example:8080\r\n\r\n")
+        .await
+        .expect("writes");
+    let mut rebound = String::new();
+    s.read_to_string(&mut rebound).await.expect("reads");
+    assert!(rebound.starts_with("HTTP/1.1 421"), "{rebound}");
     link.close().await;
 }
 

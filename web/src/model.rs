@@ -1,5 +1,6 @@
 //! What the page knows, updated from the link's samples; no DOM here, so it is tested natively.
 
+use saner_shared::wire::access::{LinkInfo, Role};
 use saner_shared::wire::keys::{KeyKind, RequestKey, RobotKeys, Stream};
 use saner_shared::wire::messages::{
     AgentStatus, CloudFrame, EpisodeStatus, JsonMessage, ModulesStatus, RecordingDetail, RecordingList,
@@ -83,7 +84,11 @@ pub enum LinkState {
 #[derive(Debug, Default)]
 pub struct Model {
     pub link: LinkState,
+    /// The robot this agent serves, from `/link-info`; nothing is subscribed before it.
     pub keys: Option<RobotKeys>,
+    /// Who the page is signed in as (`None` without a login) and what that role may send.
+    pub user: Option<String>,
+    pub role: Option<Role>,
     pub status: Option<AgentStatus>,
     pub live: Option<CloudFrame>,
     pub recording_frame: Option<CloudFrame>,
@@ -126,16 +131,37 @@ pub const TRAINING_HISTORY: usize = 2000;
 pub const SUBSCRIBER: u32 = 1;
 
 impl Model {
-    /// The frames to send when the socket opens: a ping and one subscriber on everything
-    /// Saner publishes (the robot's name is learnt from the first sample).
-    pub fn opening_frames() -> Vec<Vec<u8>> {
+    /// What `/link-info` said: the robot to follow and the page's role. `false` when the
+    /// robot's name is not one keys can carry.
+    pub fn set_link_info(&mut self, info: &LinkInfo) -> bool {
+        let Ok(keys) = RobotKeys::new(&info.robot) else {
+            self.problem(format!("the agent serves a robot named {:?}", info.robot));
+            return false;
+        };
+        self.keys = Some(keys);
+        self.user = info.user.clone();
+        self.role = Some(info.role);
+        true
+    }
+
+    /// Whether the page's role may send requests on `key` (no role yet: no).
+    pub fn may(&self, key: RequestKey) -> bool {
+        self.role.is_some_and(|r| r.may_publish(key))
+    }
+
+    /// The frames to send when the socket opens: a ping and one subscriber on everything of
+    /// the robot; none before `/link-info` named it.
+    pub fn opening_frames(&self) -> Vec<Vec<u8>> {
+        let Some(keys) = &self.keys else {
+            return Vec::new();
+        };
         vec![
             ClientFrame::new(ClientMessage::Ping).encode(),
             ClientFrame::acked(
                 1,
                 ClientMessage::DeclareSubscriber {
                     id: SUBSCRIBER,
-                    key: "saner/**".into(),
+                    key: keys.all(),
                     origin: Locality::Any,
                 },
             )
@@ -175,13 +201,6 @@ impl Model {
     fn sample(&mut self, s: Sample, now_unix_ms: f64) -> Changed {
         if !s.put {
             return Changed::Nothing;
-        }
-        // The first robot heard from is the one this page follows.
-        if self.keys.is_none() {
-            let robot = s.key.strip_prefix("saner/").and_then(|r| r.split('/').next());
-            if let Some(k) = robot.and_then(|r| RobotKeys::new(r).ok()) {
-                self.keys = Some(k);
-            }
         }
         let Some(kind) = self.keys.as_ref().and_then(|k| k.classify(&s.key)) else {
             return Changed::Nothing;
@@ -301,7 +320,7 @@ impl Model {
     }
 
     /// A put of `payload` (JSON) on one of the robot's request keys, or `None` before the page
-    /// knows which robot it follows.
+    /// knows which robot it follows. The role is not checked here: the agent does that.
     pub fn request_frame(&self, key: RequestKey, payload: Vec<u8>) -> Option<Vec<u8>> {
         let keys = self.keys.as_ref()?;
         Some(
@@ -366,8 +385,26 @@ mod tests {
     }
 
     #[test]
-    fn samples_update_the_model_and_learn_the_robot() {
+    fn samples_update_the_model_of_the_robot_link_info_names() {
         let mut m = Model::default();
+        assert!(m.opening_frames().is_empty(), "nothing before /link-info");
+        assert_eq!(
+            m.receive(&sample("saner/kitchen-1/cloud", frame().encode()), 1_500.0),
+            Changed::Nothing,
+            "no robot is followed yet"
+        );
+        assert!(m.set_link_info(&LinkInfo {
+            robot: "kitchen-1".into(),
+            agent_version: "0.1.0".into(),
+            user: Some("ada".into()),
+            role: Role::Labeler,
+        }));
+        assert!(m.may(RequestKey::Label) && !m.may(RequestKey::Stop));
+        let opening = m.opening_frames();
+        match ClientFrame::decode(&opening[1]).expect("decodes").message {
+            ClientMessage::DeclareSubscriber { key, .. } => assert_eq!(key, "saner/kitchen-1/**"),
+            other => panic!("{other:?}"),
+        }
         assert_eq!(
             m.receive(&sample("saner/kitchen-1/cloud", frame().encode()), 1_500.0),
             Changed::Live

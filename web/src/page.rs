@@ -3,6 +3,7 @@
 use crate::model::{Changed, ColourMode, LinkState, Model, vertices};
 use crate::view::{View, markers};
 use saner_shared::labels::Verdict;
+use saner_shared::wire::access::{LinkInfo, Role};
 use saner_shared::wire::keys::RequestKey;
 use saner_shared::wire::messages::{Command, CommandAction, JsonMessage, Request, RequestBody};
 use std::cell::RefCell;
@@ -12,7 +13,7 @@ use wasm_bindgen::JsCast;
 use wasm_bindgen::prelude::*;
 use web_sys::{
     BinaryType, Document, Element, HtmlCanvasElement, HtmlInputElement, HtmlSelectElement, MessageEvent,
-    WebSocket,
+    WebSocket, XmlHttpRequest,
 };
 
 /// zenoh-ts waits while this much is queued; so does the page.
@@ -128,7 +129,7 @@ pub fn start() -> Result<(), JsValue> {
     }));
     APP.with(|a| *a.borrow_mut() = Some(app.clone()));
     wire_controls(&app);
-    connect(&app);
+    load_link_info(&app);
     animate(app);
     Ok(())
 }
@@ -141,6 +142,86 @@ fn link_url() -> String {
         "ws"
     };
     format!("{scheme}://{}/link", location.host().unwrap_or_default())
+}
+
+/// Ask the agent which robot it serves and who this page is, then link. Without a session the
+/// agent answers 401 and the page goes to the login.
+fn load_link_info(app: &Rc<RefCell<App>>) {
+    let Ok(xhr) = XmlHttpRequest::new() else {
+        return;
+    };
+    if xhr.open_with_async("GET", "/link-info", true).is_err() {
+        return;
+    }
+    let done = {
+        let app = app.clone();
+        let xhr = xhr.clone();
+        Closure::once_into_js(move || {
+            let status = xhr.status().unwrap_or(0);
+            if status == 401 {
+                if let Some(w) = web_sys::window() {
+                    let _ = w.location().assign("/login");
+                }
+                return;
+            }
+            let info = (status == 200)
+                .then(|| xhr.response_text().ok().flatten())
+                .flatten()
+                .map(|t| LinkInfo::decode(t.as_bytes()));
+            match info {
+                Some(Ok(info)) => {
+                    let known = app.borrow_mut().model.set_link_info(&info);
+                    show_access(&app.borrow().model);
+                    if known {
+                        connect(&app);
+                    }
+                }
+                other => {
+                    let why = match other {
+                        Some(Err(e)) => e.to_string(),
+                        _ => format!("HTTP {status}"),
+                    };
+                    set_text("link-status", &format!("no link info ({why}), retrying"));
+                    app.borrow_mut().model.link = LinkState::Closed;
+                    schedule_reconnect(&app);
+                }
+            }
+        })
+    };
+    xhr.set_onloadend(Some(done.unchecked_ref()));
+    if xhr.send().is_err() {
+        app.borrow_mut().model.link = LinkState::Closed;
+        schedule_reconnect(app);
+    }
+}
+
+/// Grey out what the page's role may not do, and say who is signed in.
+fn show_access(model: &Model) {
+    let role = model.role.unwrap_or(Role::Viewer);
+    if let Ok(list) = document().query_selector_all("[data-needs]") {
+        for i in 0..list.length() {
+            let Some(e) = list.item(i).and_then(|n| n.dyn_into::<Element>().ok()) else {
+                continue;
+            };
+            let needs = e.get_attribute("data-needs").and_then(|n| Role::parse(&n));
+            if needs.is_some_and(|n| role < n) {
+                let _ = e.set_attribute("disabled", "");
+                let _ = e.set_attribute(
+                    "title",
+                    &format!("needs the {} role", needs.map_or("", Role::name)),
+                );
+            } else {
+                let _ = e.remove_attribute("disabled");
+            }
+        }
+    }
+    if let Some(user) = &model.user {
+        set_text("user", user);
+        set_text("role", role.name());
+        if let Some(e) = el("signed-in") {
+            let _ = e.remove_attribute("hidden");
+        }
+    }
 }
 
 fn show_link(model: &Model) {
@@ -171,7 +252,7 @@ fn connect(app: &Rc<RefCell<App>>) {
             let mut a = app.borrow_mut();
             a.model.link = LinkState::Open;
             a.reconnect_delay_ms = 500;
-            for f in Model::opening_frames() {
+            for f in a.model.opening_frames() {
                 let _ = s.send_with_u8_array(&f);
             }
             show_link(&a.model);
@@ -214,9 +295,10 @@ fn schedule_reconnect(app: &Rc<RefCell<App>>) {
         d
     };
     let app = app.clone();
+    // The session may have ended while the link was down: ask again before linking.
     let f = Closure::once_into_js(move || {
         if app.borrow().model.link == LinkState::Closed {
-            connect(&app);
+            load_link_info(&app);
         }
     });
     if let Some(w) = web_sys::window() {
@@ -226,6 +308,11 @@ fn schedule_reconnect(app: &Rc<RefCell<App>>) {
 
 fn send(app: &Rc<RefCell<App>>, key: RequestKey, payload: Vec<u8>) {
     let a = app.borrow();
+    if a.model.role.is_some() && !a.model.may(key) {
+        let role = a.model.role.map_or("", Role::name);
+        set_text("request-status", &format!("not sent: a {role} may not do that"));
+        return;
+    }
     let Some(frame) = a.model.request_frame(key, payload) else {
         set_text("request-status", "not linked to an agent yet");
         return;
@@ -292,7 +379,7 @@ fn wire_controls(app: &Rc<RefCell<App>>) {
                 let _ = s.close();
             }
             app.borrow_mut().reconnect_delay_ms = 500;
-            connect(&app);
+            load_link_info(&app);
         });
     }
     for (id, key, action) in [

@@ -4,6 +4,7 @@
 //! No I/O: the agent and the page (wasm32) use the same code, and the agent's tests run the
 //! codec against the real plugin.
 
+pub mod access;
 pub mod bytes;
 pub mod keys;
 pub mod messages;

@@ -152,7 +152,8 @@ pub struct AccessArgs {
     #[arg(long, default_value_t = 50)]
     pub max_messages_per_second: u32,
 
-    /// Pages linked at once; more are refused until one closes.
+    /// Pages linked at once; more are refused until one closes. The last quarter is kept
+    /// for operators, and one signed-in user may hold at most 8.
     #[arg(long, default_value_t = 32)]
     pub max_pages: u64,
 }

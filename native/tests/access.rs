@@ -683,10 +683,7 @@ async fn unlinked_body() {
     let mut operator = front.link_as(Role::Operator).await;
     // A fourth page is over the limit.
     let cookie = front.login("viewer").await;
-    match front.link_with(Some(&cookie)).await {
-        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 503),
-        other => panic!("expected a 503, got {:?}", other.map(|_| ())),
-    }
+    assert_eq!(refused_with(front.link_with(Some(&cookie)).await), 503);
 
     // The pages that read answer the front's pings and stay; the silent one does not.
     let (listener_closed, operator_closed) = tokio::join!(
@@ -713,4 +710,61 @@ async fn unlinked_body() {
     assert!(operator_closed, "the removed user's page is unlinked");
     assert!(!listener_closed, "other users stay");
     front.link.close().await;
+}
+
+/// The HTTP status a link was refused with.
+fn refused_with(link: Result<Socket, tokio_tungstenite::tungstenite::Error>) -> u16 {
+    match link {
+        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => r.status().as_u16(),
+        other => panic!("expected a refusal, got {:?}", other.map(|_| ())),
+    }
+}
+
+#[test]
+fn the_last_pages_are_kept_for_operators_and_one_user_cannot_take_them_all() {
+    runtime().block_on(async {
+        let limits = FrontLimits {
+            max_links: 4,
+            max_links_per_user: 2,
+            ..FrontLimits::default()
+        };
+        let front = start("slots", limits).await;
+        // One user may hold two pages, not a third.
+        let _viewer = [
+            front.link_as(Role::Viewer).await,
+            front.link_as(Role::Viewer).await,
+        ];
+        assert_eq!(
+            refused_with(front.link_with(Some(&front.login("viewer").await)).await),
+            503
+        );
+        // Another non-operator takes the third page; the fourth is kept for an operator.
+        let _labeler = front.link_as(Role::Labeler).await;
+        assert_eq!(
+            refused_with(front.link_with(Some(&front.login("labeler").await)).await),
+            503
+        );
+        let mut operator = front.link_as(Role::Operator).await;
+        send(&mut operator, ClientFrame::new(ClientMessage::Ping)).await;
+        loop {
+            if let ServerMessage::PingAck { .. } = next(&mut operator).await.message {
+                break;
+            }
+        }
+        // Now every page is taken; one that closes gives its slot back.
+        assert_eq!(
+            refused_with(front.link_with(Some(&front.login("operator").await)).await),
+            503
+        );
+        drop(operator);
+        let deadline = Instant::now() + Duration::from_secs(5);
+        loop {
+            match front.link_with(Some(&front.login("operator").await)).await {
+                Ok(_) => break,
+                Err(_) if Instant::now() < deadline => tokio::time::sleep(Duration::from_millis(100)).await,
+                Err(e) => panic!("the slot came back: {e}"),
+            }
+        }
+        front.link.close().await;
+    });
 }

@@ -60,6 +60,8 @@ pub struct FrontStats {
     pub dropped_frames: AtomicU64,
     /// Connections closed at once because too many were open.
     pub turned_away: AtomicU64,
+    /// Links open per signed-in user.
+    links_per_user: std::sync::Mutex<std::collections::HashMap<String, u64>>,
 }
 
 impl FrontStats {
@@ -90,8 +92,11 @@ pub struct FrontLimits {
     /// The largest WebSocket message a page may send (its requests are small; clouds only go
     /// out).
     pub max_client_frame: usize,
-    /// Pages linked at once; more are answered 503.
+    /// Pages linked at once; more are answered 503. A quarter of them is kept for operators,
+    /// so viewers filling the rest cannot keep the Stop button away.
     pub max_links: u64,
+    /// Pages one signed-in user may link at once.
+    pub max_links_per_user: u64,
     /// TCP connections at once (links, page loads, TLS handshakes); more are closed at once.
     pub max_connections: usize,
     /// Frames a page may send per second, on average; twice as many in a burst. Stops from
@@ -107,6 +112,7 @@ impl Default for FrontLimits {
         Self {
             max_client_frame: 1 << 20,
             max_links: 32,
+            max_links_per_user: 8,
             max_connections: 256,
             messages_per_second: 50,
             idle_timeout: Duration::from_secs(45),
@@ -613,11 +619,16 @@ where
     }
     // The slot is taken before any await, so pages upgrading at once cannot pass the limit
     // together; it is given back when this function returns, however it returns.
-    let Some(_slot) = LinkSlot::take(stats, config.limits.max_links) else {
-        return Response::text("503 Service Unavailable", "too many pages linked")
-            .send(&mut stream)
-            .await
-            .map_err(io);
+    let user = token.is_some().then_some(signed.user.as_str());
+    let _slot = match LinkSlot::take(stats, &config.limits, signed.role, user) {
+        Ok(slot) => slot,
+        Err(why) => {
+            tracing::warn!(%peer, "refused a link: {why}");
+            return Response::text("503 Service Unavailable", why)
+                .send(&mut stream)
+                .await
+                .map_err(io);
+        }
     };
     let accept = derive_accept_key(key.as_bytes());
     let response = format!(
@@ -659,22 +670,62 @@ where
 }
 
 /// One of the front's link slots, held while a page is linked.
-struct LinkSlot<'a>(&'a FrontStats);
+struct LinkSlot<'a> {
+    stats: &'a FrontStats,
+    user: Option<String>,
+}
 
 impl<'a> LinkSlot<'a> {
-    fn take(stats: &'a FrontStats, max: u64) -> Option<Self> {
+    /// Take a slot, or say why not: all taken, those left kept for operators, or the user's
+    /// own share used up.
+    fn take(
+        stats: &'a FrontStats,
+        limits: &FrontLimits,
+        role: Role,
+        user: Option<&str>,
+    ) -> Result<Self, &'static str> {
+        let max = if role == Role::Operator {
+            limits.max_links
+        } else {
+            limits.max_links - limits.max_links / 4
+        };
         let before = stats.open_links.fetch_add(1, Ordering::AcqRel);
         if before >= max {
             stats.open_links.fetch_sub(1, Ordering::AcqRel);
-            return None;
+            return Err(if before >= limits.max_links {
+                "too many pages linked"
+            } else {
+                "the pages left are kept for operators"
+            });
         }
-        Some(Self(stats))
+        let mut slot = Self { stats, user: None };
+        if let Some(user) = user {
+            let Ok(mut per_user) = stats.links_per_user.lock() else {
+                return Err("too many pages linked");
+            };
+            let n = per_user.entry(user.to_owned()).or_default();
+            if *n >= limits.max_links_per_user {
+                return Err("this user has as many pages linked as one may");
+            }
+            *n += 1;
+            slot.user = Some(user.to_owned());
+        }
+        Ok(slot)
     }
 }
 
 impl Drop for LinkSlot<'_> {
     fn drop(&mut self) {
-        self.0.open_links.fetch_sub(1, Ordering::AcqRel);
+        self.stats.open_links.fetch_sub(1, Ordering::AcqRel);
+        if let Some(user) = &self.user
+            && let Ok(mut per_user) = self.stats.links_per_user.lock()
+            && let Some(n) = per_user.get_mut(user)
+        {
+            *n = n.saturating_sub(1);
+            if *n == 0 {
+                per_user.remove(user);
+            }
+        }
     }
 }
 

@@ -201,6 +201,55 @@ async fn answer(ws: &mut Socket, sequence: u32) -> Result<(), String> {
     }
 }
 
+/// Declare subscriber `id` on `key`, acked as `sequence`: `Ok` or the refusal.
+async fn subscribe(ws: &mut Socket, sequence: u32, id: u32, key: String) -> Result<(), String> {
+    send(
+        ws,
+        ClientFrame::acked(
+            sequence,
+            ClientMessage::DeclareSubscriber {
+                id,
+                key,
+                origin: Locality::Any,
+            },
+        ),
+    )
+    .await;
+    answer(ws, sequence).await
+}
+
+/// A ping, answered: the link is up and reads frames.
+async fn ping(ws: &mut Socket) {
+    send(ws, ClientFrame::new(ClientMessage::Ping)).await;
+    loop {
+        if let ServerMessage::PingAck { .. } = next(ws).await.message {
+            return;
+        }
+    }
+}
+
+/// The first cloud a just-subscribed page receives: the agent publishes until one arrives, as
+/// a new subscription reaches the agent's session a moment after its ack.
+async fn first_cloud(link: &Link, ws: &mut Socket) -> saner_shared::wire::remote_api::Sample {
+    for sequence in 0..50 {
+        link.publish_cloud_async(Stream::Cloud, &cloud(sequence))
+            .await
+            .expect("published");
+        if let Ok(sample) = tokio::time::timeout(Duration::from_millis(200), async {
+            loop {
+                if let ServerMessage::Sample(s) = next(ws).await.message {
+                    return s;
+                }
+            }
+        })
+        .await
+        {
+            return sample;
+        }
+    }
+    panic!("no cloud within 10 s of subscribing");
+}
+
 fn label_request(by: &str) -> Request {
     Request {
         id: 1,
@@ -387,42 +436,16 @@ async fn each_role_reaches_the_agent_with_what_the_policy_allows_body() {
     for role in Role::ALL {
         let mut ws = front.link_as(role).await;
         // Every role subscribes to the robot and receives; nothing outside it.
-        send(
-            &mut ws,
-            ClientFrame::acked(
-                1,
-                ClientMessage::DeclareSubscriber {
-                    id: 1,
-                    key: keys.stream(Stream::Cloud),
-                    origin: Locality::Any,
-                },
-            ),
-        )
-        .await;
-        assert_eq!(answer(&mut ws, 1).await, Ok(()), "{role} subscribes");
-        send(
-            &mut ws,
-            ClientFrame::acked(
-                2,
-                ClientMessage::DeclareSubscriber {
-                    id: 2,
-                    key: "saner/**".into(),
-                    origin: Locality::Any,
-                },
-            ),
-        )
-        .await;
-        assert!(answer(&mut ws, 2).await.is_err(), "{role} beyond its robot");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        link.publish_cloud_async(Stream::Cloud, &cloud(1))
-            .await
-            .expect("published");
-        loop {
-            if let ServerMessage::Sample(s) = next(&mut ws).await.message {
-                assert_eq!(s.key, keys.stream(Stream::Cloud));
-                break;
-            }
-        }
+        assert_eq!(
+            subscribe(&mut ws, 1, 1, keys.stream(Stream::Cloud)).await,
+            Ok(()),
+            "{role} subscribes"
+        );
+        assert!(
+            subscribe(&mut ws, 2, 2, "saner/**".into()).await.is_err(),
+            "{role} beyond its robot"
+        );
+        assert_eq!(first_cloud(link, &mut ws).await.key, keys.stream(Stream::Cloud));
 
         // Each request key, as a plain put and through a declared publisher.
         for (i, key) in RequestKey::ALL.into_iter().enumerate() {
@@ -455,7 +478,6 @@ async fn each_role_reaches_the_agent_with_what_the_policy_allows_body() {
             if let Err(why) = answered {
                 assert!(why.contains(role.name()), "{why}");
             }
-            tokio::time::sleep(Duration::from_millis(200)).await;
             send(
                 &mut ws,
                 ClientFrame::new(ClientMessage::PublisherPut {
@@ -490,12 +512,7 @@ async fn each_role_reaches_the_agent_with_what_the_policy_allows_body() {
             assert_eq!(arrived, if allowed { 2 } else { 0 }, "{role} on {key:?}");
         }
         // The connection stayed up through every refusal.
-        send(&mut ws, ClientFrame::new(ClientMessage::Ping)).await;
-        loop {
-            if let ServerMessage::PingAck { .. } = next(&mut ws).await.message {
-                break;
-            }
-        }
+        ping(&mut ws).await;
     }
     assert_eq!(
         client_id::DECLARE_PUBLISHER,
@@ -527,21 +544,12 @@ async fn a_flood_body() {
     let (_stop_sub, mut stops) = link.subscribe(RequestKey::Stop, 1_000).await.expect("subscribes");
 
     let mut watcher = front.link_as(Role::Viewer).await;
-    send(
-        &mut watcher,
-        ClientFrame::acked(
-            1,
-            ClientMessage::DeclareSubscriber {
-                id: 1,
-                key: keys.stream(Stream::Cloud),
-                origin: Locality::Any,
-            },
-        ),
-    )
-    .await;
-    assert_eq!(answer(&mut watcher, 1).await, Ok(()));
+    assert_eq!(
+        subscribe(&mut watcher, 1, 1, keys.stream(Stream::Cloud)).await,
+        Ok(())
+    );
+    first_cloud(link, &mut watcher).await;
     let mut flooder = front.link_as(Role::Operator).await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
 
     // The agent publishes clouds at 30 Hz while the watcher counts what arrives.
     let publishing = Arc::new(std::sync::atomic::AtomicBool::new(true));
@@ -611,6 +619,7 @@ async fn a_flood_body() {
     let arrivals = watching.await.expect("the watcher");
     publishing.store(false, std::sync::atomic::Ordering::Relaxed);
     let _ = publisher.await;
+    // A window for late commands, so the upper bound below counts all that got through.
     tokio::time::sleep(Duration::from_millis(500)).await;
     let mut commands = 0u64;
     while runs.try_recv().is_ok() {
@@ -643,13 +652,9 @@ async fn a_flood_body() {
     );
 
     // And the flooder's own link is still up once its rate allows a frame again.
+    // The wait is what is tested: the bucket refills at the rate (not a synchronisation).
     tokio::time::sleep(Duration::from_millis(1_500)).await;
-    send(&mut flooder, ClientFrame::new(ClientMessage::Ping)).await;
-    loop {
-        if let ServerMessage::PingAck { .. } = next(&mut flooder).await.message {
-            break;
-        }
-    }
+    ping(&mut flooder).await;
 }
 
 #[test]
@@ -745,12 +750,7 @@ fn the_last_pages_are_kept_for_operators_and_one_user_cannot_take_them_all() {
             503
         );
         let mut operator = front.link_as(Role::Operator).await;
-        send(&mut operator, ClientFrame::new(ClientMessage::Ping)).await;
-        loop {
-            if let ServerMessage::PingAck { .. } = next(&mut operator).await.message {
-                break;
-            }
-        }
+        ping(&mut operator).await;
         // Now every page is taken; one that closes gives its slot back.
         assert_eq!(
             refused_with(front.link_with(Some(&front.login("operator").await)).await),

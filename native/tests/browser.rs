@@ -90,25 +90,15 @@ fn run_driver(script: &str, artifacts: &Path, env: &[(&str, &str)]) -> serde_jso
     result
 }
 
-#[test]
-fn the_page_in_chromium_shows_the_agent_and_labels_reach_the_disk() {
-    let www = repo().join("www");
-    assert!(
-        www.join("pkg/saner_web.js").exists(),
-        "the page is not built: run scripts/build-web (scripts/test does)"
-    );
-    let work = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("browser");
-    let _ = std::fs::remove_dir_all(&work);
-    let demos = work.join("demos");
-    let artifacts = work.join("screenshots");
-    std::fs::create_dir_all(&artifacts).expect("folders");
-    let port = saner_native::link::free_loopback_port().expect("a port");
-
+/// `saner serve` on the simulated kitchen (one task, a few training steps, small frames) on a
+/// loopback `port`, with `extra` arguments; the agent, its URL, and the lines it printed
+/// before the URL.
+fn serve(robot: &str, port: u16, demos: &Path, extra: &[&std::ffi::OsStr]) -> (Agent, String, Vec<String>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_saner"))
         .args([
             "serve",
             "--robot",
-            "browser-test",
+            robot,
             "--tasks",
             "bottle-to-sink",
             "--train-steps",
@@ -118,21 +108,47 @@ fn the_page_in_chromium_shows_the_agent_and_labels_reach_the_disk() {
         .arg("--http")
         .arg(format!("127.0.0.1:{port}"))
         .arg("--demos")
-        .arg(&demos)
+        .arg(demos)
         .arg("--www")
-        .arg(&www)
+        .arg(built_www())
+        .args(extra)
         .stdout(Stdio::piped())
         .spawn()
         .expect("saner serve starts");
     let stdout = child.stdout.take().expect("stdout");
     let agent = Agent(child);
-    let mut lines = BufReader::new(stdout).lines();
-    let url = loop {
-        let line = lines.next().expect("saner serve prints its URL").expect("a line");
+    let mut before = Vec::new();
+    for line in BufReader::new(stdout).lines() {
+        let line = line.expect("a line");
         if let Some(url) = line.strip_prefix("Saner supervisor page: ") {
-            break url.to_owned();
+            return (agent, url.to_owned(), before);
         }
-    };
+        before.push(line);
+    }
+    panic!("saner serve ended without printing its URL: {before:?}");
+}
+
+/// The built page's folder; the tests need `scripts/build-web` to have run.
+fn built_www() -> PathBuf {
+    let www = repo().join("www");
+    assert!(
+        www.join("pkg/saner_web.js").exists(),
+        "the page is not built: run scripts/build-web (scripts/test does)"
+    );
+    www
+}
+
+#[test]
+fn the_page_in_chromium_shows_the_agent_and_labels_reach_the_disk() {
+    built_www();
+    let work = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("browser");
+    let _ = std::fs::remove_dir_all(&work);
+    let demos = work.join("demos");
+    let artifacts = work.join("screenshots");
+    std::fs::create_dir_all(&artifacts).expect("folders");
+    let port = saner_native::link::free_loopback_port().expect("a port");
+
+    let (agent, url, _) = serve("browser-test", port, &demos, &[]);
 
     let runtime = tokio::runtime::Runtime::new().expect("a runtime");
     let names = std::sync::Arc::new(std::sync::Mutex::new(BTreeSet::new()));
@@ -241,11 +257,7 @@ fn over_tls_each_role_signs_in_and_gets_what_it_may() {
     use saner_shared::wire::keys::{RequestKey, RobotKeys};
     use saner_shared::wire::messages::{Request, RequestBody};
     use saner_shared::wire::remote_api::{Encoding, Qos};
-    let www = repo().join("www");
-    assert!(
-        www.join("pkg/saner_web.js").exists(),
-        "the page is not built: run scripts/build-web (scripts/test does)"
-    );
+    built_www();
     let work = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("browser-tls");
     let _ = std::fs::remove_dir_all(&work);
     let demos = work.join("demos");
@@ -273,43 +285,15 @@ fn over_tls_each_role_signs_in_and_gets_what_it_may() {
 
     let port = saner_native::link::free_loopback_port().expect("a port");
     let robot = "tls-test";
-    let mut child = Command::new(env!("CARGO_BIN_EXE_saner"))
-        .args([
-            "serve",
-            "--robot",
-            robot,
-            "--tasks",
-            "bottle-to-sink",
-            "--train-steps",
-            "8",
-        ])
-        .args([
-            "--width", "160", "--points", "20000", "--device", "ndarray", "--login",
-        ])
-        .arg("--users")
-        .arg(&users)
-        .arg("--http")
-        .arg(format!("127.0.0.1:{port}"))
-        .arg("--demos")
-        .arg(&demos)
-        .arg("--www")
-        .arg(&www)
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("saner serve starts");
-    let stdout = child.stdout.take().expect("stdout");
-    let agent = Agent(child);
-    let mut lines = BufReader::new(stdout).lines();
-    let mut fingerprint = None;
-    let url = loop {
-        let line = lines.next().expect("saner serve prints its URL").expect("a line");
-        if let Some((_, f)) = line.split_once("SHA-256 fingerprint: ") {
-            fingerprint = Some(f.to_owned());
-        }
-        if let Some(url) = line.strip_prefix("Saner supervisor page: ") {
-            break url.to_owned();
-        }
-    };
+    let (agent, url, printed) = serve(
+        robot,
+        port,
+        &demos,
+        &["--login".as_ref(), "--users".as_ref(), users.as_os_str()],
+    );
+    let fingerprint = printed
+        .iter()
+        .find_map(|l| l.split_once("SHA-256 fingerprint: ").map(|(_, f)| f.to_owned()));
     assert!(url.starts_with("https://"), "{url}");
     let printed = fingerprint.expect("the certificate's fingerprint is printed");
     let pem = std::fs::read(users.with_file_name("tls-cert.pem")).expect("the generated certificate");

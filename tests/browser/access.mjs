@@ -4,7 +4,7 @@
 // Prints progress lines and, last, `RESULT <json>`.
 // Env: SANER_URL, SANER_PASSWORD, SANER_FORGED_LABEL (hex of a remote-api frame),
 // SANER_ARTIFACTS, CHROMIUM.
-import { chromium } from "playwright-core";
+import { launchChromium } from "./launch.mjs";
 import { mkdirSync } from "node:fs";
 
 const url = process.env.SANER_URL;
@@ -14,12 +14,7 @@ const artifacts = process.env.SANER_ARTIFACTS ?? ".";
 mkdirSync(artifacts, { recursive: true });
 const log = (...a) => console.log("access:", ...a);
 
-const browser = await chromium.launch({
-  executablePath: process.env.CHROMIUM ?? "/usr/bin/chromium",
-  headless: true,
-  args: ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-quic",
-    "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync"],
-});
+const browser = await launchChromium();
 const result = {};
 
 // The agent's certificate is self-signed: the test accepts it, as a supervisor would after

@@ -1,7 +1,7 @@
 // Drives the supervisor page in Debian's Chromium for native/tests/browser.rs: link, live
 // cloud, the active module, attention colouring, and labelling a recording, then a reload.
 // Prints progress lines and, last, `RESULT <json>`. Env: SANER_URL, SANER_ARTIFACTS, CHROMIUM.
-import { chromium } from "playwright-core";
+import { launchChromium } from "./launch.mjs";
 import { mkdirSync } from "node:fs";
 
 const url = process.env.SANER_URL;
@@ -9,14 +9,7 @@ const artifacts = process.env.SANER_ARTIFACTS ?? ".";
 mkdirSync(artifacts, { recursive: true });
 const log = (...a) => console.log("page:", ...a);
 
-const browser = await chromium.launch({
-  executablePath: process.env.CHROMIUM ?? "/usr/bin/chromium",
-  headless: true,
-  // No network beyond loopback here: keep Chromium from reaching out. SwiftShader gives
-  // WebGL2 without a GPU.
-  args: ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-quic",
-    "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync"],
-});
+const browser = await launchChromium();
 const result = {};
 try {
   const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });

@@ -178,6 +178,16 @@ mod tests {
         }
     }
 
+    fn publisher_put(publisher: u32) -> ClientMessage {
+        ClientMessage::PublisherPut {
+            publisher,
+            payload: vec![],
+            encoding: None,
+            attachment: None,
+            timestamp: None,
+        }
+    }
+
     fn subscribe(id: u32, key: &str) -> ClientMessage {
         ClientMessage::DeclareSubscriber {
             id,
@@ -228,13 +238,7 @@ mod tests {
                 // A publisher's puts are judged by the key it was declared on.
                 let mut declared = Declarations::default();
                 declared.apply(&declare, &keys);
-                let publisher_put = ClientMessage::PublisherPut {
-                    publisher: 3,
-                    payload: vec![],
-                    encoding: None,
-                    attachment: None,
-                    timestamp: None,
-                };
+                let publisher_put = publisher_put(3);
                 if expected.is_some() {
                     assert_eq!(
                         policy.check(&publisher_put, &declared).ok(),
@@ -306,13 +310,7 @@ mod tests {
                 .check(&declare_publisher(3, "saner/r1/cmd/stop"), &declared)
                 .is_err()
         );
-        let publisher_put = ClientMessage::PublisherPut {
-            publisher: 3,
-            payload: vec![],
-            encoding: None,
-            attachment: None,
-            timestamp: None,
-        };
+        let publisher_put = publisher_put(3);
         assert_eq!(
             policy.check(&publisher_put, &declared),
             Ok(Admitted::Counted),

@@ -2,8 +2,8 @@
 
 use crate::device::DeviceChoice;
 use crate::{
-    act_report, cloud_report, demos_cmd, experiment, library_train, robot_cmd, serve, sim_cmd, train,
-    users_cmd,
+    act_report, bench_cmd, cloud_report, demos_cmd, experiment, library_train, robot_cmd, serve, sim_cmd,
+    train, users_cmd,
 };
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use saner_shared::model::AbipVariant;
@@ -68,6 +68,9 @@ pub enum Command {
     /// Recompute the five continual-learning metrics from a file of R values and print the
     /// paper-style table.
     Metrics(experiment::MetricsArgs),
+    /// Time the learning core on this machine's CPU or GPU (ABIP training step and inference,
+    /// SANER and CLEAR updates) on synthetic kitchens of chosen sizes; the last line is JSON.
+    Bench(bench_cmd::BenchArgs),
 }
 
 /// Where the frames come from.
@@ -187,5 +190,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Serve(args) => serve::run(&args),
         Command::Robot(args) => robot_cmd::run(&args),
         Command::Users(args) => users_cmd::run(&args),
+        Command::Bench(args) => bench_cmd::run(&args),
     }
 }

@@ -1,4 +1,5 @@
-//! Choosing the burn device at run time: `--device auto|flex|ndarray|wgpu`.
+//! Choosing the burn device at run time: `--device auto|flex|ndarray|wgpu` (and `cuda` in a
+//! build with the `cuda` feature).
 
 use burn::prelude::*;
 use burn::tensor::wgpu::WgpuBackend;
@@ -19,6 +20,9 @@ pub enum DeviceChoice {
     /// The GPU through wgpu (Vulkan, Metal or DX12). Also runs on a software Vulkan driver
     /// such as Mesa's lavapipe, slowly.
     Wgpu,
+    /// An NVIDIA GPU through CUDA (burn's CUDA backend; this build has the `cuda` feature).
+    #[cfg(feature = "cuda")]
+    Cuda,
 }
 
 /// Why no device could be had.
@@ -29,6 +33,8 @@ pub enum DeviceError {
          (mesa-vulkan-drivers) gives a CPU adapter; a GPU needs its vendor's Vulkan driver"
     )]
     Wgpu(String),
+    #[error("CUDA found no usable GPU: {0}. It needs an NVIDIA GPU and its driver (nvidia-smi lists them)")]
+    Cuda(String),
 }
 
 /// A ready device and what it is, in words, for the log.
@@ -62,8 +68,31 @@ fn wgpu_device() -> Result<(Device, String, DeviceType), DeviceError> {
     Ok((device, description, info.device_type))
 }
 
-/// Make the device `choice` asks for. `auto` never settles on a software adapter: a CPU
-/// backend beats a CPU emulating a GPU.
+/// The first CUDA GPU, if one answers: a tensor is made and read back, since burn's CUDA
+/// client panics on first use where there is no driver.
+#[cfg(feature = "cuda")]
+fn cuda_device() -> Result<(Device, String), DeviceError> {
+    let attempt = std::panic::catch_unwind(|| {
+        let device = Device::cuda(0);
+        Tensor::<1>::zeros([1], &device).into_data();
+        device
+    });
+    match attempt {
+        Ok(device) => Ok((device, "cuda: GPU 0".to_owned())),
+        Err(panic) => {
+            let reason = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| (*s).to_owned()))
+                .unwrap_or_else(|| "the CUDA client failed to start".to_owned());
+            Err(DeviceError::Cuda(reason))
+        }
+    }
+}
+
+/// Make the device `choice` asks for. `auto` takes CUDA first where it is built in, then a
+/// hardware GPU through wgpu, and never settles on a software adapter: a CPU backend beats a
+/// CPU emulating a GPU.
 pub fn select(choice: DeviceChoice) -> Result<SelectedDevice, DeviceError> {
     let flex = || SelectedDevice {
         device: Device::flex(),
@@ -79,7 +108,12 @@ pub fn select(choice: DeviceChoice) -> Result<SelectedDevice, DeviceError> {
             let (device, description, _) = wgpu_device()?;
             SelectedDevice { device, description }
         }
-        DeviceChoice::Auto => match wgpu_device() {
+        #[cfg(feature = "cuda")]
+        DeviceChoice::Cuda => {
+            let (device, description) = cuda_device()?;
+            SelectedDevice { device, description }
+        }
+        DeviceChoice::Auto => match auto_gpu() {
             Ok((
                 device,
                 description,
@@ -95,6 +129,16 @@ pub fn select(choice: DeviceChoice) -> Result<SelectedDevice, DeviceError> {
             }
         },
     })
+}
+
+/// The GPU `auto` tries first: CUDA where it is built in and answers, else wgpu's adapter.
+fn auto_gpu() -> Result<(Device, String, DeviceType), DeviceError> {
+    #[cfg(feature = "cuda")]
+    match cuda_device() {
+        Ok((device, description)) => return Ok((device, description, DeviceType::DiscreteGpu)),
+        Err(e) => tracing::debug!(error = %e, "no CUDA GPU; trying wgpu"),
+    }
+    wgpu_device()
 }
 
 /// burn 0.22 deprecates ndarray in favour of flex, but the issue tracker's CI contract names

@@ -4,6 +4,7 @@
 //! subcommands, the end-to-end tests and the benchmarks reach the same code.
 
 pub mod act_report;
+pub mod bench_cmd;
 pub mod cli;
 pub mod cloud_report;
 pub mod demos_cmd;

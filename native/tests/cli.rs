@@ -496,3 +496,75 @@ fn users_are_added_listed_and_removed_and_a_corrupt_file_is_left_alone() {
     assert!(stderr(&out).contains("saner users add"), "{}", stderr(&out));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `saner bench` times each measure at each size and ends with one JSON line a script can
+/// read: the device, the batch, and a median per measure and size.
+#[test]
+fn bench_times_the_learning_core_and_ends_with_json() {
+    let out = saner(&[
+        "bench",
+        "--device",
+        "flex",
+        "--points",
+        "300",
+        "--points",
+        "500",
+        "--batch",
+        "2",
+        "--seconds",
+        "0.01",
+    ]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let text = stdout(&out);
+    let last = text.lines().last().unwrap_or_default();
+    let json: serde_json::Value = serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {last:?}"));
+    assert_eq!(json["device"], "flex (CPU)");
+    assert_eq!(json["batch"], 2);
+    for measure in [
+        "abip_train_ms",
+        "abip_infer_ms",
+        "saner_update_ms",
+        "clear_update_ms",
+    ] {
+        for size in ["300", "500"] {
+            let ms = json[measure][size]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{measure} at {size}: {json}"));
+            assert!(ms > 0.0 && ms.is_finite(), "{measure} at {size}: {ms}");
+        }
+    }
+    // The table names each measure with its median.
+    assert!(text.contains("| abip_train_ms |"), "{text}");
+    let out = saner(&["bench", "--points", "10"]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("--points must be at least 64"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+/// The GPU benchmark script refuses a machine without an NVIDIA GPU before building anything,
+/// and says what to run instead.
+#[test]
+fn bench_gpu_says_plainly_that_there_is_no_gpu() {
+    let gpu = Command::new("nvidia-smi")
+        .arg("-L")
+        .output()
+        .is_ok_and(|o| o.status.success() && !o.stdout.is_empty());
+    if gpu {
+        eprintln!("this machine has an NVIDIA GPU: the no-GPU refusal cannot be checked here");
+        return;
+    }
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/bench-gpu");
+    // A PATH with the basic tools and no nvidia-smi, as on a machine without the driver.
+    let out = Command::new("bash")
+        .arg(&script)
+        .env("PATH", "/usr/bin:/bin")
+        .output()
+        .expect("bash runs the script");
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(err.contains("needs an NVIDIA GPU"), "{err}");
+    assert!(err.contains("./scripts/run bench"), "{err}");
+}

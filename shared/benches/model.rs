@@ -1,22 +1,20 @@
-//! ABIP at the paper's sizes on both CPU backends (flex and ndarray): one inference and one
-//! training step at batch 4, the memory each one peaks at, plus a matmul per backend to measure
-//! the machine's attainable rate.
+//! ABIP at the paper's size and a quick one on flex, the CPU backend the agent trains on: one
+//! training step (forward, backward, Adam) and one inference at batch 4, each timed with the
+//! host-side sampling (FPS, radius queries, padding) inside, as a training step runs, and
+//! without it; the peak resident set of the paper-size step; and a matmul, for the rate the
+//! machine attains.
 //!
-//! `cargo bench -p saner-shared --bench model`. The clouds are the synthetic kitchen's,
-//! subsampled to about 6,000 current + 800 context points (the paper's size) and 1,500 (a
-//! quick size). The peak resident set is measured once per case, before criterion's timing,
-//! and printed.
+//! `cargo bench --profile dev --workspace --bench model`. A batch holds four different
+//! synthetic kitchens, each cloud a little smaller than the one before (so points, centres
+//! and neighbourhoods are padded): 6,000 current + 800 context points for the paper's size
+//! (the action stream adds its end-effector lattice), 1,300 + 200 for the quick one.
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use saner_shared::camera::ImageOrientation;
-use saner_shared::cloud::PointCloud;
-use saner_shared::model::batch::{CloudBatch, SamplingPlan};
-use saner_shared::model::{AbipConfig, AbipInput, AbipLossWeights, AbipTarget, AbipVariant};
-use saner_shared::pipeline::CloudPipeline;
-use saner_shared::rng::Rng;
-use saner_shared::synthetic::{Moment, SyntheticKitchen};
+use saner_shared::model::batch::SamplingPlan;
+use saner_shared::model::{AbipConfig, AbipLossWeights, AbipVariant, PreparedFrames};
+use saner_shared::workload::{kitchen_streams, prepared_frames, training_batch};
 use std::time::Duration;
 
 /// This process's resident set, now and at its high-water mark since the last reset, in MiB
@@ -51,116 +49,83 @@ fn report_peak(what: &str, f: impl FnOnce()) {
     }
 }
 
-#[allow(deprecated)]
-fn backends() -> [(&'static str, Device); 2] {
-    [("flex", Device::flex()), ("ndarray", Device::ndarray())]
-}
-
-/// Keep `n` points of `cloud`, in order, chosen at random.
-fn subsample(cloud: &PointCloud, n: usize, rng: &mut Rng) -> PointCloud {
-    let mut order: Vec<u32> = (0..cloud.len() as u32).collect();
-    for i in 0..n.min(order.len()) {
-        let j = i + rng.below((order.len() - i) as u64) as usize;
-        order.swap(i, j);
-    }
-    let mut kept = order[..n.min(order.len())].to_vec();
-    kept.sort_unstable();
-    cloud.select(&kept)
-}
-
-fn step_input(current_points: usize, context_points: usize, device: &Device) -> (AbipInput, AbipTarget) {
-    let kitchen = SyntheticKitchen::new(7);
-    let context = kitchen.render(Moment::Start, ImageOrientation::RotatedClockwise);
-    let current = kitchen.render(Moment::Now, ImageOrientation::RotatedClockwise);
-    let pipeline = CloudPipeline::default();
-    let mut rng = Rng::seed_from_u64(1);
-    let streams = pipeline
-        .observation_clouds(&context, &current, &mut rng)
-        .expect("the kitchen is in view");
-    let sized = |c: &PointCloud, rng: &mut Rng| {
-        let [ctx, cur, ee] = c.count_by_kind();
-        assert!(
-            cur >= current_points && ctx >= context_points,
-            "kitchen too small: {ctx} + {cur} + {ee}"
-        );
-        // Context points come first, then current; the end-effector lattice (action stream)
-        // is kept whole at the front.
-        let ee_part = c.select(&(0..ee as u32).collect::<Vec<_>>());
-        let ctx_part = c.select(&(ee as u32..(ee + ctx) as u32).collect::<Vec<_>>());
-        let cur_part = c.select(&((ee + ctx) as u32..c.len() as u32).collect::<Vec<_>>());
-        let mut out = ee_part;
-        out.extend_from(&subsample(&ctx_part, context_points, rng));
-        out.extend_from(&subsample(&cur_part, current_points, rng));
-        out
-    };
-    let mrp = sized(&streams.mrp, &mut rng);
-    let action = sized(&streams.action, &mut rng);
-    let plan = SamplingPlan::default();
-    let batch = |c: &PointCloud, seed| CloudBatch::new(&[c, c, c, c], &plan, seed, device).expect("batch");
-    let input = AbipInput {
-        mrp: batch(&mrp, 1),
-        action: batch(&action, 2),
-        gripper: Tensor::zeros([4, 1], device),
-    };
-    let target = AbipTarget {
-        position: Tensor::from_data(TensorData::new([0.1f32, -0.5, 1.0].repeat(4), [4, 3]), device),
-        quaternion: Tensor::from_data(TensorData::new([0.0f32, 0.0, 0.0, 1.0].repeat(4), [4, 4]), device),
-        gripper: Tensor::zeros([4, 1], device),
-        completion: Tensor::zeros([4, 1], device),
-    };
-    (input, target)
+fn frames(current: usize, context: usize) -> PreparedFrames {
+    prepared_frames(kitchen_streams(current, context, 4, 7).expect("the kitchen is in view"))
 }
 
 fn abip(c: &mut Criterion) {
-    for (backend, base) in backends() {
-        let mut group = c.benchmark_group(format!("abip_{backend}_batch4"));
-        group.sample_size(10).measurement_time(Duration::from_secs(20));
-        for (label, current, context) in [("6000+800 points", 6000, 800), ("1500 points", 1300, 200)] {
-            let device = base.clone();
-            device.seed(1);
-            let (input, _) = step_input(current, context, &device);
-            let model = AbipConfig::new().init(AbipVariant::Full, &device);
-            report_peak(&format!("{backend} inference at {label}"), || {
-                model.forward(&input).action().into_data();
-            });
-            group.bench_function(BenchmarkId::new("inference", label), |b| {
-                b.iter(|| model.forward(&input).action().into_data())
-            });
+    let plan = SamplingPlan::default();
+    let mut group = c.benchmark_group("abip_flex_batch4");
+    group.sample_size(10).measurement_time(Duration::from_secs(20));
+    for (label, current, context) in [("6000+800 points", 6000, 800), ("1500 points", 1300, 200)] {
+        let frames = frames(current, context);
+        let mut seed = 0u64;
+        let mut next_seed = move || {
+            seed += 1;
+            seed
+        };
 
-            let device = base.clone().autodiff();
-            device.seed(1);
-            let (input, target) = step_input(current, context, &device);
-            let mut model = Some(AbipConfig::new().init(AbipVariant::Full, &device));
-            let mut optimiser = AdamConfig::new().init();
-            let mut step = || {
-                let m = model.take().expect("model");
-                let loss = m.forward(&input).loss(&target, AbipLossWeights::SINGLE_TASK);
-                let grads = GradientsParams::from_grads(loss.total.backward(), &m);
-                model = Some(optimiser.step(3e-4, m, grads));
-            };
-            // The first step allocates Adam's moments; the peak of a later one is the
-            // steady state.
-            step();
-            report_peak(&format!("{backend} training step at {label}"), &mut step);
-            group.bench_function(BenchmarkId::new("train step", label), |b| b.iter(&mut step));
-        }
-        group.finish();
+        let device = Device::flex();
+        device.seed(1);
+        let model = AbipConfig::new().init(AbipVariant::Full, &device);
+        let fixed = training_batch(&frames, &plan, 1, &device).expect("batch");
+        group.bench_function(BenchmarkId::new("inference, sampling outside", label), |b| {
+            b.iter(|| model.forward(&fixed.input).action().into_data())
+        });
+        group.bench_function(BenchmarkId::new("inference, sampling included", label), |b| {
+            b.iter(|| {
+                let batch = training_batch(&frames, &plan, next_seed(), &device).expect("batch");
+                model.forward(&batch.input).action().into_data()
+            })
+        });
+
+        let device = Device::flex().autodiff();
+        device.seed(1);
+        let mut model = Some(AbipConfig::new().init(AbipVariant::Full, &device));
+        let mut optimiser = AdamConfig::new().init();
+        let fixed = training_batch(&frames, &plan, 1, &device).expect("batch");
+        let mut step = |batch: &saner_shared::model::TrainingBatch| {
+            let m = model.take().expect("model");
+            let loss = m
+                .forward(&batch.input)
+                .loss(&batch.target, AbipLossWeights::SINGLE_TASK);
+            let grads = GradientsParams::from_grads(loss.total.backward(), &m);
+            model = Some(optimiser.step(3e-4, m, grads));
+        };
+        // The first step allocates Adam's moments; the peak of a later one is the steady state.
+        step(&fixed);
+        report_peak(
+            &format!("flex training step at {label}, sampling included"),
+            || {
+                let batch = training_batch(&frames, &plan, next_seed(), &device).expect("batch");
+                step(&batch)
+            },
+        );
+        group.bench_function(BenchmarkId::new("train step, sampling outside", label), |b| {
+            b.iter(|| step(&fixed))
+        });
+        group.bench_function(BenchmarkId::new("train step, sampling included", label), |b| {
+            b.iter(|| {
+                let batch = training_batch(&frames, &plan, next_seed(), &device).expect("batch");
+                step(&batch)
+            })
+        });
     }
+    group.finish();
 }
 
-/// A matmul of the shape the set-abstraction MLPs run ([messages, 64] x [64, 128], batched),
-/// for the fraction of attainable peak the network reaches.
+/// A matmul of the shape the set-abstraction MLPs run ([messages, 64] x [64, 128]), for the
+/// share of the attainable rate the network reaches.
 fn matmul_peak(c: &mut Criterion) {
-    for (backend, device) in backends() {
-        let a = Tensor::<2>::random([65_536, 64], burn::tensor::Distribution::Default, &device);
-        let b = Tensor::<2>::random([64, 128], burn::tensor::Distribution::Default, &device);
-        let mut group = c.benchmark_group(format!("matmul_{backend}"));
-        group.sample_size(20);
-        group.bench_function("65536x64 by 64x128 (1.07 GFLOP)", |bench| {
-            bench.iter(|| a.clone().matmul(b.clone()).into_data())
-        });
-        group.finish();
-    }
+    let device = Device::flex();
+    let a = Tensor::<2>::random([65_536, 64], burn::tensor::Distribution::Default, &device);
+    let b = Tensor::<2>::random([64, 128], burn::tensor::Distribution::Default, &device);
+    let mut group = c.benchmark_group("matmul_flex");
+    group.sample_size(20);
+    group.bench_function("65536x64 by 64x128 (1.07 GFLOP)", |bench| {
+        bench.iter(|| a.clone().matmul(b.clone()).into_data())
+    });
+    group.finish();
 }
 
 criterion_group!(benches, abip, matmul_peak);

@@ -24,3 +24,5 @@ pub mod sampling;
 pub mod synthetic;
 mod voxel;
 pub mod wire;
+#[cfg(feature = "model")]
+pub mod workload;

@@ -11,6 +11,7 @@ use crate::model::{
 use crate::rng::Rng;
 use burn::optim::AdamConfig;
 use burn::prelude::*;
+use rayon::prelude::*;
 
 /// How much a drift event adds to a module's uncertainty factors.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -314,15 +315,18 @@ impl Saner {
         rng: &mut Rng,
     ) -> Result<(CloudBatch, Tensor<2>), LearnError> {
         let passes = self.config.critic_passes.max(1);
-        let mut clouds = Vec::with_capacity(passes);
-        for _ in 0..passes {
-            clouds.push(
+        // One seed per pass, drawn in order, so the passes pipeline in parallel and still
+        // come out the same on every run.
+        let seeds: Vec<u64> = (0..passes).map(|_| rng.next_u64()).collect();
+        let clouds = seeds
+            .into_par_iter()
+            .map(|seed| {
                 self.settings
                     .pipeline
-                    .observation_clouds(context, current, rng)
-                    .map_err(crate::model::BatchError::from)?,
-            );
-        }
+                    .observation_clouds(context, current, &mut Rng::seed_from_u64(seed))
+                    .map_err(crate::model::BatchError::from)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         let action: Vec<_> = clouds.iter().map(|c| &c.action).collect();
         let device = self.device.clone().inner();
         let cloud = CloudBatch::new(&action, &self.settings.plan, rng.next_u64(), &device)
@@ -597,6 +601,12 @@ impl ContinualLearner for Saner {
     /// Every critic once on the episode's first observation. The 5 passes vary the pooling
     /// picks, FPS starts and augmentation as in training: the averaging exists for exactly
     /// that noise, and the critics learned their scores under it.
+    ///
+    /// The module with the highest predicted score v acts. Chosen: the paper says only that
+    /// every critic runs for each episode. Training's activation adds `k_act (1 + f_act) |u|`
+    /// so that an uncertain, newly created module gets trained; an episode is not training,
+    /// and with that bonus a module created moments before would act on every task because it
+    /// is new, not because its critic expects it to do well.
     fn begin_episode(
         &mut self,
         context: &Observation,
@@ -606,7 +616,10 @@ impl ContinualLearner for Saner {
             return Err(LearnError::Untrained);
         }
         let scores = self.scores(context, context, rng)?;
-        let module = Self::best(&scores);
+        let module = scores
+            .iter()
+            .max_by(|a, b| a.score.total_cmp(&b.score))
+            .map_or(0, |s| s.module);
         self.state.episode_module = Some(module);
         Ok((module, scores))
     }

@@ -75,6 +75,16 @@ pub struct APointNet {
 }
 
 impl APointNet {
+    /// This encoder with both set abstractions computing the plain way
+    /// ([`SetAbstraction::forward_reference`]), for tests and benchmarks.
+    pub fn into_reference(self) -> Self {
+        Self {
+            sa1: self.sa1.into_reference(),
+            sa2: self.sa2.into_reference(),
+            ..self
+        }
+    }
+
     /// # Shapes
     /// - `positions`: `[batch, points, 3]`, `features`: `[batch, points, input_features]`
     pub fn forward(

@@ -191,6 +191,16 @@ pub struct Abip {
 }
 
 impl Abip {
+    /// This policy with every set abstraction computing the plain way, for tests and
+    /// benchmarks that compare it with the optimised one.
+    pub fn into_reference(self) -> Self {
+        Self {
+            mrp_stream: self.mrp_stream.map(APointNet::into_reference),
+            action_stream: self.action_stream.into_reference(),
+            ..self
+        }
+    }
+
     pub fn variant(&self) -> AbipVariant {
         self.variant
     }

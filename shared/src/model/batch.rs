@@ -10,8 +10,13 @@ use super::a_pointnet::APointNetIndices;
 use super::set_abstraction::SetAbstractionIndices;
 use crate::cloud::PointCloud;
 use crate::features::{POINT_FEATURES, point_features};
-use crate::sampling::{FpsStart, SamplingError, furthest_point_sampling, radius_query, sample_count};
+use crate::sampling::{
+    FpsStart, NeighbourhoodPlan, Neighbourhoods, SamplingError, furthest_point_sampling, radius_query,
+    sample_count,
+};
 use burn::prelude::*;
+use rayon::prelude::*;
+use std::sync::Arc;
 
 /// One set abstraction's sampling: the paper's SA1 is `(0.5, 0.05, 32)`, SA2 `(0.25, 0.2, 32)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,11 +52,11 @@ impl Default for SamplingPlan {
 }
 
 /// One layer's indices for one sample: centres (indices into the layer's input points) and
-/// `centres x k` neighbours.
+/// their neighbourhoods.
 #[derive(Debug, Clone)]
 struct SampleLayer {
     centres: Vec<u32>,
-    neighbours: Vec<u32>,
+    neighbours: Neighbourhoods,
 }
 
 /// A batch ready for A-PointNet.
@@ -72,18 +77,12 @@ pub struct CloudBatch {
 impl CloudBatch {
     /// The same batch without autodiff.
     pub fn inner(&self) -> Self {
-        let layer = |l: &SetAbstractionIndices| SetAbstractionIndices {
-            centres: l.centres.clone().inner(),
-            neighbours: l.neighbours.clone().inner(),
-            centre_mask: l.centre_mask.clone().inner(),
-            ..l.clone()
-        };
         Self {
             positions: self.positions.clone().inner(),
             features: self.features.clone().inner(),
             indices: APointNetIndices {
-                sa1: layer(&self.indices.sa1),
-                sa2: layer(&self.indices.sa2),
+                sa1: self.indices.sa1.inner(),
+                sa2: self.indices.sa2.inner(),
             },
             points: self.points.clone(),
             centres: self.centres.clone(),
@@ -102,23 +101,26 @@ impl CloudBatch {
             return Err(SamplingError::Empty);
         }
         let batch = clouds.len();
-        let mut per_sample: Vec<Vec<SampleLayer>> = Vec::with_capacity(batch);
-        for (b, cloud) in clouds.iter().enumerate() {
-            // Each layer samples the previous layer's centres.
-            let mut points: Vec<[f32; 3]> = cloud.positions().to_vec();
-            let mut layers = Vec::with_capacity(plan.layers.len());
-            for (l, layer) in plan.layers.iter().enumerate() {
-                let count = sample_count(points.len(), layer.ratio)?;
-                let start = FpsStart::Seeded(seed ^ ((b as u64) << 8) ^ l as u64);
-                let centres = furthest_point_sampling(&points, count, start)?;
-                let centre_points: Vec<[f32; 3]> = centres.iter().map(|&i| points[i as usize]).collect();
-                let neighbours =
-                    radius_query(&points, &centre_points, layer.radius, layer.neighbours)?.indices;
-                layers.push(SampleLayer { centres, neighbours });
-                points = centre_points;
-            }
-            per_sample.push(layers);
-        }
+        // Samples are independent: their sampling runs in parallel, each from its own seed.
+        let per_sample: Vec<Vec<SampleLayer>> = clouds
+            .par_iter()
+            .enumerate()
+            .map(|(b, cloud)| {
+                // Each layer samples the previous layer's centres.
+                let mut points: Vec<[f32; 3]> = cloud.positions().to_vec();
+                let mut layers = Vec::with_capacity(plan.layers.len());
+                for (l, layer) in plan.layers.iter().enumerate() {
+                    let count = sample_count(points.len(), layer.ratio)?;
+                    let start = FpsStart::Seeded(seed ^ ((b as u64) << 8) ^ l as u64);
+                    let centres = furthest_point_sampling(&points, count, start)?;
+                    let centre_points: Vec<[f32; 3]> = centres.iter().map(|&i| points[i as usize]).collect();
+                    let neighbours = radius_query(&points, &centre_points, layer.radius, layer.neighbours)?;
+                    layers.push(SampleLayer { centres, neighbours });
+                    points = centre_points;
+                }
+                Ok(layers)
+            })
+            .collect::<Result<_, SamplingError>>()?;
 
         let max_points = clouds.iter().map(|c| c.len()).max().unwrap_or(0);
         let mut positions = vec![0.0f32; batch * max_points * 3];
@@ -137,27 +139,27 @@ impl CloudBatch {
         let mut layers = Vec::with_capacity(2);
         for (l, layer) in plan.layers.iter().enumerate() {
             let s = per_sample.iter().map(|p| p[l].centres.len()).max().unwrap_or(0);
-            let k = layer.neighbours;
             let mut centres = Vec::with_capacity(batch * s);
-            let mut neighbours = Vec::with_capacity(batch * s * k);
             let mut mask = Vec::with_capacity(batch * s);
             for (b, sample) in per_sample.iter().enumerate() {
                 let base = (b * input_rows) as i64;
                 let own = &sample[l];
                 centres.extend(own.centres.iter().map(|&i| base + i64::from(i)));
-                neighbours.extend(own.neighbours.iter().map(|&i| base + i64::from(i)));
                 let pad = s - own.centres.len();
                 centres.extend(std::iter::repeat_n(base, pad));
-                neighbours.extend(std::iter::repeat_n(base, pad * k));
                 mask.extend(std::iter::repeat_n(1.0f32, own.centres.len()));
                 mask.extend(std::iter::repeat_n(0.0f32, pad));
             }
+            let neighbourhoods: Vec<&Neighbourhoods> = per_sample.iter().map(|p| &p[l].neighbours).collect();
+            let layer_plan = NeighbourhoodPlan::new(&neighbourhoods, input_rows, s)?;
+            let hits = layer_plan.hits();
             layers.push(SetAbstractionIndices {
                 centres: Tensor::<1, Int>::from_data(TensorData::new(centres, [batch * s]), device),
-                neighbours: Tensor::<1, Int>::from_data(TensorData::new(neighbours, [batch * s * k]), device),
                 centre_mask: Tensor::<3>::from_data(TensorData::new(mask, [batch, s, 1]), device),
+                hits: Tensor::<2>::from_data(TensorData::new(hits, [batch * s, 1]), device),
+                plan: Arc::new(layer_plan),
                 centres_per_sample: s,
-                neighbours_per_centre: k,
+                neighbours_per_centre: layer.neighbours,
             });
             input_rows = s;
         }

@@ -109,6 +109,14 @@ pub struct CriticLoss {
 }
 
 impl Critic {
+    /// This critic with its set abstractions computing the plain way, for tests.
+    pub fn into_reference(self) -> Self {
+        Self {
+            encoder: self.encoder.into_reference(),
+            ..self
+        }
+    }
+
     /// # Shapes
     /// - `gripper`: `[batch, 1]`
     pub fn forward(&self, cloud: &CloudBatch, gripper: Tensor<2>) -> CriticOutput {

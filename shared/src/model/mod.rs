@@ -10,6 +10,7 @@ mod act;
 pub mod batch;
 mod critic;
 mod masked_instance_norm;
+pub mod message_sum;
 mod set_abstraction;
 mod shared_mlp;
 mod training;

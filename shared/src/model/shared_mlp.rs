@@ -37,6 +37,16 @@ pub struct SharedMlp {
 }
 
 impl SharedMlp {
+    /// The linear layers, first to last.
+    pub(crate) fn layers(&self) -> &[Linear] {
+        &self.layers
+    }
+
+    /// Whether the hidden layers are instance-normalised.
+    pub(crate) fn normalises(&self) -> bool {
+        self.normalise
+    }
+
     /// # Shapes
     /// - `x`: `[batch, entries, channels[0]]`
     /// - `mask`: `[batch, entries, 1]` (1 real, 0 padding), used by the norm; `None` when

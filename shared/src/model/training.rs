@@ -9,6 +9,7 @@ use crate::rng::Rng;
 use crate::sampling::SamplingError;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
+use rayon::prelude::*;
 use std::ops::Range;
 
 /// Why a batch could not be built.
@@ -78,15 +79,35 @@ impl PreparedFrames {
         if transitions.is_empty() {
             return Err(BatchError::Empty);
         }
-        let mut clouds = Vec::with_capacity(transitions.len());
-        for t in transitions {
-            clouds.push(pipeline.observation_clouds(t.context, t.current, rng)?);
-        }
+        // One seed per frame, drawn in order, so the frames can be pipelined in parallel and
+        // still come out the same on every run.
+        let seeds: Vec<u64> = transitions.iter().map(|_| rng.next_u64()).collect();
+        let clouds = transitions
+            .par_iter()
+            .zip(seeds)
+            .map(|(t, seed)| pipeline.observation_clouds(t.context, t.current, &mut Rng::seed_from_u64(seed)))
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
             clouds,
             gripper: transitions.iter().map(|t| t.current.gripper).collect(),
             targets: transitions.iter().map(|t| t.target).collect(),
         })
+    }
+
+    /// Frames already pipelined, with the gripper state and the demonstrated action of each.
+    ///
+    /// # Panics
+    /// If the three lists differ in length.
+    pub fn from_parts(clouds: Vec<StreamClouds>, gripper: Vec<f32>, targets: Vec<DemoAction>) -> Self {
+        assert!(
+            clouds.len() == gripper.len() && clouds.len() == targets.len(),
+            "one gripper state and one action per frame"
+        );
+        Self {
+            clouds,
+            gripper,
+            targets,
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -198,32 +219,57 @@ impl PolicyTrainer {
     ) -> StepLosses {
         let mut loss = self.model.forward(&batch.input).loss(&batch.target, self.weights);
         let extra = penalty(&self.model);
-        let penalty_value = extra.as_ref().map_or(0.0, |p| p.clone().into_scalar::<f32>());
-        if let Some(p) = extra {
-            loss.total = loss.total + p;
+        if let Some(p) = &extra {
+            loss.total = loss.total + p.clone();
         }
-        let read = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
+        let penalty = extra.unwrap_or_else(|| Tensor::zeros([1], &loss.total.device()));
+        let terms = [
+            &loss.total,
+            &loss.position,
+            &loss.rotation,
+            &loss.gripper,
+            &loss.completion,
+            &loss.mrp_locality,
+            &loss.action_locality,
+            &loss.offset,
+            &penalty,
+        ];
+        // The backward pass is queued before the values are read, and they are read in one
+        // transfer: on a GPU the step waits for the device once, not nine times.
+        let grads = loss.total.backward();
+        let v = read_together(&terms);
         let report = StepLosses {
-            total: read(&loss.total),
-            position: read(&loss.position),
-            rotation: read(&loss.rotation),
-            gripper: read(&loss.gripper),
-            completion: read(&loss.completion),
-            mrp_locality: read(&loss.mrp_locality),
-            action_locality: read(&loss.action_locality),
-            offset: read(&loss.offset),
-            penalty: penalty_value,
+            total: v[0],
+            position: v[1],
+            rotation: v[2],
+            gripper: v[3],
+            completion: v[4],
+            mrp_locality: v[5],
+            action_locality: v[6],
+            offset: v[7],
+            penalty: v[8],
         };
         // A non-finite loss would write NaN into every weight: leave them as they were and
         // let the caller report it.
         if !report.total.is_finite() {
             return report;
         }
-        let grads = GradientsParams::from_grads(loss.total.backward(), &self.model);
+        let grads = GradientsParams::from_grads(grads, &self.model);
         self.model = self.optimiser.step(self.learning_rate, self.model.clone(), grads);
         self.steps += 1;
         report
     }
+}
+
+/// One-element loss terms read back in one transfer (NaN where the read fails, which the
+/// caller's finiteness check reports).
+fn read_together(terms: &[&Tensor<1>]) -> Vec<f32> {
+    let values: Vec<Tensor<1>> = terms.iter().map(|t| (*t).clone().inner()).collect();
+    Tensor::cat(values, 0)
+        .into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .unwrap_or_else(|_| vec![f32::NAN; terms.len()])
 }
 
 /// The critic's losses of one step, read back.
@@ -268,16 +314,18 @@ impl CriticTrainer {
     /// One step towards `target` (`[batch, 1]`) on the action stream's clouds.
     pub fn step(&mut self, cloud: &CloudBatch, gripper: Tensor<2>, target: Tensor<2>) -> CriticStepLosses {
         let loss = self.model.forward(cloud, gripper).loss(target, self.weights);
-        let read = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
+        let terms = [&loss.total, &loss.score, &loss.uncertainty];
+        let grads = loss.total.backward();
+        let v = read_together(&terms);
         let report = CriticStepLosses {
-            total: read(&loss.total),
-            score: read(&loss.score),
-            uncertainty: read(&loss.uncertainty),
+            total: v[0],
+            score: v[1],
+            uncertainty: v[2],
         };
         if !report.total.is_finite() {
             return report;
         }
-        let grads = GradientsParams::from_grads(loss.total.backward(), &self.model);
+        let grads = GradientsParams::from_grads(grads, &self.model);
         self.model = self.optimiser.step(self.learning_rate, self.model.clone(), grads);
         self.steps += 1;
         report

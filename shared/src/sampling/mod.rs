@@ -3,9 +3,11 @@
 //! then gathers with these indices, so none of this is in the autodiff graph.
 
 mod fps;
+mod plan;
 mod radius;
 
 pub use fps::{FpsStart, furthest_point_sampling, furthest_point_sampling_reference, sample_count};
+pub use plan::{NeighbourhoodPlan, PlanError};
 pub use radius::{Neighbourhoods, radius_query};
 
 /// Why a sampling request was refused.
@@ -29,6 +31,8 @@ pub enum SamplingError {
     OutOfGrid { index: usize, cell: f32 },
     #[error("centre {index} has no point within {radius} m")]
     IsolatedCentre { index: usize, radius: f32 },
+    #[error(transparent)]
+    Plan(#[from] PlanError),
 }
 
 fn check_finite(points: &[[f32; 3]]) -> Result<(), SamplingError> {

@@ -152,6 +152,160 @@ pub fn markdown_table(tasks: &[String], methods: &[(String, SequentialScores)]) 
     out
 }
 
+/// The paper's Table 3 (real robot, 3 out-of-distribution trials per task), per task in the
+/// paper's order (bottle to sink, bottle from sink, open oven, close oven), then the average
+/// row as printed. `None` where the paper prints "---".
+pub mod paper {
+    use super::TaskMetrics;
+
+    const fn row(single: f64, r: f64, d: f64, z: Option<f64>, f: f64, i: f64) -> TaskMetrics {
+        TaskMetrics {
+            single: Some(single),
+            r_final: Some(r),
+            delta_r: Some(d),
+            zsft: z,
+            recall: Some(f),
+            plasticity: Some(i),
+        }
+    }
+
+    pub const CLEAR: [TaskMetrics; 5] = [
+        row(1.0, 0.067, 0.87, None, -0.80, -0.13),
+        row(0.47, 0.13, 0.067, Some(0.20), -0.13, -0.33),
+        row(0.87, 0.33, 0.20, Some(0.0), 0.13, -0.60),
+        row(1.0, 0.87, 0.73, Some(0.13), 0.0, 0.13),
+        row(0.84, 0.35, 0.47, Some(0.11), -0.20, -0.30),
+    ];
+
+    pub const SANER: [TaskMetrics; 5] = [
+        row(1.0, 0.33, 0.33, None, 0.0, -0.67),
+        row(0.47, 0.13, -0.067, Some(0.13), 0.067, -0.40),
+        row(0.87, 0.33, 0.33, Some(0.0), 0.0, -0.53),
+        row(1.0, 0.87, 0.20, Some(0.67), 0.0, -0.13),
+        row(0.84, 0.42, 0.20, Some(0.26), 0.017, -0.44),
+    ];
+
+    /// The paper's rows for a method by its name, if it reports that method.
+    pub fn rows(method: &str) -> Option<&'static [TaskMetrics; 5]> {
+        match method.to_ascii_uppercase().as_str() {
+            "CLEAR" => Some(&CLEAR),
+            "SANER" => Some(&SANER),
+            _ => None,
+        }
+    }
+}
+
+/// Table 3 with the methods side by side, as the paper prints it, and the paper's real-robot
+/// value beside every cell, "ours (paper)" (only the value for a method the paper does not
+/// report): rows per task and the average, columns R_i, then R_final, ΔR, ZSFT, -F, -I per
+/// method.
+pub fn comparison_table(tasks: &[String], methods: &[(String, SequentialScores)]) -> String {
+    let fields = |m: &TaskMetrics| [m.r_final, m.delta_r, m.zsft, m.recall, m.plasticity];
+    let both = |ours: Option<f64>, theirs: Option<Option<f64>>| match theirs {
+        Some(t) => format!("{} ({})", cell(ours), cell(t)),
+        None => cell(ours),
+    };
+    let all: Vec<(Vec<TaskMetrics>, Option<&[TaskMetrics; 5]>)> = methods
+        .iter()
+        .map(|(name, s)| (s.metrics(), paper::rows(name)))
+        .collect();
+    let any_paper = all.iter().find_map(|(_, p)| *p);
+    let mut out = String::from("| task | R_i |");
+    for (name, _) in methods {
+        for m in ["R_final", "ΔR", "ZSFT", "-F", "-I"] {
+            out.push_str(&format!(" {name} {m} |"));
+        }
+    }
+    out.push_str("\n| --- | --- |");
+    out.push_str(&" --- |".repeat(5 * methods.len()));
+    out.push('\n');
+    let row = |label: &str, i: Option<usize>| {
+        let pick = |metrics: &Vec<TaskMetrics>| match i {
+            Some(i) => metrics.get(i).copied().unwrap_or_default(),
+            None => average(metrics),
+        };
+        let theirs = |p: &[TaskMetrics; 5]| match i {
+            Some(i) if i < 4 => Some(p[i]),
+            Some(_) => None,
+            None => Some(p[4]),
+        };
+        let single = all.iter().find_map(|(m, _)| pick(m).single);
+        let paper_single = any_paper.and_then(theirs).map(|t| t.single);
+        let mut line = format!("| {label} | {} |", both(single, paper_single));
+        for (metrics, paper) in &all {
+            let ours = fields(&pick(metrics));
+            let reported = paper.and_then(theirs).map(|t| fields(&t));
+            for (k, v) in ours.iter().enumerate() {
+                line.push_str(&format!(" {} |", both(*v, reported.map(|r| r[k]))));
+            }
+        }
+        line.push('\n');
+        line
+    };
+    for (i, task) in tasks.iter().enumerate() {
+        out.push_str(&row(task, Some(i)));
+    }
+    out.push_str(&row("**Average**", None));
+    out
+}
+
+/// Mean and standard deviation (population) of the values present; `None` without any.
+pub fn mean_and_spread(values: &[Option<f64>]) -> Option<(f64, f64)> {
+    let v: Vec<f64> = values
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|x| x.is_finite())
+        .collect();
+    if v.is_empty() {
+        return None;
+    }
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64;
+    Some((mean, var.sqrt()))
+}
+
+/// The averages of several seeds' runs of the same methods: per method and metric, the mean
+/// over seeds ± their standard deviation, and every seed's value.
+pub fn seeds_table(runs: &[Vec<(String, SequentialScores)>]) -> String {
+    let mut names: Vec<&str> = Vec::new();
+    for run in runs {
+        for (name, _) in run {
+            if !names.contains(&name.as_str()) {
+                names.push(name);
+            }
+        }
+    }
+    let mut out = format!(
+        "Averages over the tasks, mean ± standard deviation over {} seed(s) (each seed's value after the bar)\n\n| method | R_final | ΔR | ZSFT | -F | -I |\n| --- | --- | --- | --- | --- | --- |\n",
+        runs.len()
+    );
+    for name in names {
+        let per_seed: Vec<TaskMetrics> = runs
+            .iter()
+            .filter_map(|run| run.iter().find(|(n, _)| n == name))
+            .map(|(_, s)| average(&s.metrics()))
+            .collect();
+        let column = |f: fn(&TaskMetrics) -> Option<f64>| {
+            let values: Vec<Option<f64>> = per_seed.iter().map(f).collect();
+            let each = values.iter().map(|v| cell(*v)).collect::<Vec<_>>().join(", ");
+            match mean_and_spread(&values) {
+                Some((m, s)) => format!("{} ± {} ({each})", cell(Some(m)), cell(Some(s))),
+                None => "---".to_owned(),
+            }
+        };
+        out.push_str(&format!(
+            "| {name} | {} | {} | {} | {} | {} |\n",
+            column(|m| m.r_final),
+            column(|m| m.delta_r),
+            column(|m| m.zsft),
+            column(|m| m.recall),
+            column(|m| m.plasticity)
+        ));
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -229,5 +383,67 @@ mod tests {
         };
         assert_eq!(nan.metrics()[0].delta_r, None);
         assert_eq!(average(&[]).r_final, None);
+    }
+}
+
+#[cfg(test)]
+mod comparison_tests {
+    use super::*;
+
+    /// The paper's own R values (Table 3's R_i and the R_{i,j} its SANER column implies) give
+    /// back its SANER row beside itself, and several seeds average with their spread.
+    #[test]
+    fn the_comparison_puts_the_papers_value_beside_each_cell() {
+        let tasks: Vec<String> = ["bottle-to-sink", "bottle-from-sink", "open-oven", "close-oven"]
+            .map(String::from)
+            .to_vec();
+        let scores = SequentialScores {
+            single: vec![Some(1.0), Some(0.47), Some(0.87), Some(1.0)],
+            untrained: vec![],
+            before: vec![Some(0.0), Some(0.13), Some(0.0), Some(0.67)],
+            after: vec![Some(0.33), Some(0.067), Some(0.33), Some(0.87)],
+            last: vec![Some(0.33), Some(0.13), Some(0.33), Some(0.87)],
+        };
+        let table = comparison_table(&tasks, &[("SANER".to_owned(), scores.clone())]);
+        assert!(table.contains("| bottle-to-sink | 1.00 (1.00) | 0.33 (0.33) | 0.33 (0.33) | --- (---) | 0.00 (0.00) | -0.67 (-0.67) |"), "{table}");
+        assert!(
+            table.contains("| bottle-from-sink | 0.47 (0.47) | 0.13 (0.13) | -0.06 (-0.07) |"),
+            "{table}"
+        );
+        assert!(
+            table.contains("| **Average** | 0.83 (0.84) | 0.42 (0.42) |"),
+            "{table}"
+        );
+        let both = comparison_table(
+            &tasks,
+            &[
+                ("CLEAR".to_owned(), scores.clone()),
+                ("EWC".to_owned(), scores.clone()),
+            ],
+        );
+        let header = both.lines().next().unwrap_or_default();
+        assert!(
+            header.contains("CLEAR R_final") && header.contains("EWC -I"),
+            "{header}"
+        );
+        assert!(
+            both.contains("| 0.33 (0.07) |"),
+            "CLEAR's paper value beside ours: {both}"
+        );
+        assert!(
+            both.lines()
+                .nth(2)
+                .is_some_and(|l| l.ends_with("| 0.33 | 0.33 | --- | 0.00 | -0.67 |")),
+            "the paper reports no EWC run: {both}"
+        );
+
+        let mut other = scores.clone();
+        other.last = vec![Some(0.0); 4];
+        let seeds = seeds_table(&[
+            vec![("SANER".to_owned(), scores)],
+            vec![("SANER".to_owned(), other)],
+        ]);
+        // R_final averages 0.415 (printed 0.42) and 0.0: mean 0.21, spread 0.21.
+        assert!(seeds.contains("| SANER | 0.21 ± 0.21 (0.42, 0.00) |"), "{seeds}");
     }
 }

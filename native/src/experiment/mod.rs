@@ -110,6 +110,11 @@ pub struct SequentialArgs {
     /// Save each learner's final state (its skill library) under the results folder.
     #[arg(long)]
     pub save_library: bool,
+
+    /// Run this many seeds (--seed, --seed + 1, ...), each in a folder `seed-<s>` of the
+    /// results folder, and report every average metric as mean ± spread over them.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: usize,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -140,9 +145,10 @@ pub struct EwcArgs {
 pub struct MetricsArgs {
     /// A results.json (from `saner experiment sequential`, or written by hand: `tasks` and, per
     /// method, `name` and the lists `single` (R_i), `untrained` (R_{i,∅}), `before`
-    /// (R_{i,i-1}), `after` (R_{i,i}) and `last` (R_{i,N}), null where not measured).
-    #[arg(long, value_name = "FILE")]
-    pub from: PathBuf,
+    /// (R_{i,i-1}), `after` (R_{i,i}) and `last` (R_{i,N}), null where not measured). Repeat
+    /// the option for several runs (seeds): each table, then the averages' mean ± spread.
+    #[arg(long, value_name = "FILE", required = true)]
+    pub from: Vec<PathBuf>,
 }
 
 pub fn run(command: &ExperimentCommand) -> anyhow::Result<()> {
@@ -155,7 +161,32 @@ pub fn run(command: &ExperimentCommand) -> anyhow::Result<()> {
 }
 
 pub fn metrics(args: &MetricsArgs) -> anyhow::Result<()> {
-    let results = run::read_results(&args.from)?;
-    print!("{}", results.table());
+    let mut runs = Vec::new();
+    for path in &args.from {
+        let results = run::read_results(path)?;
+        if args.from.len() > 1 {
+            println!("{}\n", path.display());
+        }
+        print!("{}", results.table());
+        let scores: Vec<_> = results
+            .methods
+            .iter()
+            .map(|m| (m.name.clone(), m.scores()))
+            .collect();
+        if scores
+            .iter()
+            .any(|(name, _)| saner_shared::metrics::paper::rows(name).is_some())
+        {
+            print!(
+                "\n{}",
+                saner_shared::metrics::comparison_table(&results.tasks, &scores)
+            );
+        }
+        runs.push(scores);
+        println!();
+    }
+    if runs.len() > 1 {
+        print!("{}", saner_shared::metrics::seeds_table(&runs));
+    }
     Ok(())
 }

@@ -15,18 +15,21 @@ use clap::ValueEnum;
 use saner_shared::cloud::EndEffectorPrism;
 use saner_shared::demo::{Demonstration, Observation};
 use saner_shared::learn::{
-    Clear, ClearConfig, ContinualLearner, DemoStore, Ewc, EwcConfig, LearnEvent, LearnerSettings, Networks,
-    Saner, SanerConfig, StepReport, TaskStream,
+    Clear, ClearConfig, ContinualLearner, DemoStore, Ewc, EwcConfig, LearnEvent, LearnerRef, LearnerSettings,
+    ModuleScore, Networks, Saner, SanerConfig, StepReport, TaskStream,
 };
 use saner_shared::metrics::{SequentialScores, average, markdown_table};
-use saner_shared::model::AbipVariant;
 use saner_shared::model::batch::SamplingPlan;
+use saner_shared::model::{AbipLossWeights, AbipVariant};
 use saner_shared::pipeline::{Augmentation, CloudPipeline};
 use saner_shared::rng::Rng;
 use serde::{Deserialize, Serialize};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// The paper's timesteps per task (T).
+const PAPER_TASK_TIMESTEPS: u64 = 10_000;
 
 /// The sizes a run uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
@@ -122,7 +125,7 @@ impl Profile {
 
     /// This run's timesteps per task over the paper's.
     fn compression(&self) -> f64 {
-        self.steps_per_task as f64 / 10_000.0
+        self.steps_per_task as f64 / PAPER_TASK_TIMESTEPS as f64
     }
 
     pub fn learner_settings(&self) -> LearnerSettings {
@@ -141,19 +144,33 @@ impl Profile {
         }
     }
 
-    /// SANER with this profile's learning rates. Shorter tasks keep the paper's share of
-    /// activations per task (150 of 10,000 timesteps) but never check more often than every
-    /// 40 timesteps (10 updates): a drift check compares the critic with its anchor, and
-    /// between checks only a few updates apart that difference is noise. The factors' decays
-    /// stay the paper's per timestep: they give a critic time to settle, which takes updates,
-    /// not a share of the task.
+    /// SANER with this profile's learning rates, its clocks set so that a shorter task keeps
+    /// the share of a task that the paper's per-timestep values give (its tasks are 10,000
+    /// timesteps):
+    /// - the factors' decays per timestep, γ^(1/c) for a run c times the paper's length: a new
+    ///   module's activation bonus (100, ×0.99 a timestep) falls below 1 after 4.6 % of a task
+    ///   in the paper and here alike, and the upper-bound factors' decay likewise;
+    /// - activations every 1.5 % of a task (150 timesteps), but never more often than every
+    ///   40 timesteps (10 updates), justified per update: a drift check compares a critic
+    ///   with its anchor, and a few updates apart that difference is noise;
+    /// - the chance of a sample exchange per activation raised by as much as activations are
+    ///   fewer, so a task sees the paper's expected 6.7 exchanges (0.1 of 66.7 activations).
     pub fn saner_config(&self) -> SanerConfig {
         let c = self.compression().min(1.0);
         let paper = SanerConfig::default();
+        let activation_every = ((paper.activation_every as f64 * c).round() as u64).max(40);
+        let paper_activations = PAPER_TASK_TIMESTEPS as f64 / paper.activation_every as f64;
+        let activations = self.steps_per_task as f64 / activation_every as f64;
+        let exchange_probability = (f64::from(paper.exchange_probability) * paper_activations / activations)
+            .clamp(f64::from(paper.exchange_probability), 1.0) as f32;
+        let per_timestep = |gamma: f32| (f64::from(gamma).powf(1.0 / c)) as f32;
         SanerConfig {
             policy_learning_rate: self.policy_learning_rate,
             critic_learning_rate: self.critic_learning_rate,
-            activation_every: ((paper.activation_every as f64 * c).round() as u64).max(40),
+            activation_every,
+            activation_decay: per_timestep(paper.activation_decay),
+            upper_bound_decay: per_timestep(paper.upper_bound_decay),
+            exchange_probability,
             ..paper
         }
     }
@@ -245,6 +262,9 @@ pub struct EvalRecord {
     pub end: String,
     /// The module that acted (SANER's choice at the episode's start).
     pub module: Option<usize>,
+    /// Why it acted: every module's critic on the episode's first observation.
+    #[serde(default)]
+    pub scores: Vec<ModuleScore>,
 }
 
 /// A task's score over its settings and trials.
@@ -268,13 +288,15 @@ struct LearnerPolicy<'a> {
     learner: &'a mut dyn ContinualLearner,
     rng: Rng,
     module: Option<usize>,
+    scores: Vec<ModuleScore>,
 }
 
 impl Policy for LearnerPolicy<'_> {
     fn act(&mut self, context: &Observation, current: &Observation) -> anyhow::Result<Action> {
         if self.module.is_none() {
-            let (module, _) = self.learner.begin_episode(context, &mut self.rng)?;
+            let (module, scores) = self.learner.begin_episode(context, &mut self.rng)?;
             self.module = Some(module);
+            self.scores = scores;
         }
         Ok(self.learner.act(context, current, &mut self.rng)?.decision.action)
     }
@@ -309,6 +331,7 @@ impl Evaluator<'_> {
                     learner: &mut *learner,
                     rng: Rng::seed_from_u64(self.seed ^ s.seed),
                     module: None,
+                    scores: Vec::new(),
                 };
                 let report = episode::run_episode(&mut world, &s, keyframes, &mut policy)
                     .with_context(|| format!("evaluating {task} in {} (trial {trial})", s.name))?;
@@ -319,6 +342,7 @@ impl Evaluator<'_> {
                     steps: report.steps,
                     end: format!("{:?}", report.end),
                     module: if modular { policy.module } else { None },
+                    scores: policy.scores,
                 });
             }
         }
@@ -487,24 +511,57 @@ fn make_learner(
     }
 }
 
-/// The training log of one learner.
+/// The training log of one learner: every step's losses in a CSV file of its own, and every
+/// learner event as a JSON line in the results folder's `events.jsonl`, which the runs of a
+/// folder share.
 struct TrainLog {
     file: std::fs::File,
+    events_file: std::io::BufWriter<std::fs::File>,
+    /// Who the events are of, in `events.jsonl` (`"method"`).
+    learner: String,
     events: Vec<LearnEvent>,
     losses: Vec<(u64, f32)>,
 }
 
 impl TrainLog {
-    fn new(path: &Path) -> anyhow::Result<Self> {
+    fn new(path: &Path, learner: &str) -> anyhow::Result<Self> {
+        let events_path = path.with_file_name("events.jsonl");
+        let events_file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&events_path)
+            .with_context(|| format!("opening {}", events_path.display()))?;
         let mut file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
         file.write_all(
             b"timestep,task,module,policy_total,position,rotation,gripper,mrp_locality,action_locality,offset,penalty,critic_total,critic_score,critic_uncertainty\n",
         )?;
         Ok(Self {
             file,
+            events_file: std::io::BufWriter::new(events_file),
+            learner: learner.to_owned(),
             events: Vec::new(),
             losses: Vec::new(),
         })
+    }
+
+    /// `events` as JSON lines, each with the learner and the task it happened in.
+    fn log_events(&mut self, task: usize, events: &[LearnEvent]) -> anyhow::Result<()> {
+        for e in events {
+            let mut line = serde_json::to_value(e)?;
+            if let Some(fields) = line.as_object_mut() {
+                fields.insert("method".into(), self.learner.clone().into());
+                fields.insert("task".into(), task.into());
+            }
+            serde_json::to_writer(&mut self.events_file, &line)?;
+            self.events_file.write_all(b"\n")?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> anyhow::Result<()> {
+        self.file.flush()?;
+        self.events_file.flush()?;
+        Ok(())
     }
 
     fn record(&mut self, task: usize, r: &StepReport) -> anyhow::Result<()> {
@@ -530,6 +587,7 @@ impl TrainLog {
         if let Some(p) = p {
             self.losses.push((r.timesteps, p.position));
         }
+        self.log_events(task, &r.events)?;
         self.events.extend(r.events.iter().cloned());
         Ok(())
     }
@@ -617,6 +675,9 @@ fn regions(tasks: &[Task], steps: u64) -> Vec<Region> {
 pub fn sequential(args: &SequentialArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     let profile = Profile::from_args(&args.common)?;
+    if args.seeds == 0 {
+        bail!("--seeds must be at least 1");
+    }
     let out = out_dir(&args.common, "sequential")?;
     let urdf = crate::sim::load_urdf(args.common.urdf.as_deref())?;
     let sim = profile.sim_args(args.common.urdf.clone());
@@ -624,7 +685,7 @@ pub fn sequential(args: &SequentialArgs) -> anyhow::Result<()> {
     let device = selected.device.clone().autodiff();
     let tasks = Task::ALL.to_vec();
     println!(
-        "sequential: {} on {} ({} timesteps per task, {} trial(s) per setting, voxels {} / {} m, {} px), results in {}",
+        "sequential: {} on {} ({} timesteps per task, {} trial(s) per setting, voxels {} / {} m, {} px, {} seed(s) from {}), results in {}",
         args.methods
             .iter()
             .map(|m| format!("{m:?}"))
@@ -636,139 +697,356 @@ pub fn sequential(args: &SequentialArgs) -> anyhow::Result<()> {
         profile.current_voxel,
         profile.context_voxel,
         profile.width,
+        args.seeds,
+        args.common.seed,
         out.display()
     );
     let (store, ids) = prepare_demos(&urdf, &sim, &tasks)?;
-    let evaluator = Evaluator {
-        urdf: &urdf,
-        sim: sim.clone(),
-        trials: profile.trials,
-        seed: args.common.seed,
-    };
     let single: Option<Vec<Option<f64>>> = match &args.single {
         Some(path) => Some(read_single(path, &tasks)?),
         None => None,
     };
-    let mut results = SequentialResults {
-        format: RESULTS_FORMAT.to_owned(),
-        version: 1,
-        tasks: tasks.iter().map(|t| t.name().to_owned()).collect(),
-        methods: Vec::new(),
-        profile: Some(profile),
-    };
-    let mut all_logs = Vec::new();
-    for &method in &args.methods {
-        let name = format!("{method:?}").to_uppercase();
-        let mut learner = make_learner(
-            method,
-            &profile,
-            AbipVariant::Full,
-            args.lambda,
-            args.common.seed,
-            &device,
-        );
-        let mut log = TrainLog::new(&out.join(format!("losses-{}.csv", name.to_lowercase())))?;
-        let n = tasks.len();
-        let mut m = MethodResults {
-            name: learner.method().name().to_owned(),
-            single: single.clone().unwrap_or_default(),
-            untrained: Vec::new(),
-            before: vec![None; n],
-            after: vec![None; n],
-            last: vec![None; n],
-            evaluations: Vec::new(),
-            modules: 0,
-            train_seconds: 0.0,
-            eval_seconds: 0.0,
-        };
-        for (i, &task) in tasks.iter().enumerate() {
-            let t0 = Instant::now();
-            let label = format!("{} {}/{} {}", m.name, i + 1, n, task.name());
-            train_task(
-                learner.as_mut(),
-                &store,
-                &ids[i],
-                profile.steps_per_task,
-                i,
-                &label,
-                args.common.seed,
-                &mut log,
-            )?;
-            if method == MethodChoice::Ewc {
-                let mut rng = Rng::seed_from_u64(args.common.seed ^ 0xe3c).fork(i as u64);
-                log.events.extend(learner.end_task(&store, &mut rng)?);
-            }
-            m.train_seconds += t0.elapsed().as_secs_f64();
-            let t1 = Instant::now();
-            // The paper's schedule: the task just trained and the next, then all at the end.
-            let mut evaluate_task = |j: usize, after: &str, learner: &mut dyn ContinualLearner| {
-                let e = evaluator.evaluate(
-                    learner,
-                    tasks[j],
-                    &ood_settings(tasks[j]),
-                    keyframes_of(&store, &ids[j]),
-                )?;
-                println!(
-                    "  {:<6} after {:<17} on {:<17} {:.2} ± {:.2}",
-                    m.name,
-                    after,
-                    tasks[j].name(),
-                    e.mean,
-                    e.std
-                );
-                let mean = e.mean;
-                m.evaluations.push((after.to_owned(), e));
-                anyhow::Ok(mean)
-            };
-            let r = evaluate_task(i, task.name(), learner.as_mut())?;
-            m.after[i] = Some(r);
-            if i + 1 < n {
-                let r = evaluate_task(i + 1, task.name(), learner.as_mut())?;
-                m.before[i + 1] = Some(r);
-            }
-            if i + 1 == n {
-                m.last[i] = Some(r);
-                for j in 0..n - 1 {
-                    let r = evaluate_task(j, task.name(), learner.as_mut())?;
-                    m.last[j] = Some(r);
-                }
-            }
-            m.eval_seconds += t1.elapsed().as_secs_f64();
-        }
-        m.modules = learner.module_count();
-        if args.save_library {
-            let dir = out.join(format!("library-{}", name.to_lowercase()));
-            crate::store::library::save(learner.as_ref(), &dir)?;
-            println!("  {} skill library: {}", m.name, dir.display());
-        }
-        log.file.flush()?;
-        all_logs.push((m.name.clone(), log));
-        results.methods.push(m);
-        write_json(&out.join("results.json"), &results)?;
-    }
-    let table = results.table();
-    let md = format!(
-        "# Sequential tasks (the paper's Table 3), simulated kitchen\n\nProfile {:?}: {} timesteps per task, {} trial(s) on each of the 3 out-of-distribution settings, voxels {} / {} m, {} px. Single-task R_i: {}.\n\n{table}",
-        profile.name,
-        profile.steps_per_task,
-        profile.trials,
-        profile.current_voxel,
-        profile.context_voxel,
-        profile.width,
-        if args.single.is_some() {
-            "from --single"
+    let mut runs = Vec::new();
+    for k in 0..args.seeds {
+        let seed = args.common.seed + k as u64;
+        let dir = if args.seeds == 1 {
+            out.clone()
         } else {
-            "not measured (-I left out)"
+            let dir = out.join(format!("seed-{seed}"));
+            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+            println!(
+                "\nseed {seed} ({} of {}), results in {}",
+                k + 1,
+                args.seeds,
+                dir.display()
+            );
+            dir
+        };
+        let run = SequentialRun {
+            args,
+            profile,
+            urdf: &urdf,
+            sim: &sim,
+            device: &device,
+            tasks: &tasks,
+            store: &store,
+            ids: &ids,
+            single: single.as_deref(),
+        };
+        runs.push(run.run(seed, &dir)?);
+    }
+    let names: Vec<String> = tasks.iter().map(|t| t.name().to_owned()).collect();
+    let method_scores = |r: &SequentialResults| -> Vec<(String, saner_shared::metrics::SequentialScores)> {
+        r.methods.iter().map(|m| (m.name.clone(), m.scores())).collect()
+    };
+    if args.seeds > 1 {
+        let per_seed: Vec<_> = runs.iter().map(method_scores).collect();
+        let seeds_table = saner_shared::metrics::seeds_table(&per_seed);
+        let mut md = format!(
+            "# Sequential tasks over {} seeds (the paper's Table 3), simulated kitchen\n\nSeeds {} to {}; every seed's folder holds its own results.json, table.md and plots.\n\n{seeds_table}",
+            args.seeds,
+            args.common.seed,
+            args.common.seed + args.seeds as u64 - 1
+        );
+        for (k, r) in runs.iter().enumerate() {
+            md.push_str(&format!(
+                "\n## Seed {}\n\n{}",
+                args.common.seed + k as u64,
+                r.table()
+            ));
         }
-    );
-    write_atomically(&out.join("table.md"), md.as_bytes())?;
-    sequential_plots(&out, &tasks, profile.steps_per_task, &results, &all_logs)?;
-    println!("\n{table}");
+        write_atomically(&out.join("summary.md"), md.as_bytes())?;
+        println!("\n{seeds_table}");
+    } else if let Some(r) = runs.first() {
+        println!(
+            "\n{}",
+            saner_shared::metrics::comparison_table(&names, &method_scores(r))
+        );
+    }
     println!(
-        "results: {} (results.json, table.md, losses-*.csv, *.svg); {:.0} s in all",
+        "results: {} (results.json, table.md, events.jsonl, losses-*.csv, *.svg{}); {:.0} s in all",
         out.display(),
+        if args.seeds > 1 {
+            ", summary.md, one folder per seed"
+        } else {
+            ""
+        },
         started.elapsed().as_secs_f64()
     );
+    Ok(())
+}
+
+/// What every seed of a sequential run shares.
+struct SequentialRun<'a> {
+    args: &'a SequentialArgs,
+    profile: Profile,
+    urdf: &'a Urdf,
+    sim: &'a SimArgs,
+    device: &'a Device,
+    tasks: &'a [Task],
+    store: &'a DemoStore,
+    ids: &'a [Vec<u32>],
+    single: Option<&'a [Option<f64>]>,
+}
+
+impl SequentialRun<'_> {
+    /// One seed's run of every method, written to `out`.
+    fn run(&self, seed: u64, out: &Path) -> anyhow::Result<SequentialResults> {
+        let (args, profile, tasks, store, ids) = (self.args, self.profile, self.tasks, self.store, self.ids);
+        let evaluator = Evaluator {
+            urdf: self.urdf,
+            sim: self.sim.clone(),
+            trials: profile.trials,
+            seed,
+        };
+        let single = self.single.map(<[Option<f64>]>::to_vec);
+        let device = self.device;
+        let mut results = SequentialResults {
+            format: RESULTS_FORMAT.to_owned(),
+            version: 1,
+            tasks: tasks.iter().map(|t| t.name().to_owned()).collect(),
+            methods: Vec::new(),
+            profile: Some(profile),
+        };
+        let mut all_logs = Vec::new();
+        for &method in &args.methods {
+            let name = format!("{method:?}").to_uppercase();
+            let mut learner = make_learner(method, &profile, AbipVariant::Full, args.lambda, seed, device);
+            let mut log = TrainLog::new(&out.join(format!("losses-{}.csv", name.to_lowercase())), &name)?;
+            let n = tasks.len();
+            let mut m = MethodResults {
+                name: learner.method().name().to_owned(),
+                single: single.clone().unwrap_or_default(),
+                untrained: Vec::new(),
+                before: vec![None; n],
+                after: vec![None; n],
+                last: vec![None; n],
+                evaluations: Vec::new(),
+                modules: 0,
+                train_seconds: 0.0,
+                eval_seconds: 0.0,
+            };
+            for (i, &task) in tasks.iter().enumerate() {
+                let t0 = Instant::now();
+                let label = format!("{} {}/{} {}", m.name, i + 1, n, task.name());
+                train_task(
+                    learner.as_mut(),
+                    store,
+                    &ids[i],
+                    profile.steps_per_task,
+                    i,
+                    &label,
+                    seed,
+                    &mut log,
+                )?;
+                if method == MethodChoice::Ewc {
+                    let mut rng = Rng::seed_from_u64(seed ^ 0xe3c).fork(i as u64);
+                    let events = learner.end_task(store, &mut rng)?;
+                    log.log_events(i, &events)?;
+                    log.events.extend(events);
+                }
+                m.train_seconds += t0.elapsed().as_secs_f64();
+                let t1 = Instant::now();
+                // The paper's schedule: the task just trained and the next, then all at the end.
+                let mut evaluate_task = |j: usize, after: &str, learner: &mut dyn ContinualLearner| {
+                    let e = evaluator.evaluate(
+                        learner,
+                        tasks[j],
+                        &ood_settings(tasks[j]),
+                        keyframes_of(store, &ids[j]),
+                    )?;
+                    println!(
+                        "  {:<6} after {:<17} on {:<17} {:.2} ± {:.2}",
+                        m.name,
+                        after,
+                        tasks[j].name(),
+                        e.mean,
+                        e.std
+                    );
+                    let mean = e.mean;
+                    m.evaluations.push((after.to_owned(), e));
+                    anyhow::Ok(mean)
+                };
+                let r = evaluate_task(i, task.name(), learner.as_mut())?;
+                m.after[i] = Some(r);
+                if i + 1 < n {
+                    let r = evaluate_task(i + 1, task.name(), learner.as_mut())?;
+                    m.before[i + 1] = Some(r);
+                }
+                if i + 1 == n {
+                    m.last[i] = Some(r);
+                    for j in 0..n - 1 {
+                        let r = evaluate_task(j, task.name(), learner.as_mut())?;
+                        m.last[j] = Some(r);
+                    }
+                }
+                m.eval_seconds += t1.elapsed().as_secs_f64();
+                println!("{}", account(learner.as_ref(), task.name(), &m.evaluations));
+            }
+            m.modules = learner.module_count();
+            if args.save_library {
+                let dir = out.join(format!("library-{}", name.to_lowercase()));
+                crate::store::library::save(learner.as_ref(), &dir)?;
+                println!("  {} skill library: {}", m.name, dir.display());
+            }
+            log.flush()?;
+            all_logs.push((m.name.clone(), log));
+            results.methods.push(m);
+            write_json(&out.join("results.json"), &results)?;
+        }
+        let table = results.table();
+        let md = format!(
+            "# Sequential tasks (the paper's Table 3), simulated kitchen\n\nProfile {:?}: {} timesteps per task, {} trial(s) on each of the 3 out-of-distribution settings, voxels {} / {} m, {} px. Single-task R_i: {}.\n\n{table}",
+            profile.name,
+            profile.steps_per_task,
+            profile.trials,
+            profile.current_voxel,
+            profile.context_voxel,
+            profile.width,
+            if args.single.is_some() {
+                "from --single"
+            } else {
+                "not measured (-I left out)"
+            }
+        );
+        let scores: Vec<_> = results
+            .methods
+            .iter()
+            .map(|m| (m.name.clone(), m.scores()))
+            .collect();
+        let md = format!(
+            "{md}\n## Beside the paper's real robot\n\n{}",
+            saner_shared::metrics::comparison_table(&results.tasks, &scores)
+        );
+        write_atomically(&out.join("table.md"), md.as_bytes())?;
+        sequential_plots(out, tasks, profile.steps_per_task, &results, &all_logs)?;
+        Ok(results)
+    }
+}
+
+/// A short account of a learner after a task: its modules, and which acted in each
+/// evaluation made after that task, with the critics' mean score for the one that acted.
+fn account(learner: &dyn ContinualLearner, after: &str, evaluations: &[(String, Evaluation)]) -> String {
+    let modules = match learner.state() {
+        LearnerRef::Saner(saner) => saner
+            .modules
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let origin = match m.source {
+                    Some(s) => format!("from {s} at {}", m.created_at),
+                    None => "the first".to_owned(),
+                };
+                let state = if m.frozen { "frozen" } else { "learning" };
+                format!("{i} ({state}, {origin})")
+            })
+            .collect::<Vec<_>>()
+            .join(", "),
+        _ => "one network".to_owned(),
+    };
+    let mut lines = vec![format!("    after {after}: modules {modules}")];
+    for (_, e) in evaluations.iter().filter(|(a, _)| a == after) {
+        let mut acted: std::collections::BTreeMap<usize, (usize, f32)> = Default::default();
+        for ep in &e.episodes {
+            if let Some(module) = ep.module {
+                let score = ep
+                    .scores
+                    .iter()
+                    .find(|s| s.module == module)
+                    .map_or(f32::NAN, |s| s.score);
+                let entry = acted.entry(module).or_insert((0, 0.0));
+                entry.0 += 1;
+                entry.1 += score;
+            }
+        }
+        if acted.is_empty() {
+            continue;
+        }
+        let who = acted
+            .iter()
+            .map(|(module, (count, total))| {
+                format!("module {module} x{count} (critic {:.2})", total / *count as f32)
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
+        lines.push(format!("      on {}: {who}", e.task.name()));
+    }
+    lines.join("\n")
+}
+
+/// The critics over a SANER run: at every drift check, the active module's score v, its
+/// anchor's and the band between the bounds; at every activation, each module's score.
+fn critic_plot(path: &Path, name: &str, events: &[LearnEvent], regions: &[Region]) -> anyhow::Result<()> {
+    let mut checks = [
+        Series {
+            name: "active module's v (drift check)".into(),
+            points: Vec::new(),
+        },
+        Series {
+            name: "its anchor's v".into(),
+            points: Vec::new(),
+        },
+        Series {
+            name: "lower bound v - |u|".into(),
+            points: Vec::new(),
+        },
+        Series {
+            name: "upper bound v + 2 (1 + f_ub) |u| (capped at 4)".into(),
+            points: Vec::new(),
+        },
+    ];
+    let mut per_module: Vec<Series> = Vec::new();
+    for e in events {
+        match e {
+            LearnEvent::DriftChecked {
+                timestep,
+                score,
+                anchor_score,
+                lower,
+                upper,
+                ..
+            } => {
+                let t = *timestep as f64;
+                for (series, value) in checks
+                    .iter_mut()
+                    .zip([*score, *anchor_score, *lower, upper.min(4.0)])
+                {
+                    series.points.push((t, f64::from(value)));
+                }
+            }
+            LearnEvent::Activated { timestep, scores, .. } => {
+                for s in scores {
+                    while per_module.len() <= s.module {
+                        per_module.push(Series {
+                            name: format!("module {}'s v (activation)", per_module.len()),
+                            points: Vec::new(),
+                        });
+                    }
+                    per_module[s.module]
+                        .points
+                        .push((*timestep as f64, f64::from(s.score)));
+                }
+            }
+            _ => {}
+        }
+    }
+    let series: Vec<Series> = checks
+        .into_iter()
+        .chain(per_module)
+        .filter(|s| !s.points.is_empty())
+        .collect();
+    if series.is_empty() {
+        return Ok(());
+    }
+    plots::line_chart(
+        path,
+        &format!("{name}: critic scores and drift bounds over training"),
+        "timestep",
+        "activation score",
+        &series,
+        regions,
+        false,
+    )?;
     Ok(())
 }
 
@@ -846,6 +1124,14 @@ fn sequential_plots(
                 start: start as f64,
                 end: (steps * tasks.len() as u64) as f64,
             });
+        }
+        if let Err(e) = critic_plot(
+            &out.join(format!("critics-{}.svg", name.to_lowercase())),
+            name,
+            &log.events,
+            &regions,
+        ) {
+            tracing::warn!(error = %e, "no critic plot");
         }
         if !spans.is_empty() {
             plots::module_activity(
@@ -951,14 +1237,20 @@ impl SingleRun<'_> {
         let (profile, common) = (self.profile, self.common);
         let sim = profile.sim_args(common.urdf.clone());
         let (store, ids) = prepare_demos(self.urdf, &sim, &[task])?;
-        let mut learner = make_learner(
-            MethodChoice::Clear,
-            profile,
-            variant_of(variant),
-            0.0,
-            common.seed,
+        // ABIP alone, as the paper's Tables 1 and 2 train it: CLEAR on the one task, with the
+        // ablation table's loss weights (MRP locality 100, action locality 10, offset 100),
+        // not the continual-learning table's CLEAR column.
+        let networks = Networks::paper(variant_of(variant), common.seed);
+        let config = ClearConfig {
+            weights: AbipLossWeights::SINGLE_TASK,
+            ..profile.clear_config()
+        };
+        let mut learner: Box<dyn ContinualLearner> = Box::new(Clear::new(
+            config,
+            profile.learner_settings(),
+            networks,
             self.device,
-        );
+        ));
         let variant_name = variant
             .to_possible_value()
             .map_or(String::new(), |v| v.get_name().to_owned());
@@ -967,6 +1259,7 @@ impl SingleRun<'_> {
             &self
                 .out
                 .join(format!("losses-{}-{variant_name}.csv", task.name())),
+            &label,
         )?;
         train_task(
             learner.as_mut(),
@@ -978,7 +1271,7 @@ impl SingleRun<'_> {
             common.seed,
             &mut log,
         )?;
-        log.file.flush()?;
+        log.flush()?;
         let n = keyframes_of(&store, &ids[0]);
         let evaluator = Evaluator {
             urdf: self.urdf,
@@ -1156,7 +1449,10 @@ pub fn ewc(args: &EwcArgs) -> anyhow::Result<()> {
                 points: Vec::new(),
             })
             .collect();
-        let mut log = TrainLog::new(&out.join(format!("losses-lambda-{lambda:e}.csv")))?;
+        let mut log = TrainLog::new(
+            &out.join(format!("losses-lambda-{lambda:e}.csv")),
+            &format!("EWC lambda {lambda:e}"),
+        )?;
         let bar = progress(
             profile.steps_per_task * tasks.len() as u64,
             &format!("EWC λ {lambda:e}"),
@@ -1178,8 +1474,10 @@ pub fn ewc(args: &EwcArgs) -> anyhow::Result<()> {
                 done += frames.len() as u64;
                 bar.inc(frames.len() as u64);
             }
-            ewc.end_task(&store, &mut rng)?;
+            let events = ewc.end_task(&store, &mut rng)?;
+            log.log_events(i, &events)?;
         }
+        log.flush()?;
         bar.finish_and_clear();
         for (j, s) in series.iter_mut().enumerate() {
             let e = demo_error(&ewc, j)?;
@@ -1213,4 +1511,73 @@ pub fn ewc(args: &EwcArgs) -> anyhow::Result<()> {
     )?;
     println!("results: {}", out.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Timesteps until `factor`, decaying by `gamma` a timestep, falls below 1.
+    fn until_below_one(factor: f64, gamma: f32) -> f64 {
+        factor.ln() / -f64::from(gamma).ln()
+    }
+
+    /// A run of 600 timesteps a task keeps the shares of a task that the paper's per-timestep
+    /// clocks give in 10,000: the new module's activation bonus and upper-bound factor fade
+    /// over the same fraction of a task, and a task sees as many sample exchanges.
+    #[test]
+    fn a_compressed_run_keeps_the_papers_shares_of_a_task() {
+        let paper = SanerConfig::default();
+        let mut profile = Profile::named(ProfileName::Quick);
+        profile.steps_per_task = 600;
+        let config = profile.saner_config();
+        let share = |config: &SanerConfig, steps: u64, factor: f64, decay: fn(&SanerConfig) -> f32| {
+            until_below_one(factor, decay(config)) / steps as f64
+        };
+        for (what, factor, decay) in [
+            (
+                "f_act",
+                100.0,
+                (|c: &SanerConfig| c.activation_decay) as fn(&SanerConfig) -> f32,
+            ),
+            ("f_ub", 5.0, |c: &SanerConfig| c.upper_bound_decay),
+        ] {
+            let theirs = share(&paper, 10_000, factor, decay);
+            let ours = share(&config, 600, factor, decay);
+            assert!(
+                (ours / theirs - 1.0).abs() < 1e-3,
+                "{what}: {ours} of a task against {theirs}"
+            );
+        }
+        let exchanges = |config: &SanerConfig, steps: u64| {
+            f64::from(config.exchange_probability) * steps as f64 / config.activation_every as f64
+        };
+        let (theirs, ours) = (exchanges(&paper, 10_000), exchanges(&config, 600));
+        assert!(
+            (ours - theirs).abs() < 0.05,
+            "{ours} exchanges a task against {theirs}"
+        );
+        assert!(
+            config.activation_every >= 40,
+            "a drift check every {} timesteps",
+            config.activation_every
+        );
+        // The paper's own length keeps the paper's values.
+        profile.steps_per_task = 10_000;
+        let full = profile.saner_config();
+        assert_eq!(
+            (
+                full.activation_decay,
+                full.upper_bound_decay,
+                full.activation_every,
+                full.exchange_probability
+            ),
+            (
+                paper.activation_decay,
+                paper.upper_bound_decay,
+                paper.activation_every,
+                paper.exchange_probability
+            )
+        );
+    }
 }

@@ -130,10 +130,10 @@ fn penalty(tasks: &[EwcTask], config: &EwcConfig, task_timesteps: u64, model: &A
 /// [`EwcConfig::min_frames`] frames.
 ///
 /// The Fisher diagonal is the mean squared gradient, over batches of the task's buffer, of the
-/// unweighted imitation loss (position, rotation, gripper and completion, without the actor
-/// cost or the locality terms): the negative log-likelihood of the demonstrated actions under a
-/// fixed-variance policy, which is what the Fisher measures. Scaling it by the actor cost of
-/// 1e5 would square that factor into the penalty.
+/// imitation loss as the policy trains on it, actor cost (1e5) included (position, rotation,
+/// gripper and completion, without the locality terms): the paper applies its actor cost to
+/// the loss EWC estimates its Fisher from, and λ in 1e3..1e5 was tried against that scale.
+/// Without it the penalty is 1e10 times smaller and negligible at every λ the paper tried.
 #[derive(Debug)]
 pub struct Ewc {
     pub config: EwcConfig,
@@ -199,7 +199,7 @@ impl Ewc {
             let loss = self.trainer.model.forward(&batch.input).loss(
                 &batch.target,
                 AbipLossWeights {
-                    actor: 1.0,
+                    actor: self.config.weights.actor,
                     mrp_locality: 0.0,
                     action_locality: 0.0,
                     offset: 0.0,

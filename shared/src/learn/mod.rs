@@ -127,25 +127,45 @@ pub enum LearnError {
 }
 
 /// One module's critic on one observation, averaged over the passes.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ModuleScore {
     pub module: usize,
     /// The critic's predicted activation score v (at most about 3.39).
     pub score: f32,
     /// Its predicted uncertainty |u|.
     pub uncertainty: f32,
-    /// `v + k_act (1 + f_act) |u|`: what the choice maximises.
+    /// `v + k_act (1 + f_act) |u|`: what training's activation maximises.
     pub activation: f32,
+    /// The module's uncertainty factors then (f_act, f_ub), with the decay owed so far.
+    #[serde(default)]
+    pub factors: UncertaintyFactors,
 }
 
 /// Something a learner did besides a gradient step, for the log and the plots.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
 pub enum LearnEvent {
     /// SANER picked `module` for the next activation period.
     Activated {
         timestep: u64,
         module: usize,
         scores: Vec<ModuleScore>,
+    },
+    /// The drift check that ends an activation period: the active module's critic and its
+    /// anchor's, each averaged over `frames` observations of the current task (every one in
+    /// the critic's 5 passes), and the band the anchor's score is held against: above
+    /// `upper` is drift (a module is created), below `lower` the anchor moves up.
+    DriftChecked {
+        timestep: u64,
+        module: usize,
+        frames: usize,
+        score: f32,
+        uncertainty: f32,
+        anchor_score: f32,
+        lower: f32,
+        upper: f32,
+        /// f_ub, which widens the upper bound.
+        upper_bound_factor: f32,
     },
     /// The active module did better than its anchor expected: the anchor moved to it.
     AnchorUpdated {

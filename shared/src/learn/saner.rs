@@ -63,6 +63,12 @@ pub struct SanerConfig {
     /// SANE's `create_adds_replay`), so its critic learns from the start that its policy does
     /// badly on the earlier tasks.
     pub copy_replay_on_create: bool,
+    /// Chosen: the first module starts with a new module's factors (k_n: f_act 100, f_ub 5).
+    /// The paper bumps the factors of a module made by drift; the first one is as new, and
+    /// without f_ub nothing keeps its upper bound wide while its critic, starting from
+    /// nothing, lags its quickly learning policy — the lag the factor exists for.
+    #[serde(default)]
+    pub first_module_is_new: bool,
 }
 
 impl Default for SanerConfig {
@@ -94,6 +100,7 @@ impl Default for SanerConfig {
             exchange_samples: 4,
             max_modules: 8,
             copy_replay_on_create: true,
+            first_module_is_new: true,
         }
     }
 }
@@ -222,8 +229,11 @@ pub struct SanerState {
 ///
 /// Every [`SanerConfig::activation_every`] timesteps:
 /// 1. the active module's factors decay by γ^n for the n timesteps it trained;
-/// 2. drift check on it, with a fresh frame: v and |u| from its critic, v_anchor from its
-///    anchor's critic, each averaged over 5 passes. v_anchor < v - |u|: the anchor moves to the
+/// 2. drift check on it, on the step's new frames: v and |u| from its critic, v_anchor from
+///    its anchor's critic, each averaged over 5 passes of every frame (chosen: the paper
+///    averages 5 passes of one observation, and one observation's critic output decides
+///    between creating a module and not; the batch's 4 make that decision on 20 clouds).
+///    v_anchor < v - |u|: the anchor moves to the
 ///    module's current state. v_anchor > v + 2 (1 + f_ub) |u| (the anchor expected better
 ///    than the module now manages even allowing for its uncertainty): a copy of the module
 ///    goes on learning as a new module (f_act += 100, f_ub += 5) and the module itself goes
@@ -232,8 +242,8 @@ pub struct SanerState {
 ///    only implicitly ("once a module is cloned, we reset both ... Furthermore, we freeze the
 ///    policy"); resetting the source keeps the old skill as it was last known to work, while
 ///    the copy adapts to the new one.
-/// 3. activation, with another fresh frame: every module's critic, averaged over the same 5
-///    clouds, gives `v + k_act (1 + f_act) |u|`; the highest wins.
+/// 3. activation, on the same frames (fresh clouds of them): every module's critic, averaged
+///    over 5 passes of each, gives `v + k_act (1 + f_act) |u|`; the highest wins.
 /// 4. with probability 0.1, the winner swaps a few replay frames with each other module.
 ///
 /// Each step trains the active module: its policy (unless frozen) on the new frames only,
@@ -306,21 +316,29 @@ impl Saner {
         )
     }
 
-    /// The critic's input for `passes` independent clouds of one observation (each with its own
-    /// grid-pool picks, augmentation draws and FPS start), on the inference device.
+    /// The critic's input for [`SanerConfig::critic_passes`] independent clouds of each of
+    /// `observations` (context, current): each cloud with its own grid-pool picks,
+    /// augmentation draws and FPS start, on the inference device.
     fn passes(
         &self,
-        context: &Observation,
-        current: &Observation,
+        observations: &[(&Observation, &Observation)],
         rng: &mut Rng,
     ) -> Result<(CloudBatch, Tensor<2>), LearnError> {
         let passes = self.config.critic_passes.max(1);
-        // One seed per pass, drawn in order, so the passes pipeline in parallel and still
+        let jobs: Vec<(&Observation, &Observation)> = observations
+            .iter()
+            .flat_map(|&o| std::iter::repeat_n(o, passes))
+            .collect();
+        if jobs.is_empty() {
+            return Err(LearnError::NoFrames);
+        }
+        // One seed per cloud, drawn in order, so the clouds pipeline in parallel and still
         // come out the same on every run.
-        let seeds: Vec<u64> = (0..passes).map(|_| rng.next_u64()).collect();
-        let clouds = seeds
-            .into_par_iter()
-            .map(|seed| {
+        let seeds: Vec<u64> = jobs.iter().map(|_| rng.next_u64()).collect();
+        let clouds = jobs
+            .par_iter()
+            .zip(seeds)
+            .map(|(&(context, current), seed)| {
                 self.settings
                     .pipeline
                     .observation_clouds(context, current, &mut Rng::seed_from_u64(seed))
@@ -331,7 +349,8 @@ impl Saner {
         let device = self.device.clone().inner();
         let cloud = CloudBatch::new(&action, &self.settings.plan, rng.next_u64(), &device)
             .map_err(crate::model::BatchError::from)?;
-        let gripper = Tensor::<2>::full([passes, 1], current.gripper, &device);
+        let grippers: Vec<f32> = jobs.iter().map(|(_, current)| current.gripper).collect();
+        let gripper = Tensor::<2>::from_data(TensorData::new(grippers, [jobs.len(), 1]), &device);
         Ok((cloud, gripper))
     }
 
@@ -342,18 +361,29 @@ impl Saner {
         current: &Observation,
         rng: &mut Rng,
     ) -> Result<Vec<ModuleScore>, LearnError> {
-        let (cloud, gripper) = self.passes(context, current, rng)?;
+        self.scores_over(&[(context, current)], rng)
+    }
+
+    /// Every module's activation score averaged over `observations` (context, current).
+    pub fn scores_over(
+        &self,
+        observations: &[(&Observation, &Observation)],
+        rng: &mut Rng,
+    ) -> Result<Vec<ModuleScore>, LearnError> {
+        let (cloud, gripper) = self.passes(observations, rng)?;
         self.modules
             .iter()
             .enumerate()
             .map(|(i, m)| {
                 let (score, uncertainty) = mean_score(&m.critic.model.valid(), &cloud, &gripper)?;
-                let f_act = self.decayed_factors(i).activation;
+                let factors = self.decayed_factors(i);
                 Ok(ModuleScore {
                     module: i,
                     score,
                     uncertainty,
-                    activation: score + self.config.activation_scale * (1.0 + f_act) * uncertainty,
+                    activation: score
+                        + self.config.activation_scale * (1.0 + factors.activation) * uncertainty,
+                    factors,
                 })
             })
             .collect()
@@ -405,6 +435,20 @@ impl Saner {
         Ok(())
     }
 
+    /// The module an episode runs: the highest predicted score v (see
+    /// [`ContinualLearner::begin_episode`] for why not the activation).
+    pub fn episode_choice(scores: &[ModuleScore]) -> usize {
+        scores
+            .iter()
+            .max_by(|a, b| a.score.total_cmp(&b.score))
+            .map_or(0, |s| s.module)
+    }
+
+    /// The module training activates: the highest `v + k_act (1 + f_act) |u|`.
+    pub fn activation_choice(scores: &[ModuleScore]) -> usize {
+        Self::best(scores)
+    }
+
     fn best(scores: &[ModuleScore]) -> usize {
         scores
             .iter()
@@ -413,24 +457,37 @@ impl Saner {
     }
 
     /// End of an activation period for `active`: decay its factors, then check for drift on
-    /// `frame`.
+    /// `frames` (the step's new frames, every one in the critic's passes). Returns the check
+    /// and, when it moved the anchor or created a module, that event.
     fn end_period(
         &mut self,
         active: usize,
         store: &DemoStore,
-        frame: FrameRef,
+        frames: &[FrameRef],
         rng: &mut Rng,
-    ) -> Result<Option<LearnEvent>, LearnError> {
+    ) -> Result<Vec<LearnEvent>, LearnError> {
         let timestep = self.state.timesteps;
         self.modules[active].factors = self.decayed_factors(active);
         self.state.period_timesteps = 0;
-        let t = store.transition(frame)?;
-        let (cloud, gripper) = self.passes(t.context, t.current, rng)?;
+        let transitions = store.transitions(frames)?;
+        let observations: Vec<_> = transitions.iter().map(|t| (t.context, t.current)).collect();
+        let (cloud, gripper) = self.passes(&observations, rng)?;
         let module = &self.modules[active];
         let (v, u) = mean_score(&module.critic.model.valid(), &cloud, &gripper)?;
         let (v_anchor, _) = mean_score(&module.anchor.critic.valid(), &cloud, &gripper)?;
         let lower = v - self.config.lower_bound_scale * u;
         let upper = v + self.config.upper_bound_scale * (1.0 + module.factors.upper_bound) * u;
+        let mut events = vec![LearnEvent::DriftChecked {
+            timestep,
+            module: active,
+            frames: frames.len(),
+            score: v,
+            uncertainty: u,
+            anchor_score: v_anchor,
+            lower,
+            upper,
+            upper_bound_factor: module.factors.upper_bound,
+        }];
         if v_anchor < lower {
             let m = &mut self.modules[active];
             m.anchor = Anchor {
@@ -438,19 +495,19 @@ impl Saner {
                 critic: m.critic.model.clone(),
                 timestep,
             };
-            return Ok(Some(LearnEvent::AnchorUpdated {
+            events.push(LearnEvent::AnchorUpdated {
                 timestep,
                 module: active,
                 score: v,
                 anchor_score: v_anchor,
-            }));
-        }
-        if v_anchor > upper {
+            });
+        } else if v_anchor > upper {
             if self.modules.len() >= self.config.max_modules {
-                return Ok(Some(LearnEvent::CreationRefused {
+                events.push(LearnEvent::CreationRefused {
                     timestep,
                     module: active,
-                }));
+                });
+                return Ok(events);
             }
             let mut new = self.modules[active].duplicate(&self.config, active, timestep);
             new.factors.activation += self.config.new_bump.activation;
@@ -464,27 +521,28 @@ impl Saner {
             source.factors.activation += self.config.source_bump.activation;
             source.factors.upper_bound += self.config.source_bump.upper_bound;
             self.modules.push(new);
-            return Ok(Some(LearnEvent::Created {
+            events.push(LearnEvent::Created {
                 timestep,
                 source: active,
                 module: self.modules.len() - 1,
                 score: v,
                 anchor_score: v_anchor,
-            }));
+            });
         }
-        Ok(None)
+        Ok(events)
     }
 
     /// The activation at a period boundary, with its sample exchange.
     fn activate(
         &mut self,
         store: &DemoStore,
-        frame: FrameRef,
+        frames: &[FrameRef],
         rng: &mut Rng,
         events: &mut Vec<LearnEvent>,
     ) -> Result<usize, LearnError> {
-        let t = store.transition(frame)?;
-        let scores = self.scores(t.context, t.current, rng)?;
+        let transitions = store.transitions(frames)?;
+        let observations: Vec<_> = transitions.iter().map(|t| (t.context, t.current)).collect();
+        let scores = self.scores_over(&observations, rng)?;
         let active = Self::best(&scores);
         events.push(LearnEvent::Activated {
             timestep: self.state.timesteps,
@@ -540,22 +598,25 @@ impl ContinualLearner for Saner {
         new: &[FrameRef],
         rng: &mut Rng,
     ) -> Result<StepReport, LearnError> {
-        let (first, last) = match (new.first(), new.last()) {
-            (Some(&f), Some(&l)) => (f, l),
-            _ => return Err(LearnError::NoFrames),
-        };
+        if new.is_empty() {
+            return Err(LearnError::NoFrames);
+        }
         let mut events = Vec::new();
         if self.modules.is_empty() {
-            let module = self.fresh_module();
+            let mut module = self.fresh_module();
+            if self.config.first_module_is_new {
+                module.factors = UncertaintyFactors {
+                    activation: self.config.new_bump.activation,
+                    upper_bound: self.config.new_bump.upper_bound,
+                };
+            }
             self.modules.push(module);
         }
         if self.state.active.is_none() || self.state.timesteps >= self.state.next_activation {
-            if let Some(active) = self.state.active
-                && let Some(event) = self.end_period(active, store, first, rng)?
-            {
-                events.push(event);
+            if let Some(active) = self.state.active {
+                events.extend(self.end_period(active, store, new, rng)?);
             }
-            self.activate(store, last, rng, &mut events)?;
+            self.activate(store, new, rng, &mut events)?;
         }
         let active = self.state.active.unwrap_or(0);
         let module = &mut self.modules[active];
@@ -616,10 +677,7 @@ impl ContinualLearner for Saner {
             return Err(LearnError::Untrained);
         }
         let scores = self.scores(context, context, rng)?;
-        let module = scores
-            .iter()
-            .max_by(|a, b| a.score.total_cmp(&b.score))
-            .map_or(0, |s| s.module);
+        let module = Self::episode_choice(&scores);
         self.state.episode_module = Some(module);
         Ok((module, scores))
     }

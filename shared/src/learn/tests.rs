@@ -197,9 +197,13 @@ fn saner_creates_a_module_at_the_switch_and_freezes_the_first_skill_while_clear_
     assert!(largest_move(&frozen_at, &now) < 1e-6, "{frozen_at:?} -> {now:?}");
     let anchor = policy_positions(&saner.modules[0].anchor.policy, &store, &[0, 1]);
     assert!(largest_move(&anchor, &now) < 1e-6);
-    // Each task's episodes start in the module of that task: SANER picks on the first
-    // observation, as at evaluation.
-    let chosen = |demos: &[u32], saner: &mut Saner| -> Vec<usize> {
+    // Task A's episodes run the frozen first skill: SANER picks on the first observation, as
+    // at evaluation, by the critics' scores. The new module's critic knows what it learned:
+    // it scores its policy higher on task B's observations than on task A's. (Which module
+    // runs task B at this toy size depends on how far the first module's critic, active on
+    // task B only briefly, has learned that its frozen policy fails there; the simulator's
+    // runs report it per episode.)
+    let scores_on = |demos: &[u32], saner: &mut Saner| -> Vec<Vec<ModuleScore>> {
         demos
             .iter()
             .map(|&d| {
@@ -208,19 +212,20 @@ fn saner_creates_a_module_at_the_switch_and_freezes_the_first_skill_while_clear_
                     .begin_episode(t.context, &mut Rng::seed_from_u64(5))
                     .unwrap();
                 eprintln!("demo {d} picks module {m}: {scores:?}");
-                m
+                scores
             })
             .collect()
     };
-    assert_eq!(
-        chosen(&[0, 1], &mut saner),
-        [0, 0],
-        "task A's observations activate module 0"
-    );
-    assert_eq!(
-        chosen(&[2, 3], &mut saner),
-        [1, 1],
-        "task B's observations activate module 1"
+    let on_a = scores_on(&[0, 1], &mut saner);
+    let on_b = scores_on(&[2, 3], &mut saner);
+    let chosen: Vec<usize> = on_a.iter().map(|s| Saner::episode_choice(s)).collect();
+    assert_eq!(chosen, [0, 0], "task A's observations run module 0");
+    let new_module_on = |scores: &[Vec<ModuleScore>]| scores.iter().map(|s| s[1].score).sum::<f32>() / scores.len() as f32;
+    assert!(
+        new_module_on(&on_b) > new_module_on(&on_a) + 0.2,
+        "module 1's critic rates its policy {} on task B and {} on task A",
+        new_module_on(&on_b),
+        new_module_on(&on_a)
     );
     // The new module learned task B: it moved away from the frozen one.
     let learner = policy_positions(&saner.modules[1].policy.model, &store, &[0, 1]);
@@ -389,4 +394,32 @@ fn clear_replays_its_reservoir_and_the_stream_draws_every_transition() {
         clear.train(&store, &bad, &mut rng),
         Err(LearnError::Stream(StreamError::UnknownFrame { demo: 9, .. }))
     ));
+}
+
+/// Training activates the module with the highest `v + k_act (1 + f_act) |u|`, so a module
+/// just created (f_act 100) gets trained; an episode runs the module whose critic expects the
+/// best result, however new another one is.
+#[test]
+fn an_episode_runs_the_best_scored_module_not_the_newest() {
+    let score = |module: usize, v: f32, u: f32, f_act: f32| ModuleScore {
+        module,
+        score: v,
+        uncertainty: u,
+        activation: v + (1.0 + f_act) * u,
+        factors: UncertaintyFactors {
+            activation: f_act,
+            upper_bound: 0.0,
+        },
+    };
+    let scores = [score(0, 2.1, 0.2, 0.0), score(1, 1.4, 0.4, 60.0)];
+    assert_eq!(
+        Saner::activation_choice(&scores),
+        1,
+        "training tries the new module"
+    );
+    assert_eq!(
+        Saner::episode_choice(&scores),
+        0,
+        "an episode runs the module expected to do best"
+    );
 }

@@ -7,6 +7,7 @@ use crate::demo::{DemoAction, Transition};
 use crate::pipeline::{CloudPipeline, PipelineError, StreamClouds};
 use crate::rng::Rng;
 use crate::sampling::SamplingError;
+use burn::module::{ModuleVisitor, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use rayon::prelude::*;
@@ -254,11 +255,68 @@ impl PolicyTrainer {
         if !report.total.is_finite() {
             return report;
         }
-        let grads = GradientsParams::from_grads(grads, &self.model);
+        let grads = clip_global_norm(
+            GradientsParams::from_grads(grads, &self.model),
+            &self.model,
+            GRADIENT_NORM_LIMIT,
+        );
         self.model = self.optimiser.step(self.learning_rate, self.model.clone(), grads);
         self.steps += 1;
         report
     }
+}
+
+/// The original prototype's gradient clipping: IMPALA's `grad_norm_clipping = 40`, a global
+/// norm over all of a network's gradients (torch's `clip_grad_norm_`).
+pub const GRADIENT_NORM_LIMIT: f32 = 40.0;
+
+/// `grads` scaled so that their global norm is at most `limit`, the scale computed on the
+/// device (no read-back).
+pub fn clip_global_norm<M: burn::module::Module>(
+    grads: GradientsParams,
+    model: &M,
+    limit: f32,
+) -> GradientsParams {
+    struct SquaredNorm<'a> {
+        grads: &'a GradientsParams,
+        total: Option<Tensor<1>>,
+    }
+    impl ModuleVisitor for SquaredNorm<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if let Some(g) = self.grads.get::<D>(param.id) {
+                let squared = (g.clone() * g).sum();
+                self.total = Some(match self.total.take() {
+                    Some(total) => total + squared,
+                    None => squared,
+                });
+            }
+        }
+    }
+    struct Scale {
+        grads: GradientsParams,
+        scale: Tensor<1>,
+    }
+    impl ModuleVisitor for Scale {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if let Some(g) = self.grads.remove::<D>(param.id) {
+                let scale = self.scale.clone().reshape([1; D]);
+                self.grads.register(param.id, g * scale);
+            }
+        }
+    }
+    let mut norm = SquaredNorm {
+        grads: &grads,
+        total: None,
+    };
+    model.visit(&mut norm);
+    let Some(total) = norm.total else {
+        return grads;
+    };
+    // limit / max(norm, limit): 1 within the limit, the shrink beyond it.
+    let scale = total.sqrt().clamp_min(limit).div_scalar(limit).recip();
+    let mut scaled = Scale { grads, scale };
+    model.visit(&mut scaled);
+    scaled.grads
 }
 
 /// One-element loss terms read back in one transfer (NaN where the read fails, which the
@@ -325,7 +383,11 @@ impl CriticTrainer {
         if !report.total.is_finite() {
             return report;
         }
-        let grads = GradientsParams::from_grads(grads, &self.model);
+        let grads = clip_global_norm(
+            GradientsParams::from_grads(grads, &self.model),
+            &self.model,
+            GRADIENT_NORM_LIMIT,
+        );
         self.model = self.optimiser.step(self.learning_rate, self.model.clone(), grads);
         self.steps += 1;
         report
@@ -367,6 +429,53 @@ mod tests {
                 })
                 .collect(),
         }
+    }
+
+    /// The global norm of all gradients together is cut to the limit, every gradient by the
+    /// same factor, and gradients within it are left as they are.
+    #[test]
+    fn gradients_are_clipped_to_a_global_norm() {
+        let device = test_device().autodiff();
+        let model = crate::model::reseed_weights(burn::nn::LinearConfig::new(3, 2).init(&device), 4);
+        let grads_for = |scale: f32| {
+            let x = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, -2.0, 0.5], [1, 3]), &device);
+            let loss = model.forward(x).sum() * scale;
+            GradientsParams::from_grads(loss.backward(), &model)
+        };
+        let norm_and_values = |grads: &GradientsParams| {
+            let w: Vec<f32> = grads
+                .get::<2>(model.weight.id)
+                .unwrap()
+                .into_data()
+                .try_to_vec()
+                .unwrap();
+            let b: Vec<f32> = grads
+                .get::<1>(model.bias.as_ref().unwrap().id)
+                .unwrap()
+                .into_data()
+                .try_to_vec()
+                .unwrap();
+            let all: Vec<f32> = w.into_iter().chain(b).collect();
+            (all.iter().map(|v| v * v).sum::<f32>().sqrt(), all)
+        };
+        let (big_norm, big) = norm_and_values(&grads_for(1000.0));
+        assert!(big_norm > GRADIENT_NORM_LIMIT);
+        let (clipped_norm, clipped) =
+            norm_and_values(&clip_global_norm(grads_for(1000.0), &model, GRADIENT_NORM_LIMIT));
+        assert!(
+            (clipped_norm - GRADIENT_NORM_LIMIT).abs() < 1e-3,
+            "{clipped_norm}"
+        );
+        let factor = clipped_norm / big_norm;
+        assert!(
+            big.iter()
+                .zip(&clipped)
+                .all(|(b, c)| (b * factor - c).abs() < 1e-4)
+        );
+        let (small_norm, small) = norm_and_values(&grads_for(1.0));
+        assert!(small_norm < GRADIENT_NORM_LIMIT);
+        let (_, kept) = norm_and_values(&clip_global_norm(grads_for(1.0), &model, GRADIENT_NORM_LIMIT));
+        assert_eq!(small, kept);
     }
 
     #[test]

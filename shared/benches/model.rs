@@ -114,17 +114,23 @@ fn abip(c: &mut Criterion) {
     group.finish();
 }
 
-/// A matmul of the shape the set-abstraction MLPs run ([messages, 64] x [64, 128]), for the
-/// share of the attainable rate the network reaches.
+/// Two matmuls of 1.07 GFLOP, for the rate the machine attains: one of the shape the old
+/// set-abstraction MLPs ran ([messages, 64] x [64, 128], a 32 MiB result read back, so it is
+/// partly memory-bound), and a compute-bound one ([2048, 512] x [512, 512], 4 MiB out).
 fn matmul_peak(c: &mut Criterion) {
     let device = Device::flex();
-    let a = Tensor::<2>::random([65_536, 64], burn::tensor::Distribution::Default, &device);
-    let b = Tensor::<2>::random([64, 128], burn::tensor::Distribution::Default, &device);
     let mut group = c.benchmark_group("matmul_flex");
     group.sample_size(20);
-    group.bench_function("65536x64 by 64x128 (1.07 GFLOP)", |bench| {
-        bench.iter(|| a.clone().matmul(b.clone()).into_data())
-    });
+    for (label, [m, k, n]) in [
+        ("65536x64 by 64x128 (1.07 GFLOP)", [65_536, 64, 128]),
+        ("2048x512 by 512x512 (1.07 GFLOP)", [2048, 512, 512]),
+    ] {
+        let a = Tensor::<2>::random([m, k], burn::tensor::Distribution::Default, &device);
+        let b = Tensor::<2>::random([k, n], burn::tensor::Distribution::Default, &device);
+        group.bench_function(label, |bench| {
+            bench.iter(|| a.clone().matmul(b.clone()).into_data())
+        });
+    }
     group.finish();
 }
 

@@ -220,7 +220,8 @@ fn saner_creates_a_module_at_the_switch_and_freezes_the_first_skill_while_clear_
     let on_b = scores_on(&[2, 3], &mut saner);
     let chosen: Vec<usize> = on_a.iter().map(|s| Saner::episode_choice(s)).collect();
     assert_eq!(chosen, [0, 0], "task A's observations run module 0");
-    let new_module_on = |scores: &[Vec<ModuleScore>]| scores.iter().map(|s| s[1].score).sum::<f32>() / scores.len() as f32;
+    let new_module_on =
+        |scores: &[Vec<ModuleScore>]| scores.iter().map(|s| s[1].score).sum::<f32>() / scores.len() as f32;
     assert!(
         new_module_on(&on_b) > new_module_on(&on_a) + 0.2,
         "module 1's critic rates its policy {} on task B and {} on task A",

@@ -22,7 +22,13 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("learn");
     group.sample_size(10);
     for name in [ProfileName::Quick, ProfileName::Paper] {
-        let profile = Profile::named(name);
+        let mut profile = Profile::named(name);
+        if name == ProfileName::Quick {
+            // The sizes this bench has always timed as "quick", so BENCHMARKS.md's rows stay
+            // comparable whatever the main job's profile is.
+            profile.current_voxel = 0.06;
+            profile.context_voxel = 0.12;
+        }
         let label = format!("{name:?}").to_lowercase();
         let (store, ids) =
             prepare_demos(&urdf, &profile.sim_args(None), &[Task::BottleToSink]).expect("the expert's demos");

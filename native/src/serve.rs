@@ -908,7 +908,14 @@ fn agent_loop(args: &ServeArgs, link: &Link, control: &Control) -> anyhow::Resul
     let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
     let selected = select(args.device)?;
     let device = selected.device.clone().autodiff();
-    let profile = Profile::named(ProfileName::Quick);
+    // The live agent trains while a supervisor watches the page: it keeps the coarse 6 cm /
+    // 12 cm clouds the quick profile had before the main job moved to 3 cm, so an update
+    // stays near 0.2 s on two cores and the page keeps up.
+    let profile = Profile {
+        current_voxel: 0.06,
+        context_voxel: 0.12,
+        ..Profile::named(ProfileName::Quick)
+    };
     let (mut learner, demo_tasks, keyframes): (Box<dyn ContinualLearner>, Vec<String>, usize) =
         match &args.library {
             Some(dir) => load_skills(dir, &device, control)?,

@@ -568,3 +568,49 @@ fn bench_gpu_says_plainly_that_there_is_no_gpu() {
     assert!(err.contains("needs an NVIDIA GPU"), "{err}");
     assert!(err.contains("./scripts/run bench"), "{err}");
 }
+
+/// RESULTS.md is what `saner metrics` recomputes from the committed seeds' results: every
+/// row of its seeds table, and of each seed's Table 3, comes out of `results/` again.
+#[test]
+fn results_md_is_what_metrics_recomputes_from_the_committed_results() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let results_md = std::fs::read_to_string(root.join("RESULTS.md")).expect("RESULTS.md is committed");
+    let mut seeds: Vec<_> = std::fs::read_dir(root.join("results"))
+        .expect("results/ is committed")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("seed-") && n.ends_with(".json"))
+        })
+        .collect();
+    seeds.sort();
+    assert!(seeds.len() >= 3, "three seeds or more: {seeds:?}");
+    let mut args = vec!["metrics".to_owned()];
+    for s in &seeds {
+        args.push("--from".to_owned());
+        args.push(s.display().to_string());
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = saner(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let table_rows: Vec<String> = stdout(&out)
+        .lines()
+        .filter(|l| {
+            l.starts_with("| ")
+                && !l.starts_with("| ---")
+                && !l.starts_with("| task")
+                && !l.starts_with("| method")
+        })
+        .map(str::to_owned)
+        .collect();
+    // Per seed, Table 3 and the comparison with the paper (five rows each), then the seeds
+    // table's two methods.
+    assert!(table_rows.len() >= seeds.len() * 10 + 2, "{}", stdout(&out));
+    for row in &table_rows {
+        assert!(
+            results_md.contains(row.as_str()),
+            "RESULTS.md lacks a row `saner metrics` recomputes: {row}\n(rerun the command in RESULTS.md and copy its output)"
+        );
+    }
+}

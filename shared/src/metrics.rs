@@ -277,7 +277,7 @@ pub fn seeds_table(runs: &[Vec<(String, SequentialScores)>]) -> String {
         }
     }
     let mut out = format!(
-        "Averages over the tasks, mean ± standard deviation over {} seed(s) (each seed's value after the bar)\n\n| method | R_final | ΔR | ZSFT | -F | -I |\n| --- | --- | --- | --- | --- | --- |\n",
+        "Averages over the tasks, mean ± standard deviation over {} seed(s) (each seed's own value in brackets, in seed order)\n\n| method | R_final | ΔR | ZSFT | -F | -I |\n| --- | --- | --- | --- | --- | --- |\n",
         runs.len()
     );
     for name in names {

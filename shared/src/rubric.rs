@@ -37,10 +37,14 @@ pub const LIFT_START: f64 = 0.005;
 ///
 /// Special cases from the paper: an object that ends up in the intended place after only a
 /// partial grasp (pushed in) still counts as placed, and one placed with release and knocked
-/// afterwards still counts (the best moment is kept).
+/// afterwards still counts (the best moment is kept). An object that reaches the target
+/// without ever having been grasped (swept off the counter by the arm) is not placed: the
+/// paper's exception names a partial grasp first, and without one a policy that flails
+/// would score as one that picks.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PickPlaceScorer {
     best: f32,
+    grasped: bool,
     raised_in_grasp: bool,
 }
 
@@ -52,6 +56,7 @@ impl PickPlaceScorer {
     pub fn observe(&mut self, m: &PickPlaceMoment) {
         let mut tier = 0.0f32;
         if m.both_fingers_touch {
+            self.grasped = true;
             tier = 0.2;
             if m.raised_by > LIFT_START {
                 tier = 0.4;
@@ -64,7 +69,7 @@ impl PickPlaceScorer {
             tier = tier.max(0.6);
         }
         // Placement needs the gripper open: no finger holds the object any more.
-        if m.at_target && !m.both_fingers_touch {
+        if m.at_target && !m.both_fingers_touch && self.grasped {
             tier = tier.max(if m.hand_clear { 1.0 } else { 0.8 });
         }
         self.best = self.best.max(tier);
@@ -215,6 +220,24 @@ mod tests {
             ..Default::default()
         });
         assert_eq!(s.score(), 0.8);
+    }
+
+    #[test]
+    fn an_object_swept_into_place_without_a_grasp_is_not_placed() {
+        let mut s = PickPlaceScorer::new();
+        s.observe(&PickPlaceMoment {
+            at_target: true,
+            hand_clear: true,
+            ..Default::default()
+        });
+        assert_eq!(s.score(), 0.0, "never grasped, only knocked in");
+        s.observe(&pick(true, 0.0));
+        s.observe(&PickPlaceMoment {
+            at_target: true,
+            hand_clear: true,
+            ..Default::default()
+        });
+        assert_eq!(s.score(), 1.0, "grasped, then in place and released");
     }
 
     #[test]

@@ -35,8 +35,11 @@ const PAPER_TASK_TIMESTEPS: u64 = 10_000;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ProfileName {
-    /// Finishes on two CPU cores: 600 timesteps per task, 6 cm / 12 cm voxels, 320 px frames,
-    /// one trial, activations every 40 timesteps.
+    /// The main job's: SANER and CLEAR on the four tasks in at most 20 minutes on two CPU
+    /// cores: 600 timesteps per task, 3 cm / 6 cm voxels (a bottle is a few dozen points, the
+    /// oven handle a row), 320 px frames, 3 trials per setting, activations every 40
+    /// timesteps. Measured, not assumed: at 6 cm the bottle is a handful of points, and
+    /// finer voxels or more timesteps do not fit the 20 minutes (BENCHMARKS.md, RESULTS.md).
     Quick,
     /// The paper's: 10,000 timesteps per task, 1 cm / 2.5 cm voxels, 640 px, 3 trials.
     Paper,
@@ -65,9 +68,9 @@ impl Profile {
             ProfileName::Quick => Self {
                 name: ProfileName::Quick,
                 steps_per_task: 600,
-                trials: 1,
-                current_voxel: 0.06,
-                context_voxel: 0.12,
+                trials: 3,
+                current_voxel: 0.03,
+                context_voxel: 0.06,
                 lattice_spacing: 0.04,
                 width: 320,
                 // A hundred updates per task instead of 2,500: the paper's rates would barely
@@ -144,15 +147,22 @@ impl Profile {
         }
     }
 
-    /// SANER with this profile's learning rates, its clocks set so that a shorter task keeps
-    /// the share of a task that the paper's per-timestep values give (its tasks are 10,000
-    /// timesteps):
-    /// - the factors' decays per timestep, γ^(1/c) for a run c times the paper's length: a new
-    ///   module's activation bonus (100, ×0.99 a timestep) falls below 1 after 4.6 % of a task
-    ///   in the paper and here alike, and the upper-bound factors' decay likewise;
-    /// - activations every 1.5 % of a task (150 timesteps), but never more often than every
-    ///   40 timesteps (10 updates), justified per update: a drift check compares a critic
-    ///   with its anchor, and a few updates apart that difference is noise;
+    /// SANER with this profile's learning rates and its clocks set for a shorter task (the
+    /// paper's are 10,000 timesteps):
+    /// - activations (each with a drift check) every 1.5 % of a task (150 timesteps in the
+    ///   paper), but never more often than every 40 timesteps (10 updates), justified per
+    ///   update: a drift check compares a critic with its anchor, and a few updates apart that
+    ///   difference is noise;
+    /// - the factors decay by the paper's amount per activation period (γ^150): they act only
+    ///   at activations and drift checks, and exist to give the critic's uncertainty time to
+    ///   converge, so what must be kept is how many activations a new module's bonus lasts
+    ///   (3: 100 × 0.99^150 a period falls below 1 after 460 timesteps) and how many drift
+    ///   checks a source's upper-bound protection lasts (k_s,ub = 100 × 0.995^150 a period:
+    ///   6). Where the period is 1.5 % of the task this is also the paper's share of a task;
+    ///   where the 40-timestep floor holds, the factors last longer in share of a task than in
+    ///   the paper. A per-timestep scaling kept the share instead and measured worse: at 880
+    ///   timesteps a task a source's protection lasted two checks, and SANER created six
+    ///   modules within the first task (`events.jsonl`, 2026-12-20);
     /// - the chance of a sample exchange per activation raised by as much as activations are
     ///   fewer, so a task sees the paper's expected 6.7 exchanges (0.1 of 66.7 activations).
     pub fn saner_config(&self) -> SanerConfig {
@@ -163,7 +173,8 @@ impl Profile {
         let activations = self.steps_per_task as f64 / activation_every as f64;
         let exchange_probability = (f64::from(paper.exchange_probability) * paper_activations / activations)
             .clamp(f64::from(paper.exchange_probability), 1.0) as f32;
-        let per_timestep = |gamma: f32| (f64::from(gamma).powf(1.0 / c)) as f32;
+        let per_period = paper.activation_every as f64 / activation_every as f64;
+        let per_timestep = |gamma: f32| (f64::from(gamma).powf(per_period)) as f32;
         SanerConfig {
             policy_learning_rate: self.policy_learning_rate,
             critic_learning_rate: self.critic_learning_rate,
@@ -242,8 +253,13 @@ pub fn prepare_demos(
     Ok((store, ids))
 }
 
+/// Every progress bar of the process, so the bars of methods that run side by side are drawn
+/// one under the other instead of over each other.
+static BARS: std::sync::LazyLock<indicatif::MultiProgress> =
+    std::sync::LazyLock::new(indicatif::MultiProgress::new);
+
 pub fn progress(len: u64, message: &str) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::new(len);
+    let bar = BARS.add(indicatif::ProgressBar::new(len));
     bar.set_style(
         indicatif::ProgressStyle::with_template("{msg:40} {bar:30} {pos}/{len} {elapsed_precise} eta {eta}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
@@ -265,6 +281,9 @@ pub struct EvalRecord {
     /// Why it acted: every module's critic on the episode's first observation.
     #[serde(default)]
     pub scores: Vec<ModuleScore>,
+    /// Wall-clock seconds the episode took (building the scene, the policy, the simulator).
+    #[serde(default)]
+    pub wall_seconds: f64,
 }
 
 /// A task's score over its settings and trials.
@@ -326,6 +345,7 @@ impl Evaluator<'_> {
         for s in chosen {
             for trial in 0..self.trials {
                 let s = s.trial(trial);
+                let started = Instant::now();
                 let mut world = episode::simulate(self.urdf, &s, self.sim.options(s.seed)?)?;
                 let mut policy = LearnerPolicy {
                     learner: &mut *learner,
@@ -335,6 +355,7 @@ impl Evaluator<'_> {
                 };
                 let report = episode::run_episode(&mut world, &s, keyframes, &mut policy)
                     .with_context(|| format!("evaluating {task} in {} (trial {trial})", s.name))?;
+                let wall_seconds = started.elapsed().as_secs_f64();
                 episodes.push(EvalRecord {
                     setting: s.name.to_owned(),
                     trial,
@@ -343,6 +364,7 @@ impl Evaluator<'_> {
                     end: format!("{:?}", report.end),
                     module: if modular { policy.module } else { None },
                     scores: policy.scores,
+                    wall_seconds,
                 });
             }
         }
@@ -516,7 +538,9 @@ fn make_learner(
 /// folder share.
 struct TrainLog {
     file: std::fs::File,
-    events_file: std::io::BufWriter<std::fs::File>,
+    /// Unbuffered: each event is one `write` of a whole line to a file opened for appending,
+    /// so the methods that run side by side never split each other's lines.
+    events_file: std::fs::File,
     /// Who the events are of, in `events.jsonl` (`"method"`).
     learner: String,
     events: Vec<LearnEvent>,
@@ -537,7 +561,7 @@ impl TrainLog {
         )?;
         Ok(Self {
             file,
-            events_file: std::io::BufWriter::new(events_file),
+            events_file,
             learner: learner.to_owned(),
             events: Vec::new(),
             losses: Vec::new(),
@@ -552,8 +576,9 @@ impl TrainLog {
                 fields.insert("method".into(), self.learner.clone().into());
                 fields.insert("task".into(), task.into());
             }
-            serde_json::to_writer(&mut self.events_file, &line)?;
-            self.events_file.write_all(b"\n")?;
+            let mut bytes = serde_json::to_vec(&line)?;
+            bytes.push(b'\n');
+            self.events_file.write_all(&bytes)?;
         }
         Ok(())
     }
@@ -790,17 +815,12 @@ struct SequentialRun<'a> {
 }
 
 impl SequentialRun<'_> {
-    /// One seed's run of every method, written to `out`.
+    /// One seed's run of every method, written to `out`. The methods run side by side, each
+    /// on its own thread: their training shares the cores' thread pool, and their evaluation
+    /// episodes (the simulator renders on one core) overlap, which is most of what running
+    /// them in turn would leave idle.
     fn run(&self, seed: u64, out: &Path) -> anyhow::Result<SequentialResults> {
-        let (args, profile, tasks, store, ids) = (self.args, self.profile, self.tasks, self.store, self.ids);
-        let evaluator = Evaluator {
-            urdf: self.urdf,
-            sim: self.sim.clone(),
-            trials: profile.trials,
-            seed,
-        };
-        let single = self.single.map(<[Option<f64>]>::to_vec);
-        let device = self.device;
+        let (args, profile, tasks) = (self.args, self.profile, self.tasks);
         let mut results = SequentialResults {
             format: RESULTS_FORMAT.to_owned(),
             version: 1,
@@ -808,92 +828,26 @@ impl SequentialRun<'_> {
             methods: Vec::new(),
             profile: Some(profile),
         };
+        let finished: Vec<anyhow::Result<(MethodResults, TrainLog)>> = std::thread::scope(|scope| {
+            let runs: Vec<_> = args
+                .methods
+                .iter()
+                .map(|&method| scope.spawn(move || self.run_method(method, seed, out)))
+                .collect();
+            runs.into_iter()
+                .map(|run| {
+                    run.join()
+                        .unwrap_or_else(|_| Err(anyhow::anyhow!("a method's thread panicked")))
+                })
+                .collect()
+        });
         let mut all_logs = Vec::new();
-        for &method in &args.methods {
-            let name = format!("{method:?}").to_uppercase();
-            let mut learner = make_learner(method, &profile, AbipVariant::Full, args.lambda, seed, device);
-            let mut log = TrainLog::new(&out.join(format!("losses-{}.csv", name.to_lowercase())), &name)?;
-            let n = tasks.len();
-            let mut m = MethodResults {
-                name: learner.method().name().to_owned(),
-                single: single.clone().unwrap_or_default(),
-                untrained: Vec::new(),
-                before: vec![None; n],
-                after: vec![None; n],
-                last: vec![None; n],
-                evaluations: Vec::new(),
-                modules: 0,
-                train_seconds: 0.0,
-                eval_seconds: 0.0,
-            };
-            for (i, &task) in tasks.iter().enumerate() {
-                let t0 = Instant::now();
-                let label = format!("{} {}/{} {}", m.name, i + 1, n, task.name());
-                train_task(
-                    learner.as_mut(),
-                    store,
-                    &ids[i],
-                    profile.steps_per_task,
-                    i,
-                    &label,
-                    seed,
-                    &mut log,
-                )?;
-                if method == MethodChoice::Ewc {
-                    let mut rng = Rng::seed_from_u64(seed ^ 0xe3c).fork(i as u64);
-                    let events = learner.end_task(store, &mut rng)?;
-                    log.log_events(i, &events)?;
-                    log.events.extend(events);
-                }
-                m.train_seconds += t0.elapsed().as_secs_f64();
-                let t1 = Instant::now();
-                // The paper's schedule: the task just trained and the next, then all at the end.
-                let mut evaluate_task = |j: usize, after: &str, learner: &mut dyn ContinualLearner| {
-                    let e = evaluator.evaluate(
-                        learner,
-                        tasks[j],
-                        &ood_settings(tasks[j]),
-                        keyframes_of(store, &ids[j]),
-                    )?;
-                    println!(
-                        "  {:<6} after {:<17} on {:<17} {:.2} ± {:.2}",
-                        m.name,
-                        after,
-                        tasks[j].name(),
-                        e.mean,
-                        e.std
-                    );
-                    let mean = e.mean;
-                    m.evaluations.push((after.to_owned(), e));
-                    anyhow::Ok(mean)
-                };
-                let r = evaluate_task(i, task.name(), learner.as_mut())?;
-                m.after[i] = Some(r);
-                if i + 1 < n {
-                    let r = evaluate_task(i + 1, task.name(), learner.as_mut())?;
-                    m.before[i + 1] = Some(r);
-                }
-                if i + 1 == n {
-                    m.last[i] = Some(r);
-                    for j in 0..n - 1 {
-                        let r = evaluate_task(j, task.name(), learner.as_mut())?;
-                        m.last[j] = Some(r);
-                    }
-                }
-                m.eval_seconds += t1.elapsed().as_secs_f64();
-                println!("{}", account(learner.as_ref(), task.name(), &m.evaluations));
-            }
-            m.modules = learner.module_count();
-            if args.save_library {
-                let dir = out.join(format!("library-{}", name.to_lowercase()));
-                crate::store::library::save(learner.as_ref(), &dir)?;
-                println!("  {} skill library: {}", m.name, dir.display());
-            }
-            log.flush()?;
+        for run in finished {
+            let (m, log) = run?;
             all_logs.push((m.name.clone(), log));
             results.methods.push(m);
-            write_json(&out.join("results.json"), &results)?;
         }
+        write_json(&out.join("results.json"), &results)?;
         let table = results.table();
         let md = format!(
             "# Sequential tasks (the paper's Table 3), simulated kitchen\n\nProfile {:?}: {} timesteps per task, {} trial(s) on each of the 3 out-of-distribution settings, voxels {} / {} m, {} px. Single-task R_i: {}.\n\n{table}",
@@ -922,11 +876,123 @@ impl SequentialRun<'_> {
         sequential_plots(out, tasks, profile.steps_per_task, &results, &all_logs)?;
         Ok(results)
     }
+
+    /// One method's run over every task: train, then evaluate on the paper's schedule.
+    fn run_method(
+        &self,
+        method: MethodChoice,
+        seed: u64,
+        out: &Path,
+    ) -> anyhow::Result<(MethodResults, TrainLog)> {
+        let (args, profile, tasks, store, ids) = (self.args, self.profile, self.tasks, self.store, self.ids);
+        let evaluator = Evaluator {
+            urdf: self.urdf,
+            sim: self.sim.clone(),
+            trials: profile.trials,
+            seed,
+        };
+        let name = format!("{method:?}").to_uppercase();
+        let mut learner = make_learner(
+            method,
+            &profile,
+            AbipVariant::Full,
+            args.lambda,
+            seed,
+            self.device,
+        );
+        let mut log = TrainLog::new(&out.join(format!("losses-{}.csv", name.to_lowercase())), &name)?;
+        let n = tasks.len();
+        let mut m = MethodResults {
+            name: learner.method().name().to_owned(),
+            single: self.single.map(<[Option<f64>]>::to_vec).unwrap_or_default(),
+            untrained: Vec::new(),
+            before: vec![None; n],
+            after: vec![None; n],
+            last: vec![None; n],
+            evaluations: Vec::new(),
+            modules: 0,
+            train_seconds: 0.0,
+            eval_seconds: 0.0,
+        };
+        for (i, &task) in tasks.iter().enumerate() {
+            let t0 = Instant::now();
+            let label = format!("{} {}/{} {}", m.name, i + 1, n, task.name());
+            train_task(
+                learner.as_mut(),
+                store,
+                &ids[i],
+                profile.steps_per_task,
+                i,
+                &label,
+                seed,
+                &mut log,
+            )?;
+            if method == MethodChoice::Ewc {
+                let mut rng = Rng::seed_from_u64(seed ^ 0xe3c).fork(i as u64);
+                let events = learner.end_task(store, &mut rng)?;
+                log.log_events(i, &events)?;
+                log.events.extend(events);
+            }
+            m.train_seconds += t0.elapsed().as_secs_f64();
+            let t1 = Instant::now();
+            // The paper's schedule: the task just trained and the next, then all at the end.
+            let mut evaluate_task = |j: usize, after: &str, learner: &mut dyn ContinualLearner| {
+                let e = evaluator.evaluate(
+                    learner,
+                    tasks[j],
+                    &ood_settings(tasks[j]),
+                    keyframes_of(store, &ids[j]),
+                )?;
+                println!(
+                    "  {:<6} after {:<17} on {:<17} {:.2} ± {:.2}",
+                    m.name,
+                    after,
+                    tasks[j].name(),
+                    e.mean,
+                    e.std
+                );
+                let mean = e.mean;
+                m.evaluations.push((after.to_owned(), e));
+                anyhow::Ok(mean)
+            };
+            let r = evaluate_task(i, task.name(), learner.as_mut())?;
+            m.after[i] = Some(r);
+            if i + 1 < n {
+                let r = evaluate_task(i + 1, task.name(), learner.as_mut())?;
+                m.before[i + 1] = Some(r);
+            }
+            if i + 1 == n {
+                m.last[i] = Some(r);
+                for j in 0..n - 1 {
+                    let r = evaluate_task(j, task.name(), learner.as_mut())?;
+                    m.last[j] = Some(r);
+                }
+            }
+            m.eval_seconds += t1.elapsed().as_secs_f64();
+            println!(
+                "{}",
+                account(learner.as_ref(), &m.name, task.name(), &m.evaluations)
+            );
+        }
+        m.modules = learner.module_count();
+        if args.save_library {
+            let dir = out.join(format!("library-{}", name.to_lowercase()));
+            crate::store::library::save(learner.as_ref(), &dir)?;
+            println!("  {} skill library: {}", m.name, dir.display());
+        }
+        log.flush()?;
+        Ok((m, log))
+    }
 }
 
 /// A short account of a learner after a task: its modules, and which acted in each
 /// evaluation made after that task, with the critics' mean score for the one that acted.
-fn account(learner: &dyn ContinualLearner, after: &str, evaluations: &[(String, Evaluation)]) -> String {
+fn account(
+    learner: &dyn ContinualLearner,
+    method: &str,
+    after: &str,
+    evaluations: &[(String, Evaluation)],
+) -> String {
     let modules = match learner.state() {
         LearnerRef::Saner(saner) => saner
             .modules
@@ -944,7 +1010,7 @@ fn account(learner: &dyn ContinualLearner, after: &str, evaluations: &[(String, 
             .join(", "),
         _ => "one network".to_owned(),
     };
-    let mut lines = vec![format!("    after {after}: modules {modules}")];
+    let mut lines = vec![format!("    {method} after {after}: modules {modules}")];
     for (_, e) in evaluations.iter().filter(|(a, _)| a == after) {
         let mut acted: std::collections::BTreeMap<usize, (usize, f32)> = Default::default();
         for ep in &e.episodes {
@@ -1522,33 +1588,41 @@ mod tests {
         factor.ln() / -f64::from(gamma).ln()
     }
 
-    /// A run of 600 timesteps a task keeps the shares of a task that the paper's per-timestep
-    /// clocks give in 10,000: the new module's activation bonus and upper-bound factor fade
-    /// over the same fraction of a task, and a task sees as many sample exchanges.
+    /// A shorter run keeps the paper's clocks per activation: a new module's activation bonus
+    /// and a source's upper-bound factor fade over as many activation periods as in the
+    /// paper (at 600 timesteps a task, where the 40-timestep floor holds, and at 4,000, where
+    /// the period is the paper's 1.5 % of a task and so is the share), and a task sees as
+    /// many sample exchanges.
     #[test]
-    fn a_compressed_run_keeps_the_papers_shares_of_a_task() {
+    fn a_compressed_run_keeps_the_papers_clocks_per_activation() {
         let paper = SanerConfig::default();
         let mut profile = Profile::named(ProfileName::Quick);
+        let periods = |config: &SanerConfig, factor: f64, decay: fn(&SanerConfig) -> f32| {
+            until_below_one(factor, decay(config)) / config.activation_every as f64
+        };
+        for steps in [600, 4_000] {
+            profile.steps_per_task = steps;
+            let config = profile.saner_config();
+            for (what, factor, decay) in [
+                (
+                    "f_act",
+                    100.0,
+                    (|c: &SanerConfig| c.activation_decay) as fn(&SanerConfig) -> f32,
+                ),
+                ("f_ub", 100.0, |c: &SanerConfig| c.upper_bound_decay),
+            ] {
+                let (theirs, ours) = (periods(&paper, factor, decay), periods(&config, factor, decay));
+                assert!(
+                    (ours / theirs - 1.0).abs() < 1e-3,
+                    "{what} at {steps} timesteps a task: {ours} periods against {theirs}"
+                );
+            }
+        }
+        profile.steps_per_task = 4_000;
+        let config = profile.saner_config();
+        assert_eq!(config.activation_every, 60, "1.5 % of 4,000 timesteps");
         profile.steps_per_task = 600;
         let config = profile.saner_config();
-        let share = |config: &SanerConfig, steps: u64, factor: f64, decay: fn(&SanerConfig) -> f32| {
-            until_below_one(factor, decay(config)) / steps as f64
-        };
-        for (what, factor, decay) in [
-            (
-                "f_act",
-                100.0,
-                (|c: &SanerConfig| c.activation_decay) as fn(&SanerConfig) -> f32,
-            ),
-            ("f_ub", 5.0, |c: &SanerConfig| c.upper_bound_decay),
-        ] {
-            let theirs = share(&paper, 10_000, factor, decay);
-            let ours = share(&config, 600, factor, decay);
-            assert!(
-                (ours / theirs - 1.0).abs() < 1e-3,
-                "{what}: {ours} of a task against {theirs}"
-            );
-        }
         let exchanges = |config: &SanerConfig, steps: u64| {
             f64::from(config.exchange_probability) * steps as f64 / config.activation_every as f64
         };

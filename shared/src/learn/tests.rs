@@ -156,6 +156,16 @@ fn saner_creates_a_module_at_the_switch_and_freezes_the_first_skill_while_clear_
     assert_eq!(created(&a), 0, "no module is created within the first task");
     assert_eq!(saner.module_count(), 1);
     assert!(a.iter().any(|e| matches!(e, LearnEvent::AnchorUpdated { .. })));
+    // Each drift check reads every new frame of its step (the paper's batch of 4, each in
+    // `critic_passes` clouds), not one frame: one noisy critic output must not decide.
+    let checks: Vec<usize> = a
+        .iter()
+        .filter_map(|e| match e {
+            LearnEvent::DriftChecked { frames, .. } => Some(*frames),
+            _ => None,
+        })
+        .collect();
+    assert!(!checks.is_empty() && checks.iter().all(|&f| f == 4), "{checks:?}");
 
     // The second task, step by step, to catch the first module as it is frozen.
     let mut stream = TaskStream::new(vec![2, 3], 2);

@@ -35,11 +35,12 @@ const PAPER_TASK_TIMESTEPS: u64 = 10_000;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ProfileName {
-    /// The main job's: SANER and CLEAR on the four tasks in at most 20 minutes on two CPU
-    /// cores: 600 timesteps per task, 3 cm / 6 cm voxels (a bottle is a few dozen points, the
-    /// oven handle a row), 320 px frames, 3 trials per setting, activations every 40
-    /// timesteps. Measured, not assumed: at 6 cm the bottle is a handful of points, and
-    /// finer voxels or more timesteps do not fit the 20 minutes (BENCHMARKS.md, RESULTS.md).
+    /// The main job's: SANER and CLEAR on the four tasks in about 9 minutes on two CPU cores
+    /// (the budget is 20): 600 timesteps per task, 3 cm / 6 cm voxels (a bottle is a few
+    /// dozen points, the oven handle a row; at 6 cm the bottle is a handful), 320 px frames, 3
+    /// trials per setting, activations every 40 timesteps. Longer and finer single-task runs
+    /// (880 to 3,000 timesteps, 2 to 4 cm) learned no more (RESULTS.md), so the profile keeps
+    /// the headroom for slower machines.
     Quick,
     /// The paper's: 10,000 timesteps per task, 1 cm / 2.5 cm voxels, 640 px, 3 trials.
     Paper,

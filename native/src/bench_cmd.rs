@@ -3,11 +3,10 @@
 
 use crate::device::{DeviceChoice, select};
 use anyhow::Context;
-use burn::optim::{AdamConfig, GradientsParams};
 use clap::Args;
 use saner_shared::learn::{Clear, ClearConfig, ContinualLearner, Networks, Saner, SanerConfig, TaskStream};
 use saner_shared::model::batch::SamplingPlan;
-use saner_shared::model::{AbipConfig, AbipLossWeights, AbipVariant, TrainingBatch};
+use saner_shared::model::{AbipConfig, AbipVariant, PolicyTrainer};
 use saner_shared::rng::Rng;
 use saner_shared::workload::{kitchen_streams, learner_workload, prepared_frames, training_batch};
 use std::collections::BTreeMap;
@@ -135,31 +134,26 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
 
         let training = device.clone().inner().autodiff();
         training.seed(1);
-        let mut model = Some(AbipConfig::new().init(AbipVariant::Full, &training));
-        let mut optimiser = AdamConfig::new().init();
-        let mut step = |batch: &TrainingBatch| -> anyhow::Result<()> {
-            let m = model.take().context("the model")?;
-            let loss = m
-                .forward(&batch.input)
-                .loss(&batch.target, AbipLossWeights::SINGLE_TASK);
-            let total = loss.total.clone().into_scalar::<f32>();
-            anyhow::ensure!(total.is_finite(), "the loss became {total}");
-            let grads = GradientsParams::from_grads(loss.total.backward(), &m);
-            model = Some(optimiser.step(3e-4, m, grads));
-            Ok(())
-        };
+        // The single-task trainer's own step, as `saner train-policy` runs it: loss, backward,
+        // clipping, Adam, and the losses read back once after the backward is queued.
+        let mut trainer = PolicyTrainer::single_task(AbipConfig::new().init(AbipVariant::Full, &training));
         let timing = measure(args.seconds, || {
             seed += 1;
             let batch = training_batch(&frames, &plan, seed, &training)?;
-            step(&batch)
+            let total = trainer.step(&batch).total;
+            anyhow::ensure!(total.is_finite(), "the loss became {total}");
+            Ok(())
         })?;
         report(&mut results, "abip_train_ms", points, timing);
 
-        if !args.no_learners {
-            let (store, ids, settings) =
-                learner_workload(points, 4).context("building the synthetic demonstrations")?;
+        // One set of synthetic demonstrations for every learner measure at this size.
+        let learners = (!args.no_learners || args.saner_updates > 0)
+            .then(|| learner_workload(points, 4).context("building the synthetic demonstrations"))
+            .transpose()?;
+        if let (false, Some((store, ids, settings))) = (args.no_learners, &learners) {
+            let settings = *settings;
             let networks = Networks::paper(AbipVariant::Full, 3);
-            let mut stream = TaskStream::new(ids, 1);
+            let mut stream = TaskStream::new(ids.clone(), 1);
             let mut rng = Rng::seed_from_u64(2);
             // No activation inside the timed updates: at the paper's cadence (every 150
             // timesteps) it adds a few per cent, and it would make one sample in 37 an outlier.
@@ -170,8 +164,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             };
             let mut saner = Saner::new(saner_config, settings, networks.clone(), &training);
             let timing = measure(args.seconds, || {
-                let frames = stream.next_batch(&store, args.batch)?;
-                saner.train(&store, &frames, &mut rng)?;
+                let frames = stream.next_batch(store, args.batch)?;
+                saner.train(store, &frames, &mut rng)?;
                 Ok(())
             })?;
             report(&mut results, "saner_update_ms", points, timing);
@@ -182,16 +176,15 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             };
             let mut clear = Clear::new(clear_config, settings, networks, &training);
             let timing = measure(args.seconds, || {
-                let frames = stream.next_batch(&store, args.batch)?;
-                clear.train(&store, &frames, &mut rng)?;
+                let frames = stream.next_batch(store, args.batch)?;
+                clear.train(store, &frames, &mut rng)?;
                 Ok(())
             })?;
             report(&mut results, "clear_update_ms", points, timing);
         }
-        if args.saner_updates > 0 {
-            let (store, ids, settings) =
-                learner_workload(points, 4).context("building the synthetic demonstrations")?;
-            let mut stream = TaskStream::new(ids, 4);
+        if let (true, Some((store, ids, settings))) = (args.saner_updates > 0, &learners) {
+            let settings = *settings;
+            let mut stream = TaskStream::new(ids.clone(), 4);
             let mut rng = Rng::seed_from_u64(5);
             let config = SanerConfig {
                 batch: args.batch,
@@ -200,8 +193,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             let mut saner = Saner::new(config, settings, Networks::paper(AbipVariant::Full, 3), &training);
             let start = Instant::now();
             for _ in 0..args.saner_updates {
-                let frames = stream.next_batch(&store, args.batch)?;
-                saner.train(&store, &frames, &mut rng)?;
+                let frames = stream.next_batch(store, args.batch)?;
+                saner.train(store, &frames, &mut rng)?;
             }
             let seconds = start.elapsed().as_secs_f64();
             println!(

@@ -115,12 +115,10 @@ fn cell(v: Option<f64>) -> String {
     }
 }
 
-/// The paper's Table 3 as Markdown: one row per task and an average row; `R_i` once, then
-/// R_final, ΔR, ZSFT, -F, -I for each method.
-pub fn markdown_table(tasks: &[String], methods: &[(String, SequentialScores)]) -> String {
-    let all: Vec<Vec<TaskMetrics>> = methods.iter().map(|(_, s)| s.metrics()).collect();
-    let mut out = String::new();
-    out.push_str("| task | R_i (single task) |");
+/// Table 3's header: the task, `single` (the R_i column), then R_final, ΔR, ZSFT, -F, -I for
+/// each method.
+fn table_header(single: &str, methods: &[(String, SequentialScores)]) -> String {
+    let mut out = format!("| task | {single} |");
     for (name, _) in methods {
         for m in ["R_final", "ΔR", "ZSFT", "-F", "-I"] {
             out.push_str(&format!(" {name} {m} |"));
@@ -129,6 +127,14 @@ pub fn markdown_table(tasks: &[String], methods: &[(String, SequentialScores)]) 
     out.push_str("\n| --- | --- |");
     out.push_str(&" --- |".repeat(5 * methods.len()));
     out.push('\n');
+    out
+}
+
+/// The paper's Table 3 as Markdown: one row per task and an average row; `R_i` once, then
+/// R_final, ΔR, ZSFT, -F, -I for each method.
+pub fn markdown_table(tasks: &[String], methods: &[(String, SequentialScores)]) -> String {
+    let all: Vec<Vec<TaskMetrics>> = methods.iter().map(|(_, s)| s.metrics()).collect();
+    let mut out = table_header("R_i (single task)", methods);
     let row = |label: &str, per_method: Vec<TaskMetrics>| {
         let single = per_method.iter().find_map(|m| m.single);
         let mut line = format!("| {label} | {} |", cell(single));
@@ -210,15 +216,7 @@ pub fn comparison_table(tasks: &[String], methods: &[(String, SequentialScores)]
         .map(|(name, s)| (s.metrics(), paper::rows(name)))
         .collect();
     let any_paper = all.iter().find_map(|(_, p)| *p);
-    let mut out = String::from("| task | R_i |");
-    for (name, _) in methods {
-        for m in ["R_final", "ΔR", "ZSFT", "-F", "-I"] {
-            out.push_str(&format!(" {name} {m} |"));
-        }
-    }
-    out.push_str("\n| --- | --- |");
-    out.push_str(&" --- |".repeat(5 * methods.len()));
-    out.push('\n');
+    let mut out = table_header("R_i", methods);
     let row = |label: &str, i: Option<usize>| {
         let pick = |metrics: &Vec<TaskMetrics>| match i {
             Some(i) => metrics.get(i).copied().unwrap_or_default(),

@@ -168,11 +168,7 @@ pub fn metrics(args: &MetricsArgs) -> anyhow::Result<()> {
             println!("{}\n", path.display());
         }
         print!("{}", results.table());
-        let scores: Vec<_> = results
-            .methods
-            .iter()
-            .map(|m| (m.name.clone(), m.scores()))
-            .collect();
+        let scores = results.method_scores();
         if scores
             .iter()
             .any(|(name, _)| saner_shared::metrics::paper::rows(name).is_some())

@@ -465,13 +465,16 @@ impl MethodResults {
 }
 
 impl SequentialResults {
-    pub fn table(&self) -> String {
-        let methods: Vec<(String, SequentialScores)> = self
-            .methods
+    /// Every method's name and R values, as the metrics tables take them.
+    pub fn method_scores(&self) -> Vec<(String, SequentialScores)> {
+        self.methods
             .iter()
             .map(|m| (m.name.clone(), m.scores()))
-            .collect();
-        markdown_table(&self.tasks, &methods)
+            .collect()
+    }
+
+    pub fn table(&self) -> String {
+        markdown_table(&self.tasks, &self.method_scores())
     }
 }
 
@@ -569,7 +572,8 @@ impl TrainLog {
         })
     }
 
-    /// `events` as JSON lines, each with the learner and the task it happened in.
+    /// `events` as JSON lines, each with the learner and the task it happened in, and kept
+    /// for the plots.
     fn log_events(&mut self, task: usize, events: &[LearnEvent]) -> anyhow::Result<()> {
         for e in events {
             let mut line = serde_json::to_value(e)?;
@@ -581,6 +585,7 @@ impl TrainLog {
             bytes.push(b'\n');
             self.events_file.write_all(&bytes)?;
         }
+        self.events.extend_from_slice(events);
         Ok(())
     }
 
@@ -613,9 +618,7 @@ impl TrainLog {
         if let Some(p) = p {
             self.losses.push((r.timesteps, p.position));
         }
-        self.log_events(task, &r.events)?;
-        self.events.extend(r.events.iter().cloned());
-        Ok(())
+        self.log_events(task, &r.events)
     }
 }
 
@@ -762,11 +765,8 @@ pub fn sequential(args: &SequentialArgs) -> anyhow::Result<()> {
         runs.push(run.run(seed, &dir)?);
     }
     let names: Vec<String> = tasks.iter().map(|t| t.name().to_owned()).collect();
-    let method_scores = |r: &SequentialResults| -> Vec<(String, saner_shared::metrics::SequentialScores)> {
-        r.methods.iter().map(|m| (m.name.clone(), m.scores())).collect()
-    };
     if args.seeds > 1 {
-        let per_seed: Vec<_> = runs.iter().map(method_scores).collect();
+        let per_seed: Vec<_> = runs.iter().map(SequentialResults::method_scores).collect();
         let seeds_table = saner_shared::metrics::seeds_table(&per_seed);
         let mut md = format!(
             "# Sequential tasks over {} seeds (the paper's Table 3), simulated kitchen\n\nSeeds {} to {}; every seed's folder holds its own results.json, table.md and plots.\n\n{seeds_table}",
@@ -786,7 +786,7 @@ pub fn sequential(args: &SequentialArgs) -> anyhow::Result<()> {
     } else if let Some(r) = runs.first() {
         println!(
             "\n{}",
-            saner_shared::metrics::comparison_table(&names, &method_scores(r))
+            saner_shared::metrics::comparison_table(&names, &r.method_scores())
         );
     }
     println!(
@@ -864,14 +864,9 @@ impl SequentialRun<'_> {
                 "not measured (-I left out)"
             }
         );
-        let scores: Vec<_> = results
-            .methods
-            .iter()
-            .map(|m| (m.name.clone(), m.scores()))
-            .collect();
         let md = format!(
             "{md}\n## Beside the paper's real robot\n\n{}",
-            saner_shared::metrics::comparison_table(&results.tasks, &scores)
+            saner_shared::metrics::comparison_table(&results.tasks, &results.method_scores())
         );
         write_atomically(&out.join("table.md"), md.as_bytes())?;
         sequential_plots(out, tasks, profile.steps_per_task, &results, &all_logs)?;
@@ -932,7 +927,6 @@ impl SequentialRun<'_> {
                 let mut rng = Rng::seed_from_u64(seed ^ 0xe3c).fork(i as u64);
                 let events = learner.end_task(store, &mut rng)?;
                 log.log_events(i, &events)?;
-                log.events.extend(events);
             }
             m.train_seconds += t0.elapsed().as_secs_f64();
             let t1 = Instant::now();

@@ -446,10 +446,6 @@ impl Saner {
 
     /// The module training activates: the highest `v + k_act (1 + f_act) |u|`.
     pub fn activation_choice(scores: &[ModuleScore]) -> usize {
-        Self::best(scores)
-    }
-
-    fn best(scores: &[ModuleScore]) -> usize {
         scores
             .iter()
             .max_by(|a, b| a.activation.total_cmp(&b.activation))
@@ -543,7 +539,7 @@ impl Saner {
         let transitions = store.transitions(frames)?;
         let observations: Vec<_> = transitions.iter().map(|t| (t.context, t.current)).collect();
         let scores = self.scores_over(&observations, rng)?;
-        let active = Self::best(&scores);
+        let active = Self::activation_choice(&scores);
         events.push(LearnEvent::Activated {
             timestep: self.state.timesteps,
             module: active,

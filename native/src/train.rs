@@ -121,12 +121,15 @@ pub struct TrainingState {
     /// File names inside the output folder.
     pub policy: String,
     pub optimiser: String,
-    /// Mean position error over every demonstrated transition, in metres, when last
-    /// evaluated.
+    /// Mean position error of a single prediction over every demonstrated transition, in
+    /// metres, when last evaluated.
     pub position_error: Option<f32>,
 }
 
 pub const STATE_FILE: &str = "training.json";
+/// Samplings per transition in the end-of-training fit report: enough to tell bias from spread
+/// at a few seconds' cost.
+const FIT_DRAWS: usize = 4;
 const STATE_FORMAT: &str = "saner-abip-training";
 const STATE_VERSION: u32 = 1;
 
@@ -220,38 +223,80 @@ fn load_demonstrations(args: &TrainArgs) -> anyhow::Result<(Vec<Demonstration>, 
     }
 }
 
-/// Mean and worst distance between the policy's position and each demonstrated target, over
-/// every transition of `demos`, without augmentation.
-pub fn position_errors(
+/// How closely a policy reproduces its demonstrations' end-effector positions, in metres.
+/// Each transition is scored over `draws` samplings of its clouds (grid pooling keeps a random
+/// point per voxel, FPS starts anywhere), so a systematic miss (bias) can be told from the
+/// scatter that sampling alone causes (spread): a coarse cloud's spread is a floor that more
+/// training cannot lower.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitReport {
+    pub transitions: usize,
+    pub draws: usize,
+    /// Mean distance of a single prediction from its target.
+    pub mean_error: f32,
+    /// The largest single-prediction distance.
+    pub worst_error: f32,
+    /// Mean distance of a transition's mean prediction from its target.
+    pub mean_bias: f32,
+    /// Mean RMS distance of a transition's predictions from their own mean.
+    pub mean_spread: f32,
+}
+
+pub fn fit_report(
     policy: &Abip,
     demos: &[Demonstration],
     pipeline: &CloudPipeline,
+    draws: usize,
     seed: u64,
     device: &Device,
-) -> anyhow::Result<(f32, f32)> {
+) -> anyhow::Result<FitReport> {
     let plain = CloudPipeline {
         augmentation: Augmentation::default(),
         ..*pipeline
     };
+    let draws = draws.max(1);
     let mut rng = Rng::seed_from_u64(seed);
-    let mut errors = Vec::new();
+    let distance = |p: [f32; 3], q: [f32; 3]| {
+        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+    };
+    let (mut errors, mut biases, mut spreads) = (Vec::new(), Vec::new(), Vec::new());
     for t in all_transitions(demos) {
-        let decision = act(
-            policy,
-            &plain,
-            &SamplingPlan::default(),
-            t.context,
-            t.current,
-            &mut rng,
-            device,
-        )
-        .with_context(|| format!("evaluating demonstration {} step {}", t.demo, t.step))?;
-        let p = decision.action.position;
-        let q = t.target.position;
-        errors.push(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt());
+        let mut predictions = Vec::with_capacity(draws);
+        for _ in 0..draws {
+            let decision = act(
+                policy,
+                &plain,
+                &SamplingPlan::default(),
+                t.context,
+                t.current,
+                &mut rng,
+                device,
+            )
+            .with_context(|| format!("evaluating demonstration {} step {}", t.demo, t.step))?;
+            predictions.push(decision.action.position);
+        }
+        let k = draws as f32;
+        let mean: [f32; 3] = std::array::from_fn(|a| predictions.iter().map(|p| p[a]).sum::<f32>() / k);
+        errors.extend(predictions.iter().map(|&p| distance(p, t.target.position)));
+        biases.push(distance(mean, t.target.position));
+        spreads.push(
+            (predictions
+                .iter()
+                .map(|&p| distance(p, mean).powi(2))
+                .sum::<f32>()
+                / k)
+                .sqrt(),
+        );
     }
-    let mean = errors.iter().sum::<f32>() / errors.len().max(1) as f32;
-    Ok((mean, errors.iter().copied().fold(0.0, f32::max)))
+    let average = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
+    Ok(FitReport {
+        transitions: biases.len(),
+        draws,
+        mean_error: average(&errors),
+        worst_error: errors.iter().copied().fold(0.0, f32::max),
+        mean_bias: average(&biases),
+        mean_spread: average(&spreads),
+    })
 }
 
 /// Write the trainer's weights and optimiser as generation `step`, point `training.json` at
@@ -427,8 +472,15 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     losses_file.flush()?;
     let trained = trainer.steps - first_step;
     let elapsed = started.elapsed().as_secs_f64();
-    let (mean, worst) = position_errors(&trainer.model.valid(), &demos, &pipeline, args.seed, &device)?;
-    state.position_error = Some(mean);
+    let fit = fit_report(
+        &trainer.model.valid(),
+        &demos,
+        &pipeline,
+        FIT_DRAWS,
+        args.seed,
+        &device,
+    )?;
+    state.position_error = Some(fit.mean_error);
     checkpoint(out, &trainer, &mut state)?;
     println!(
         "trained {trained} steps in {elapsed:.0} s ({:.2} s per step) on {}; now at step {}",
@@ -437,10 +489,14 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         trainer.steps
     );
     println!(
-        "position error over the {} demonstrated transitions: mean {:.1} cm, worst {:.1} cm",
-        all_transitions(&demos).count(),
-        mean * 100.0,
-        worst * 100.0
+        "position error over the {} demonstrated transitions ({} samplings each): mean {:.1} cm, worst {:.1} cm; \
+         the mean prediction misses by {:.1} cm (bias), samplings scatter {:.1} cm around it (spread)",
+        fit.transitions,
+        fit.draws,
+        fit.mean_error * 100.0,
+        fit.worst_error * 100.0,
+        fit.mean_bias * 100.0,
+        fit.mean_spread * 100.0
     );
     println!("policy: {}", out.join(&state.policy).display());
     Ok(())

@@ -194,9 +194,10 @@ fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
     let text = stdout(&out);
     assert!(text.contains("trained 3 steps"), "{text}");
     assert!(
-        text.contains("position error over the 4 demonstrated transitions"),
+        text.contains("position error over the 4 demonstrated transitions (4 samplings each)"),
         "{text}"
     );
+    assert!(text.contains("(bias)") && text.contains("(spread)"), "{text}");
     let files = |d: &std::path::Path| {
         let mut names: Vec<String> = std::fs::read_dir(d)
             .expect("the run folder")

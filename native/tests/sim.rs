@@ -52,6 +52,58 @@ fn the_expert_scores_one_on_every_setting_of_every_task() {
     );
 }
 
+/// Plays back a recorded demonstration's actions in order, as a learner that imitates it
+/// perfectly would ask for them: the next keyframe's pose and the gripper as it was read there.
+struct Replay {
+    actions: Vec<Action>,
+    next: usize,
+}
+
+impl Policy for Replay {
+    fn act(&mut self, _: &Observation, current: &Observation) -> anyhow::Result<Action> {
+        let action = self.actions.get(self.next).copied().unwrap_or_else(|| {
+            let (position, quaternion) = pose_to_translation_quaternion(&current.base_from_ee);
+            Action {
+                position,
+                quaternion,
+                gripper: current.gripper,
+                completion: 1.0,
+            }
+        });
+        self.next += 1;
+        Ok(action)
+    }
+}
+
+/// The ceiling of every learned policy: a demonstration's own actions, replayed. The gripper
+/// target is the reading recorded at the next keyframe, which with rigid fingers is the angle
+/// where the pads meet the object, i.e. no squeeze: the replay then never held the bottle
+/// (0.2) and never opened the oven (0). The compliant fingers keep the squeeze.
+#[test]
+fn a_demonstrations_recorded_actions_replayed_complete_every_task() {
+    let urdf = urdf();
+    let mut failures = Vec::new();
+    for task in Task::ALL {
+        let s = setting(task, "demo-0").unwrap();
+        let demo = episode::record_demonstration(&urdf, &s, small_frames(s.seed)).unwrap();
+        let actions: Vec<Action> = saner_shared::demo::all_transitions(std::slice::from_ref(&demo))
+            .map(|t| t.target)
+            .collect();
+        let closed = actions.iter().map(|a| a.gripper).fold(f32::INFINITY, f32::min);
+        let n = demo.keyframes.len();
+        let mut sim = episode::simulate(&urdf, &s, small_frames(s.seed)).unwrap();
+        let report = episode::run_episode(&mut sim, &s, n, &mut Replay { actions, next: 0 }).unwrap();
+        if report.score != 1.0 {
+            failures.push(format!("{task}: {report:?} (closed at {closed})"));
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "replays fell short:\n{}",
+        failures.join("\n")
+    );
+}
+
 /// Asks for the pose the gripper is in, forever.
 struct StandStill;
 

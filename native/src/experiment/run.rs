@@ -8,7 +8,7 @@ use crate::sim::episode::{self, Policy};
 use crate::sim::task::{Setting, Task, settings};
 use crate::sim_cmd::SimArgs;
 use crate::store::write_atomically;
-use crate::train::position_errors;
+use crate::train::fit_report;
 use anyhow::{Context, bail};
 use burn::prelude::*;
 use clap::ValueEnum;
@@ -38,9 +38,10 @@ pub enum ProfileName {
     /// The main job's: SANER and CLEAR on the four tasks in about 9 minutes on two CPU cores
     /// (the budget is 20): 600 timesteps per task, 3 cm / 6 cm voxels (a bottle is a few
     /// dozen points, the oven handle a row; at 6 cm the bottle is a handful), 320 px frames, 3
-    /// trials per setting, activations every 40 timesteps. Longer and finer single-task runs
-    /// (880 to 3,000 timesteps, 2 to 4 cm) learned no more (RESULTS.md), so the profile keeps
-    /// the headroom for slower machines.
+    /// trials per setting, activations every 40 timesteps. It leaves half the budget for
+    /// slower machines: the single-task runs that learned more needed far more updates than
+    /// the budget holds (RESULTS.md: 1,500 updates of the plain trainer for 0.2 out of
+    /// distribution on bottle to sink).
     Quick,
     /// The paper's: 10,000 timesteps per task, 1 cm / 2.5 cm voxels, 640 px, 3 trials.
     Paper,
@@ -1485,14 +1486,15 @@ pub fn ewc(args: &EwcArgs) -> anyhow::Result<()> {
     // Mean position error (cm) of the EWC policy over every transition of task j's
     // demonstrations, without augmentation.
     let demo_error = |ewc: &Ewc, j: usize| -> anyhow::Result<f64> {
-        let (mean, _) = position_errors(
+        let fit = fit_report(
             &ewc.trainer.model.valid(),
             &task_demos[j],
             &ewc.settings.pipeline,
+            1,
             args.common.seed,
             &inference,
         )?;
-        Ok(f64::from(mean) * 100.0)
+        Ok(f64::from(fit.mean_error) * 100.0)
     };
     let mut curves: Vec<serde_json::Value> = Vec::new();
     for &lambda in &args.lambdas {

@@ -108,6 +108,17 @@ pub fn run_steps(
     let end = loop {
         let action = policy.act(&context, &current).map_err(EpisodeError::Policy)?;
         steps += 1;
+        // Where the arm was and what the policy asked for, step by step: the first thing to
+        // read when an episode fails (`--log saner_native::sim::episode=debug`).
+        tracing::debug!(
+            step = steps,
+            end_effector = ?current.base_from_ee.translation,
+            gripper = current.gripper,
+            target = ?action.position,
+            target_gripper = action.gripper,
+            completion = action.completion,
+            "policy step"
+        );
         match robot.act(&action) {
             Ok(_) => {}
             Err(RobotError::Unreachable(_) | RobotError::Unsafe(_) | RobotError::NotFinite) => {

@@ -318,12 +318,26 @@ const WRIST: Servo = Servo {
     kv: 4.0,
     force: 20.0,
 };
-/// A few newtons at the finger pads when closed on a bottle: enough to hold it by friction.
+/// The gripper's motor: stiff, as the SG3's Dynamixel is, and at most 6 N m, a few newtons at
+/// the finger pads when closed on a bottle (enough to hold it by friction).
 const GRIPPER: Servo = Servo {
-    kp: 20.0,
-    kv: 0.5,
+    kp: 300.0,
+    kv: 3.0,
     force: 6.0,
 };
+/// Stiffness of the fingers between the motor and the pads, N m/rad. The SG3's fingers are
+/// compliant: squeezing an object, the motor turns on past where the pads stop, and the driver
+/// reports the motor's angle as `joint_gripper_finger_left`. Rigid fingers stop the reading
+/// at the contact angle instead, and a learned policy, which asks for the gripper reading of
+/// its demonstrations' next keyframe (as the original system did), then asks for no squeeze
+/// at all: with rigid fingers the scripted expert itself, replayed with its recorded closed
+/// reading, only ever reached a partial grasp (0.2) on the bottle tasks and 0 on opening the
+/// oven (`saner sim eval --policy expert`, 2026-12-20). With the motor stiff and the fingers
+/// soft, asking for the recorded reading keeps kp / (kp + k) of the demonstrated squeeze (5/6
+/// here; the reading on a bottle is about 0.04 rad, on the oven's handle -0.09). A softer pair
+/// (kp 100, k 20) let the oven's handle push the open fingers back far enough that the motion's
+/// "stopped" rule ended the approach 2 cm short.
+pub const FINGER_STIFFNESS: f64 = 60.0;
 const HEAD: Servo = Servo {
     kp: 40.0,
     kv: 2.0,
@@ -376,12 +390,7 @@ pub fn mjcf(urdf: &Urdf, kitchen: &Kitchen) -> Result<String, crate::robot::urdf
     ] {
         actuators += &servo(name, &format!("joint=\"{joint}\""), &WRIST, limit(joint));
     }
-    actuators += &servo(
-        "gripper",
-        "joint=\"joint_gripper_finger_left\"",
-        &GRIPPER,
-        FINGER_RANGE,
-    );
+    actuators += &servo("gripper", "joint=\"joint_gripper_motor\"", &GRIPPER, FINGER_RANGE);
     actuators += &servo(
         "head_pan",
         "joint=\"joint_head_pan\"",
@@ -395,6 +404,7 @@ pub fn mjcf(urdf: &Urdf, kitchen: &Kitchen) -> Result<String, crate::robot::urdf
         limit("joint_head_tilt"),
     );
 
+    let (motor_lo, motor_hi) = FINGER_RANGE;
     Ok(format!(
         r#"<mujoco model="saner stretch kitchen">
   <compiler angle="radian" inertiafromgeom="auto" boundmass="0.001" boundinertia="1e-6" balanceinertia="true" fusestatic="false"/>
@@ -408,8 +418,18 @@ pub fn mjcf(urdf: &Urdf, kitchen: &Kitchen) -> Result<String, crate::robot::urdf
 {assets}  </asset>
   <worldbody>
     <light pos="0 -0.6 2.5" dir="0 0 -1"/>
-{bodies}{kitchen_xml}  </worldbody>
+{bodies}{kitchen_xml}    <!-- The gripper's motor, coupled to the fingers only through the finger_compliance
+         tendon's spring: its angle is the driver's reading; its reaction on the wrist is
+         left out. -->
+    <body name="gripper_motor">
+      <inertial pos="0 0 0" mass="0.001" diaginertia="1e-6 1e-6 1e-6"/>
+      <joint name="joint_gripper_motor" type="hinge" axis="0 0 1" range="{motor_lo} {motor_hi}" limited="true" damping="0.5"/>
+    </body>
+  </worldbody>
   <tendon>
+    <fixed name="finger_compliance" stiffness="{FINGER_STIFFNESS}" springlength="0" damping="0.2">
+      <joint joint="joint_gripper_finger_left" coef="1"/><joint joint="joint_gripper_motor" coef="-1"/>
+    </fixed>
     <fixed name="arm_extension">
       <joint joint="joint_arm_l0" coef="1"/><joint joint="joint_arm_l1" coef="1"/>
       <joint joint="joint_arm_l2" coef="1"/><joint joint="joint_arm_l3" coef="1"/>

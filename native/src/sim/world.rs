@@ -73,6 +73,8 @@ struct Ids {
     lift: usize,
     arm: [usize; 4],
     wrist: [usize; 3],
+    /// The gripper's motor, whose angle the driver reports as the finger joint's.
+    gripper_motor: usize,
     finger: usize,
     head: [usize; 2],
     camera_body: usize,
@@ -169,6 +171,7 @@ impl SimKitchen {
                     joint_qpos(m, "joint_wrist_pitch")?,
                     joint_qpos(m, "joint_wrist_roll")?,
                 ],
+                gripper_motor: joint_qpos(m, "joint_gripper_motor")?,
                 finger: joint_qpos(m, "joint_gripper_finger_left")?,
                 head: [
                     joint_qpos(m, "joint_head_pan")?,
@@ -196,6 +199,7 @@ impl SimKitchen {
             for (k, &w) in ids.wrist.iter().enumerate() {
                 qpos[w] = v[2 + k];
             }
+            qpos[ids.gripper_motor] = v[5];
             qpos[ids.finger] = v[5];
             qpos[ids.state.finger_right_qpos] = v[5];
             qpos[ids.head[0]] = v[6];
@@ -347,7 +351,7 @@ impl SimKitchen {
             q[self.ids.wrist[0]],
             q[self.ids.wrist[1]],
             q[self.ids.wrist[2]],
-            q[self.ids.finger],
+            q[self.ids.gripper_motor],
             q[self.ids.head[0]],
             q[self.ids.head[1]],
         ]

@@ -65,7 +65,6 @@ impl From<RoleArg> for Role {
 
 pub fn run(args: &UsersArgs) -> anyhow::Result<()> {
     let path = users::users_path(args.users.as_deref());
-    let mut list = Users::load(&path)?;
     match &args.command {
         UsersCommand::Add {
             name,
@@ -88,8 +87,7 @@ pub fn run(args: &UsersArgs) -> anyhow::Result<()> {
             } else {
                 (users::generate_password()?, true)
             };
-            list.add(name, (*role).into(), &password, *replace)?;
-            list.save(&path)?;
+            Users::edit(&path, |list| list.add(name, (*role).into(), &password, *replace))?;
             tracing::info!(user = name.as_str(), role = %Role::from(*role), path = %path.display(), "user saved");
             println!("{name} ({}) saved in {}", Role::from(*role), path.display());
             if generated {
@@ -98,6 +96,7 @@ pub fn run(args: &UsersArgs) -> anyhow::Result<()> {
             }
         }
         UsersCommand::List => {
+            let list = Users::load(&path)?;
             if list.users.is_empty() {
                 println!("no users in {}", path.display());
             }
@@ -106,8 +105,7 @@ pub fn run(args: &UsersArgs) -> anyhow::Result<()> {
             }
         }
         UsersCommand::Remove { name } => {
-            list.remove(name)?;
-            list.save(&path)?;
+            Users::edit(&path, |list| list.remove(name))?;
             println!("{name} removed from {}", path.display());
         }
     }

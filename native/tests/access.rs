@@ -395,6 +395,42 @@ async fn without_a_session_only_the_login_answers_body() {
     front.link.close().await;
 }
 
+/// Connections that send nothing hold their place until the head time-out; one address may
+/// hold only so many, and the next from it is closed at once while a freed place is reused.
+#[test]
+fn one_address_cannot_hold_more_than_its_share_of_connections() {
+    runtime().block_on(async {
+        let limits = FrontLimits {
+            max_connections_per_address: 2,
+            ..FrontLimits::default()
+        };
+        let front = start("per-address", limits).await;
+        let addr = front.link.http_addr();
+        let mut idle = Vec::new();
+        for _ in 0..2 {
+            idle.push(TcpStream::connect(addr).await.expect("connects"));
+        }
+        // The front accepts in order, so by the time a third connection is answered the two
+        // before it are counted.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let mut third = TcpStream::connect(addr).await.expect("the kernel accepts");
+        let mut byte = [0u8; 1];
+        let closed = tokio::time::timeout(Duration::from_secs(3), third.read(&mut byte)).await;
+        assert!(
+            matches!(closed, Ok(Ok(0) | Err(_))),
+            "a third idle connection from one address is closed at once: {closed:?}"
+        );
+        drop(idle.pop());
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let page = front.request("GET", "/login", "", "").await;
+        assert!(
+            page.starts_with("HTTP/1.1 200"),
+            "a freed place serves a page: {page}"
+        );
+        front.link.close().await;
+    });
+}
+
 #[test]
 fn an_address_beyond_loopback_needs_a_login_and_users() {
     runtime().block_on(async {

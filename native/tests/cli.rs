@@ -570,6 +570,105 @@ fn bench_gpu_says_plainly_that_there_is_no_gpu() {
     assert!(err.contains("./scripts/run bench"), "{err}");
 }
 
+/// `scripts/setup` on a machine that lacks tools apt cannot install: it names each, says how
+/// to get it, and installs nothing. The machine is this one with tools taken away: a PATH of
+/// links to every program in /usr/bin except `node` and `npm`, and (second run) a `python3`
+/// that has no pip and a `node` that is Debian 12's 18.
+#[test]
+fn scripts_setup_names_every_missing_tool_and_installs_nothing() {
+    use std::os::unix::fs::{PermissionsExt, symlink};
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/setup");
+    let dir = std::env::temp_dir().join(format!("saner-setup-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let farm = dir.join("usr-bin");
+    let stubs = dir.join("stubs");
+    std::fs::create_dir_all(&farm).expect("farm");
+    std::fs::create_dir_all(&stubs).expect("stubs");
+    for entry in std::fs::read_dir("/usr/bin").expect("/usr/bin") {
+        let entry = entry.expect("entry");
+        let name = entry.file_name();
+        if name != "node" && name != "npm" {
+            symlink(entry.path(), farm.join(&name)).expect("link");
+        }
+    }
+    // Every other PATH entry stays (cargo, rustup, a pyenv's python3); /usr/bin and /bin
+    // (merged into it on Debian) are replaced by the farm.
+    let rest: Vec<String> = std::env::var("PATH")
+        .unwrap_or_default()
+        .split(':')
+        .filter(|p| !matches!(*p, "/usr/bin" | "/bin" | "/usr/bin/" | "/bin/"))
+        .map(str::to_owned)
+        .collect();
+    let path_with = |first: &[&std::path::Path]| {
+        let mut parts: Vec<String> = first.iter().map(|p| p.display().to_string()).collect();
+        parts.push(farm.display().to_string());
+        parts.extend(rest.iter().cloned());
+        parts.join(":")
+    };
+    let run = |path: String| {
+        Command::new("/usr/bin/bash")
+            .arg(&script)
+            .env("PATH", path)
+            .output()
+            .expect("bash runs the script")
+    };
+
+    let out = run(path_with(&[]));
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("nothing was installed"), "{err}");
+    assert!(
+        err.contains("- node: ") && err.contains("Node.js 20 or newer"),
+        "{err}"
+    );
+    assert!(!err.contains("==>"), "it stopped before every step: {err}");
+
+    let python = Command::new("bash")
+        .args(["-c", "command -v python3"])
+        .output()
+        .expect("which python3");
+    let python = String::from_utf8_lossy(&python.stdout).trim().to_owned();
+    let write_stub = |name: &str, body: &str| {
+        let file = stubs.join(name);
+        std::fs::write(&file, body).expect("stub");
+        std::fs::set_permissions(&file, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    };
+    write_stub(
+        "python3",
+        &format!(
+            "#!/bin/sh\nif [ \"$1\" = -m ] && [ \"$2\" = pip ]; then echo 'No module named pip' >&2; exit 1; fi\nexec {python} \"$@\"\n"
+        ),
+    );
+    write_stub("node", "#!/bin/sh\necho v18.19.0\n");
+    write_stub("npm", "#!/bin/sh\necho 9.2.0\n");
+    let out = run(path_with(&[&stubs]));
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("node 20 or newer: this one is v18.19.0"), "{err}");
+    assert!(err.contains("pip for "), "{err}");
+    assert!(!err.contains("==>"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A mistyped subcommand is refused by `scripts/run` itself, naming the valid ones, before
+/// anything is set up or built, instead of reaching the main job as its arguments.
+#[test]
+fn scripts_run_refuses_an_unknown_subcommand_and_lists_the_valid_ones() {
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/run");
+    let out = Command::new("bash")
+        .arg(&script)
+        .arg("evl")
+        .output()
+        .expect("bash runs the script");
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(err.contains("'evl' is not a subcommand"), "{err}");
+    for valid in ["serve", "sim", "experiment", "train-policy", "bench"] {
+        assert!(err.contains(valid), "{valid} is listed: {err}");
+    }
+    assert!(!err.contains("==>"), "nothing was set up or built: {err}");
+}
+
 /// RESULTS.md is what `saner metrics` recomputes from the committed seeds' results: every
 /// row of its seeds table, and of each seed's Table 3, comes out of `results/` again.
 #[test]

@@ -14,7 +14,7 @@ use crate::geometry::Pose;
 pub const DEPTH_UNITS_PER_METRE: f32 = 10_000.0;
 
 /// The Stretch head D435i's colour intrinsics (depth aligned to colour, 640 x 480 landscape),
-/// read from the real home-robot sample frame (`shared/data/03-06_13-19-05.h5.small`).
+/// read from the real home-robot sample frame (`data/03-06_13-19-05.h5.small`).
 pub const STRETCH_HEAD_INTRINSICS: Intrinsics = Intrinsics {
     fx: 605.20,
     fy: 605.38,

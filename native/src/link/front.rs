@@ -99,6 +99,9 @@ pub struct FrontLimits {
     pub max_links_per_user: u64,
     /// TCP connections at once (links, page loads, TLS handshakes); more are closed at once.
     pub max_connections: usize,
+    /// TCP connections at once from one address; more from it are closed at once, so one
+    /// machine opening sockets cannot take every connection from the others.
+    pub max_connections_per_address: usize,
     /// Frames a page may send per second, on average; twice as many in a burst. Stops from
     /// an operator are not counted.
     pub messages_per_second: u32,
@@ -114,6 +117,7 @@ impl Default for FrontLimits {
             max_links: 32,
             max_links_per_user: 8,
             max_connections: 256,
+            max_connections_per_address: 32,
             messages_per_second: 50,
             idle_timeout: Duration::from_secs(45),
         }
@@ -143,8 +147,57 @@ pub const STATIC_CONTENT_TYPES: [(&str, &str); 7] = [
     ("json", "application/json"),
 ];
 
+/// Open connections per peer address, each held by an [`AddressSlot`].
+#[derive(Debug, Clone, Default)]
+struct ConnectionsByAddress {
+    open: Arc<std::sync::Mutex<std::collections::HashMap<IpAddr, usize>>>,
+}
+
+impl ConnectionsByAddress {
+    /// A slot for one more connection from `peer`, or `None` when it already holds `limit`.
+    fn take(&self, peer: IpAddr, limit: usize) -> Option<AddressSlot> {
+        let mut open = self.open.lock().ok()?;
+        let n = open.entry(peer).or_insert(0);
+        if *n >= limit {
+            return None;
+        }
+        *n += 1;
+        Some(AddressSlot {
+            open: self.open.clone(),
+            peer,
+        })
+    }
+
+    #[cfg(test)]
+    fn count(&self, peer: IpAddr) -> usize {
+        self.open.lock().map_or(0, |o| o.get(&peer).copied().unwrap_or(0))
+    }
+}
+
+/// One connection's place in [`ConnectionsByAddress`], given back when dropped; an address
+/// with none left is forgotten, so the map holds only addresses with open connections.
+#[derive(Debug)]
+struct AddressSlot {
+    open: Arc<std::sync::Mutex<std::collections::HashMap<IpAddr, usize>>>,
+    peer: IpAddr,
+}
+
+impl Drop for AddressSlot {
+    fn drop(&mut self) {
+        if let Ok(mut open) = self.open.lock()
+            && let Some(n) = open.get_mut(&self.peer)
+        {
+            *n = n.saturating_sub(1);
+            if *n == 0 {
+                open.remove(&self.peer);
+            }
+        }
+    }
+}
+
 pub(super) async fn serve(listener: TcpListener, config: FrontConfig, stats: Arc<FrontStats>) {
     let connections = Arc::new(tokio::sync::Semaphore::new(config.limits.max_connections));
+    let by_address = ConnectionsByAddress::default();
     let config = Arc::new(config);
     loop {
         let (stream, peer) = match listener.accept().await {
@@ -165,10 +218,23 @@ pub(super) async fn serve(listener: TcpListener, config: FrontConfig, stats: Arc
             drop(stream);
             continue;
         };
+        let Some(slot) = by_address.take(peer.ip(), config.limits.max_connections_per_address) else {
+            let n = stats.turned_away.fetch_add(1, Ordering::Relaxed);
+            if n.is_power_of_two() {
+                tracing::warn!(
+                    %peer,
+                    "turned a connection away: {} open from its address",
+                    config.limits.max_connections_per_address
+                );
+            }
+            drop(stream);
+            continue;
+        };
         let config = config.clone();
         let stats = stats.clone();
         tokio::spawn(async move {
             let _permit = permit;
+            let _slot = slot;
             let result = match &config.tls {
                 None => connection(stream, peer, &config, &stats).await,
                 Some(acceptor) => match tokio::time::timeout(HEAD_TIMEOUT, acceptor.accept(stream)).await {
@@ -1077,6 +1143,29 @@ mod tests {
         ] {
             assert!(!host(bad).host_is_loopback(), "{bad}");
         }
+    }
+
+    #[test]
+    fn one_address_holds_a_bounded_number_of_connections() {
+        let open = ConnectionsByAddress::default();
+        let a: IpAddr = "127.0.0.1".parse().expect("ip");
+        let b: IpAddr = "127.0.0.2".parse().expect("ip");
+        let mut held: Vec<AddressSlot> = (0..3).map(|_| open.take(a, 3).expect("under the cap")).collect();
+        assert!(
+            open.take(a, 3).is_none(),
+            "a fourth from the same address is refused"
+        );
+        let other = open.take(b, 3).expect("another address has its own count");
+        held.pop();
+        let again = open.take(a, 3).expect("a closed connection frees its place");
+        drop(held);
+        drop(again);
+        drop(other);
+        assert_eq!(open.count(a), 0);
+        assert!(
+            open.open.lock().expect("lock").is_empty(),
+            "addresses with nothing open are forgotten"
+        );
     }
 
     #[test]

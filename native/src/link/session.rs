@@ -21,6 +21,10 @@ pub const COOKIE: &str = "__Host-saner_session";
 pub const SESSION_LIFETIME: Duration = Duration::from_secs(12 * 3600);
 /// Sessions held at once; the oldest goes first.
 const MAX_SESSIONS: usize = 1024;
+/// Live sessions one user may hold; signing in once more ends their oldest. A leaked password
+/// signing in again and again then cannot fill the table and end everyone else's sessions,
+/// and a supervisor with a few browsers is never locked out.
+pub const MAX_SESSIONS_PER_USER: usize = 16;
 /// Failed logins from one address before it must wait.
 const FAILURES_ALLOWED: u32 = 5;
 const FAILURE_WINDOW: Duration = Duration::from_secs(60);
@@ -239,6 +243,16 @@ impl Sessions {
         let now = Instant::now();
         if let Ok(mut sessions) = self.sessions.lock() {
             sessions.retain(|_, s| s.expires > now);
+            let held = sessions.values().filter(|s| s.user == user.name).count();
+            if held >= MAX_SESSIONS_PER_USER
+                && let Some(oldest) = sessions
+                    .iter()
+                    .filter(|(_, s)| s.user == user.name)
+                    .min_by_key(|(_, s)| s.created)
+                    .map(|(k, _)| *k)
+            {
+                sessions.remove(&oldest);
+            }
             if sessions.len() >= MAX_SESSIONS
                 && let Some(oldest) = sessions.iter().min_by_key(|(_, s)| s.created).map(|(k, _)| *k)
             {
@@ -384,6 +398,46 @@ mod tests {
         assert_eq!(f["password"], "a b&c=🤖");
         assert!(form_fields(b"a=%zz").is_none());
         assert!(form_fields(b"a=%f0").is_none());
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_user_holds_a_bounded_number_of_sessions_and_the_oldest_ends_first() {
+        let dir = crate::store::tests::tempdir();
+        let path = dir.join("users.json");
+        let mut users = Users::default();
+        for name in ["ada", "bo"] {
+            users
+                .add(name, Role::Viewer, "a long enough secret", false)
+                .expect("add");
+        }
+        users.save(&path).expect("save");
+        let sessions = Sessions::open(path).expect("opens");
+        let peer: IpAddr = "127.0.0.9".parse().expect("ip");
+        let login = |name: &'static str| {
+            let sessions = &sessions;
+            async move {
+                sessions
+                    .login(peer, name, "a long enough secret")
+                    .await
+                    .expect("signs in")
+                    .0
+            }
+        };
+        let bo = login("bo").await;
+        let mut ada = Vec::new();
+        for _ in 0..MAX_SESSIONS_PER_USER {
+            ada.push(login("ada").await);
+        }
+        assert!(ada.iter().all(|t| sessions.check(t).is_some()));
+        let newest = login("ada").await;
+        assert!(sessions.check(&newest).is_some());
+        assert_eq!(sessions.check(&ada[0]), None, "the oldest of ada's sessions ends");
+        assert!(ada[1..].iter().all(|t| sessions.check(t).is_some()));
+        assert!(
+            sessions.check(&bo).is_some(),
+            "another user's session is untouched"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -140,6 +140,38 @@ impl Users {
         Ok(Self { users: file.users })
     }
 
+    /// Load the file, change it with `change` and save it, holding an exclusive lock on a
+    /// `<file>.lock` beside it throughout, so two `saner users` edits at once cannot both
+    /// read the old list and the second save drop the first one's change. Nothing is saved
+    /// when `change` fails. Readers (the front) do not lock: every save replaces the file
+    /// whole, so they see the old list or the new one.
+    pub fn edit<T>(
+        path: &Path,
+        change: impl FnOnce(&mut Self) -> Result<T, UsersError>,
+    ) -> Result<T, UsersError> {
+        let write = |source| UsersError::Write {
+            path: path.to_owned(),
+            source,
+        };
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(write)?;
+        }
+        let mut lock_name = path.as_os_str().to_owned();
+        lock_name.push(".lock");
+        let lock = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(PathBuf::from(lock_name))
+            .map_err(write)?;
+        // Released when `lock` is closed, also if this process dies.
+        lock.lock().map_err(write)?;
+        let mut users = Self::load(path)?;
+        let value = change(&mut users)?;
+        users.save(path)?;
+        Ok(value)
+    }
+
     pub fn save(&self, path: &Path) -> Result<(), UsersError> {
         let write = |source| UsersError::Write {
             path: path.to_owned(),
@@ -261,6 +293,44 @@ mod tests {
         back.remove("bo").expect("removed");
         assert!(matches!(back.remove("bo"), Err(UsersError::Unknown(_))));
         assert!(back.get("bo").is_none());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Eight edits at once, each adding its own user (the argon2 hash inside the edit makes
+    /// every read-modify-write overlap the others'): without the lock most saves would drop
+    /// the users the others added.
+    #[test]
+    fn edits_at_once_keep_every_change() {
+        let dir = tempdir();
+        let path = dir.join("users.json");
+        let names: Vec<String> = (0..8).map(|i| format!("user-{i}")).collect();
+        std::thread::scope(|scope| {
+            for name in &names {
+                let path = &path;
+                scope.spawn(move || {
+                    Users::edit(path, |users| {
+                        users.add(name, Role::Viewer, "a long enough secret", false)
+                    })
+                    .expect("edit");
+                });
+            }
+        });
+        let users = Users::load(&path).expect("loads");
+        let mut saved: Vec<&str> = users.users.iter().map(|u| u.name.as_str()).collect();
+        saved.sort_unstable();
+        assert_eq!(saved, names.iter().map(String::as_str).collect::<Vec<_>>());
+        // A failed change saves nothing.
+        let before = std::fs::read(&path).expect("read");
+        assert!(matches!(
+            Users::edit(&path, |users| users.add(
+                "user-0",
+                Role::Operator,
+                "a long enough secret",
+                false
+            )),
+            Err(UsersError::Exists(_))
+        ));
+        assert_eq!(std::fs::read(&path).expect("read"), before);
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn real_file() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/03-06_13-19-05.h5.small")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/03-06_13-19-05.h5.small")
 }
 
 fn kinematics() -> StretchKinematics {

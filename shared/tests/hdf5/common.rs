@@ -31,15 +31,11 @@ pub fn fixture(name: &str) -> Vec<u8> {
     std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// The real one-frame demonstration file, in the project's shared data folder beside the
-/// checkout; `SANER_HDF5_REAL_FILE` overrides where it is looked for.
+/// The real one-frame demonstration file, in the repository's `data/` folder (its source and
+/// licence in `data/README.md`); `SANER_HDF5_REAL_FILE` overrides where it is looked for.
 pub fn real_file() -> Vec<u8> {
     let path = std::env::var("SANER_HDF5_REAL_FILE").unwrap_or_else(|_| {
-        concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../shared/data/03-06_13-19-05.h5.small"
-        )
-        .to_owned()
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../data/03-06_13-19-05.h5.small").to_owned()
     });
     std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e} (set SANER_HDF5_REAL_FILE)"))
 }

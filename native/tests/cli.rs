@@ -572,37 +572,40 @@ fn bench_gpu_says_plainly_that_there_is_no_gpu() {
 
 /// `scripts/setup` on a machine that lacks tools apt cannot install: it names each, says how
 /// to get it, and installs nothing. The machine is this one with tools taken away: a PATH of
-/// links to every program in /usr/bin except `node` and `npm`, and (second run) a `python3`
-/// that has no pip and a `node` that is Debian 12's 18.
+/// links to every program on it except `node` and `npm`, and (second run) a `python3` that
+/// has no pip and a `node` that is Debian 12's 18 in front.
 #[test]
 fn scripts_setup_names_every_missing_tool_and_installs_nothing() {
     use std::os::unix::fs::{PermissionsExt, symlink};
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/setup");
     let dir = std::env::temp_dir().join(format!("saner-setup-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let farm = dir.join("usr-bin");
     let stubs = dir.join("stubs");
-    std::fs::create_dir_all(&farm).expect("farm");
     std::fs::create_dir_all(&stubs).expect("stubs");
-    for entry in std::fs::read_dir("/usr/bin").expect("/usr/bin") {
-        let entry = entry.expect("entry");
-        let name = entry.file_name();
-        if name != "node" && name != "npm" {
-            symlink(entry.path(), farm.join(&name)).expect("link");
-        }
-    }
-    // Every other PATH entry stays (cargo, rustup, a pyenv's python3); /usr/bin and /bin
-    // (merged into it on Debian) are replaced by the farm.
-    let rest: Vec<String> = std::env::var("PATH")
+    // Every PATH directory becomes a folder of links to its programs but `node` and `npm`
+    // (wherever this machine keeps them), in the same order.
+    let mut farms = Vec::new();
+    for (i, entry) in std::env::var("PATH")
         .unwrap_or_default()
         .split(':')
-        .filter(|p| !matches!(*p, "/usr/bin" | "/bin" | "/usr/bin/" | "/bin/"))
-        .map(str::to_owned)
-        .collect();
+        .filter(|p| !p.is_empty())
+        .enumerate()
+    {
+        let farm = dir.join(format!("path-{i}"));
+        std::fs::create_dir_all(&farm).expect("farm");
+        if let Ok(programs) = std::fs::read_dir(entry) {
+            for program in programs.flatten() {
+                let name = program.file_name();
+                if name != "node" && name != "npm" {
+                    let _ = symlink(program.path(), farm.join(&name));
+                }
+            }
+        }
+        farms.push(farm.display().to_string());
+    }
     let path_with = |first: &[&std::path::Path]| {
         let mut parts: Vec<String> = first.iter().map(|p| p.display().to_string()).collect();
-        parts.push(farm.display().to_string());
-        parts.extend(rest.iter().cloned());
+        parts.extend(farms.iter().cloned());
         parts.join(":")
     };
     let run = |path: String| {

@@ -406,13 +406,12 @@ fn one_address_cannot_hold_more_than_its_share_of_connections() {
         };
         let front = start("per-address", limits).await;
         let addr = front.link.http_addr();
+        // The front takes an address's place as it accepts, in the order connections arrive,
+        // so the third is counted after the first two.
         let mut idle = Vec::new();
         for _ in 0..2 {
             idle.push(TcpStream::connect(addr).await.expect("connects"));
         }
-        // The front accepts in order, so by the time a third connection is answered the two
-        // before it are counted.
-        tokio::time::sleep(Duration::from_millis(200)).await;
         let mut third = TcpStream::connect(addr).await.expect("the kernel accepts");
         let mut byte = [0u8; 1];
         let closed = tokio::time::timeout(Duration::from_secs(3), third.read(&mut byte)).await;
@@ -420,9 +419,26 @@ fn one_address_cannot_hold_more_than_its_share_of_connections() {
             matches!(closed, Ok(Ok(0) | Err(_))),
             "a third idle connection from one address is closed at once: {closed:?}"
         );
+        // Once the front has seen one idle connection close, its place serves a page.
         drop(idle.pop());
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        let page = front.request("GET", "/login", "", "").await;
+        let connector = tls::client_trusting_file(&front.tls.cert_path).expect("the printed certificate");
+        let name = rustls_pki_types::ServerName::IpAddress(Ipv4Addr::LOCALHOST.into());
+        let deadline = Instant::now() + Duration::from_secs(5);
+        let mut stream = loop {
+            let tcp = TcpStream::connect(addr).await.expect("connects");
+            match connector.connect(name.clone(), tcp).await {
+                Ok(s) => break s,
+                Err(_) if Instant::now() < deadline => tokio::time::sleep(Duration::from_millis(50)).await,
+                Err(e) => panic!("the freed place never took a connection: {e}"),
+            }
+        };
+        stream
+            .write_all(format!("GET /login HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes())
+            .await
+            .expect("writes");
+        let mut page = Vec::new();
+        let _ = stream.read_to_end(&mut page).await;
+        let page = String::from_utf8_lossy(&page);
         assert!(
             page.starts_with("HTTP/1.1 200"),
             "a freed place serves a page: {page}"

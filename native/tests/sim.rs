@@ -11,7 +11,6 @@ use saner_native::sim::task::{Setting, Task, setting, settings};
 use saner_native::sim::world::{SimKitchen, SimOptions};
 use saner_shared::camera::{DepthRange, ImageOrientation, to_base_frame, unproject};
 use saner_shared::demo::Observation;
-use saner_shared::geometry::pose_to_translation_quaternion;
 
 fn urdf() -> Urdf {
     saner_native::sim::load_urdf(None).unwrap()
@@ -61,15 +60,11 @@ struct Replay {
 
 impl Policy for Replay {
     fn act(&mut self, _: &Observation, current: &Observation) -> anyhow::Result<Action> {
-        let action = self.actions.get(self.next).copied().unwrap_or_else(|| {
-            let (position, quaternion) = pose_to_translation_quaternion(&current.base_from_ee);
-            Action {
-                position,
-                quaternion,
-                gripper: current.gripper,
-                completion: 1.0,
-            }
-        });
+        let action = self
+            .actions
+            .get(self.next)
+            .copied()
+            .unwrap_or_else(|| episode::hold_still(current, 1.0));
         self.next += 1;
         Ok(action)
     }
@@ -109,13 +104,7 @@ struct StandStill;
 
 impl Policy for StandStill {
     fn act(&mut self, _: &Observation, current: &Observation) -> anyhow::Result<Action> {
-        let (position, quaternion) = pose_to_translation_quaternion(&current.base_from_ee);
-        Ok(Action {
-            position,
-            quaternion,
-            gripper: current.gripper,
-            completion: 0.0,
-        })
+        Ok(episode::hold_still(current, 0.0))
     }
 }
 
@@ -144,12 +133,9 @@ impl Policy for GraspAndDrop {
         let mut action = self.expert.act(context, current)?;
         if self.step == 5 {
             // In place of the carry: let go above the counter.
-            let (position, quaternion) = pose_to_translation_quaternion(&current.base_from_ee);
             action = Action {
-                position,
-                quaternion,
                 gripper: 0.3,
-                completion: 1.0,
+                ..episode::hold_still(current, 1.0)
             };
         }
         Ok(action)

@@ -147,10 +147,13 @@ pub const STATIC_CONTENT_TYPES: [(&str, &str); 7] = [
     ("json", "application/json"),
 ];
 
+/// Open connections per peer address.
+type OpenByAddress = Arc<std::sync::Mutex<std::collections::HashMap<IpAddr, usize>>>;
+
 /// Open connections per peer address, each held by an [`AddressSlot`].
 #[derive(Debug, Clone, Default)]
 struct ConnectionsByAddress {
-    open: Arc<std::sync::Mutex<std::collections::HashMap<IpAddr, usize>>>,
+    open: OpenByAddress,
 }
 
 impl ConnectionsByAddress {
@@ -178,7 +181,7 @@ impl ConnectionsByAddress {
 /// with none left is forgotten, so the map holds only addresses with open connections.
 #[derive(Debug)]
 struct AddressSlot {
-    open: Arc<std::sync::Mutex<std::collections::HashMap<IpAddr, usize>>>,
+    open: OpenByAddress,
     peer: IpAddr,
 }
 

@@ -137,6 +137,19 @@ pub fn run_steps(
     Ok((steps, end))
 }
 
+/// The action that keeps the arm and the gripper where `current` has them, with the given
+/// completion estimate.
+pub fn hold_still(current: &Observation, completion: f32) -> Action {
+    let (position, quaternion) =
+        saner_shared::geometry::pose_to_translation_quaternion(&current.base_from_ee);
+    Action {
+        position,
+        quaternion,
+        gripper: current.gripper,
+        completion,
+    }
+}
+
 /// The expert as a policy: it plans once from the ground truth and then plays its keyframes
 /// in order, whatever it observes.
 #[derive(Debug)]
@@ -165,16 +178,7 @@ impl Policy for ExpertPolicy {
         let action = match self.plan.action(self.next) {
             Some(action) => action,
             // Past the plan: hold still and say the task is done.
-            None => {
-                let (position, quaternion) =
-                    saner_shared::geometry::pose_to_translation_quaternion(&current.base_from_ee);
-                Action {
-                    position,
-                    quaternion,
-                    gripper: current.gripper,
-                    completion: 1.0,
-                }
-            }
+            None => hold_still(current, 1.0),
         };
         self.next += 1;
         Ok(action)

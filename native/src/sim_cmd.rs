@@ -28,7 +28,7 @@ pub enum SimCommand {
     /// out-of-distribution ones, each a seed and a description.
     List,
     /// Write the scripted expert's two demonstrations of each task (the demo-0 and demo-1
-    /// settings) as keyframe folders under --out.
+    /// settings), or its run in any other --setting, as keyframe folders under --out.
     Demos(DemosArgs),
     /// Run a policy in the simulated kitchen and score each episode with the paper's rubric.
     Eval(EvalArgs),
@@ -136,8 +136,46 @@ pub struct DemosArgs {
     #[arg(long, value_enum)]
     pub task: Vec<Task>,
 
+    /// Record the expert in these settings instead of the two demonstrations' (`demo-0`,
+    /// `demo-1`): a setting's name (see `saner sim list`), `unseen` for every
+    /// out-of-distribution one, or `all`. Recordings of unseen settings measure how a policy
+    /// generalises (`saner train-policy --holdout`); a policy scored on those settings must
+    /// never train on them.
+    #[arg(long, value_name = "NAME")]
+    pub setting: Vec<String>,
+
     #[command(flatten)]
     pub sim: SimArgs,
+}
+
+/// Which settings `sim demos` records for a task: the demonstrations' by default.
+fn chosen_settings(task: Task, names: &[String]) -> anyhow::Result<Vec<Setting>> {
+    if names.is_empty() {
+        return Ok(settings(task).into_iter().filter(|s| s.in_distribution).collect());
+    }
+    let mut chosen: Vec<Setting> = Vec::new();
+    for name in names {
+        let found: Vec<Setting> = match name.as_str() {
+            "all" => settings(task),
+            "unseen" => settings(task)
+                .into_iter()
+                .filter(|s| !s.in_distribution)
+                .collect(),
+            one => vec![setting(task, one).with_context(|| {
+                let known: Vec<&str> = settings(task).iter().map(|s| s.name).collect();
+                format!(
+                    "{task} has no setting {one:?}; it has {}, or pass `unseen` or `all`",
+                    known.join(", ")
+                )
+            })?],
+        };
+        for s in found {
+            if !chosen.iter().any(|c| c.name == s.name) {
+                chosen.push(s);
+            }
+        }
+    }
+    Ok(chosen)
 }
 
 #[derive(Debug, Args)]
@@ -205,14 +243,14 @@ pub fn run(command: &SimCommand) -> anyhow::Result<()> {
             } else {
                 args.task.clone()
             };
-            write_demos(&args.out, &tasks, &args.sim, args.replace)
+            write_demos(&args.out, &tasks, &args.setting, &args.sim, args.replace)
         }
         SimCommand::Eval(args) => eval(args),
         SimCommand::Show(args) => show(args),
         SimCommand::Serve(args) => crate::ros2::sim_server::run(args),
         SimCommand::Run(args) => {
             // The expert's demonstrations are the same every run: a rerun replaces them.
-            write_demos(&args.out, &Task::ALL, &args.sim, true)?;
+            write_demos(&args.out, &Task::ALL, &[], &args.sim, true)?;
             println!("\nreplaying one episode of each task with the scripted expert:");
             let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
             for task in Task::ALL {
@@ -225,10 +263,20 @@ pub fn run(command: &SimCommand) -> anyhow::Result<()> {
     }
 }
 
-fn write_demos(out: &Path, tasks: &[Task], sim: &SimArgs, replace: bool) -> anyhow::Result<()> {
+fn write_demos(
+    out: &Path,
+    tasks: &[Task],
+    setting_names: &[String],
+    sim: &SimArgs,
+    replace: bool,
+) -> anyhow::Result<()> {
+    let chosen: Vec<(Task, Vec<Setting>)> = tasks
+        .iter()
+        .map(|&task| Ok((task, chosen_settings(task, setting_names)?)))
+        .collect::<anyhow::Result<_>>()?;
     let urdf = crate::sim::load_urdf(sim.urdf.as_deref())?;
-    for &task in tasks {
-        for s in settings(task).into_iter().filter(|s| s.in_distribution) {
+    for (task, task_settings) in chosen {
+        for s in task_settings {
             let started = Instant::now();
             let demo = episode::record_demonstration(&urdf, &s, sim.options(s.seed)?)
                 .with_context(|| format!("recording {task} in {}", s.name))?;

@@ -26,7 +26,9 @@ use clap::Args;
 use saner_shared::camera::ImageOrientation;
 use saner_shared::demo::{DemoReplay, Demonstration, Transition, all_transitions};
 use saner_shared::model::batch::SamplingPlan;
-use saner_shared::model::{Abip, AbipConfig, AbipVariant, PolicyTrainer, StepLosses, TrainingBatch, act};
+use saner_shared::model::{
+    Abip, AbipConfig, AbipLossWeights, AbipVariant, PolicyTrainer, StepLosses, TrainingBatch, act,
+};
 use saner_shared::pipeline::{Augmentation, CloudPipeline};
 use saner_shared::rng::Rng;
 use saner_shared::synthetic::SyntheticKitchen;
@@ -98,6 +100,42 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0.025)]
     pub context_voxel: f32,
 
+    /// Train with the whole scene (both clouds and the demonstrated position) moved by a
+    /// random offset of up to this much in x and y (metres) and half of it in z: the real
+    /// robot's base stops a few centimetres and degrees differently every time, which a
+    /// simulator that always parks it in one place leaves out. 0 turns it off.
+    #[arg(long, default_value_t = 0.0)]
+    pub scene_shift: f32,
+
+    /// Adam's ε. The default is PyTorch's, as the original prototype ran; burn's own default
+    /// (1e-5) damps the small, clipped gradients of the attention networks.
+    #[arg(long, default_value_t = saner_shared::model::ADAM_EPSILON)]
+    pub adam_epsilon: f32,
+
+    /// Weight of the MRP stream's locality loss (the paper's single-task table: 100; its
+    /// continual-learning table uses 200 for CLEAR and 1,200 for SANER).
+    #[arg(long, default_value_t = AbipLossWeights::SINGLE_TASK.mrp_locality)]
+    pub mrp_locality_cost: f32,
+
+    /// Weight of the action stream's locality loss (single task: 10).
+    #[arg(long, default_value_t = AbipLossWeights::SINGLE_TASK.action_locality)]
+    pub action_locality_cost: f32,
+
+    /// Weight of the offset's length (single task: 100).
+    #[arg(long, default_value_t = AbipLossWeights::SINGLE_TASK.offset)]
+    pub offset_cost: f32,
+
+    /// Demonstrations the policy never trains on, in settings it has never seen (`saner sim
+    /// demos --setting unseen`): every --holdout-every steps the run measures how far its
+    /// predictions land from them, which is how well it generalises, and writes that to
+    /// `holdout.csv`.
+    #[arg(long, value_name = "DIR")]
+    pub holdout: Option<PathBuf>,
+
+    /// Measure the --holdout fit every this many steps (and at the end).
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
+    pub holdout_every: u64,
+
     /// Train without the noise and point dropout augmentation.
     #[arg(long)]
     pub no_augment: bool,
@@ -124,9 +162,25 @@ pub struct TrainingState {
     /// Mean position error of a single prediction over every demonstrated transition, in
     /// metres, when last evaluated.
     pub position_error: Option<f32>,
+    /// The same over the --holdout demonstrations, which the run never trained on.
+    #[serde(default)]
+    pub holdout_error: Option<f32>,
+    /// The scene shift's half-range in x and y (see `--scene-shift`); absent in runs written
+    /// before it existed, which had none.
+    #[serde(default)]
+    pub scene_shift: Option<f32>,
+    /// Adam's ε; absent in runs from before it was recorded, which used burn's 1e-5.
+    #[serde(default)]
+    pub adam_epsilon: Option<f32>,
+    /// The loss weights the run trains with (before the variant drops its unused terms);
+    /// absent in runs written before they were configurable, which used the single-task ones.
+    #[serde(default)]
+    pub loss_weights: Option<AbipLossWeights>,
 }
 
 pub const STATE_FILE: &str = "training.json";
+/// burn's default Adam ε, which runs written before ε was recorded trained with.
+const BURN_ADAM_EPSILON: f32 = 1e-5;
 /// Samplings per transition in the end-of-training fit report: enough to tell bias from spread
 /// at a few seconds' cost.
 const FIT_DRAWS: usize = 4;
@@ -157,7 +211,10 @@ impl TrainingState {
             current_voxel: self.current_voxel,
             context_voxel: self.context_voxel,
             augmentation: if self.augment {
-                Augmentation::training()
+                Augmentation {
+                    scene_shift: self.scene_shift.filter(|&r| r > 0.0).map(|r| [r, r, r / 2.0]),
+                    ..Augmentation::training()
+                }
             } else {
                 Augmentation::default()
             },
@@ -192,6 +249,13 @@ impl PolicySource {
                 pipeline: CloudPipeline::default(),
             })
         }
+    }
+}
+
+fn same_folder(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => a == b,
     }
 }
 
@@ -240,6 +304,25 @@ pub struct FitReport {
     pub mean_bias: f32,
     /// Mean RMS distance of a transition's predictions from their own mean.
     pub mean_spread: f32,
+    /// Mean distance of the Most Relevant Point from the target position: how much of the
+    /// action the offset has to carry. An MRP that follows the object keeps this small
+    /// wherever the object is.
+    pub mean_mrp_miss: f32,
+}
+
+impl FitReport {
+    /// One `holdout.csv` row.
+    fn csv_line(&self, step: u64) -> String {
+        format!(
+            "{step},{},{:.5},{:.5},{:.5},{:.5},{:.5}\n",
+            self.transitions,
+            self.mean_error,
+            self.worst_error,
+            self.mean_bias,
+            self.mean_spread,
+            self.mean_mrp_miss
+        )
+    }
 }
 
 pub fn fit_report(
@@ -259,7 +342,8 @@ pub fn fit_report(
     let distance = |p: [f32; 3], q: [f32; 3]| {
         ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
     };
-    let (mut errors, mut biases, mut spreads) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut errors, mut biases, mut spreads, mut mrp_misses) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for t in all_transitions(demos) {
         let mut predictions = Vec::with_capacity(draws);
         for _ in 0..draws {
@@ -274,9 +358,40 @@ pub fn fit_report(
             )
             .with_context(|| format!("evaluating demonstration {} step {}", t.demo, t.step))?;
             predictions.push(decision.action.position);
+            mrp_misses.push(distance(decision.mrp, t.target.position));
+            if tracing::enabled!(tracing::Level::TRACE) {
+                let mut top = decision.mrp_attention.clone();
+                top.sort_by(|a, b| b.1.total_cmp(&a.1));
+                let effective = 1.0
+                    / decision
+                        .mrp_attention
+                        .iter()
+                        .map(|(_, a)| a * a)
+                        .sum::<f32>()
+                        .max(1e-12);
+                tracing::trace!(
+                    demo = t.demo,
+                    step = t.step,
+                    mrp = ?decision.mrp,
+                    centres = decision.mrp_attention.len(),
+                    effective_centres = effective,
+                    top = ?&top[..top.len().min(4)],
+                    "MRP attention"
+                );
+            }
         }
         let k = draws as f32;
         let mean: [f32; 3] = std::array::from_fn(|a| predictions.iter().map(|p| p[a]).sum::<f32>() / k);
+        let recent = &mrp_misses[mrp_misses.len() - draws..];
+        tracing::debug!(
+            demo = t.demo,
+            step = t.step,
+            target = ?t.target.position,
+            prediction = ?mean,
+            miss = distance(mean, t.target.position),
+            mrp_miss = recent.iter().sum::<f32>() / k,
+            "fit"
+        );
         errors.extend(predictions.iter().map(|&p| distance(p, t.target.position)));
         biases.push(distance(mean, t.target.position));
         spreads.push(
@@ -296,6 +411,7 @@ pub fn fit_report(
         worst_error: errors.iter().copied().fold(0.0, f32::max),
         mean_bias: average(&biases),
         mean_spread: average(&spreads),
+        mean_mrp_miss: average(&mrp_misses),
     })
 }
 
@@ -347,6 +463,24 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         tracing::warn!(saved = ?variant, asked = ?args.variant, "resuming the saved run's variant");
     }
     let (demos, source) = load_demonstrations(args)?;
+    let holdout = match &args.holdout {
+        Some(dir) if args.demos.as_deref().is_some_and(|d| same_folder(d, dir)) => {
+            bail!(
+                "--holdout {} is the training folder itself; hold out demonstrations the run never trains on",
+                dir.display()
+            )
+        }
+        Some(dir) => {
+            let held: Vec<Demonstration> = read_for_training(dir)
+                .with_context(|| format!("reading the --holdout demonstrations from {}", dir.display()))?
+                .into_iter()
+                .map(|(_, d)| d)
+                .collect();
+            tracing::info!(holdout = %dir.display(), demonstrations = held.len(), "measuring generalisation on held-out demonstrations");
+            held
+        }
+        None => Vec::new(),
+    };
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let keyframes: usize = demos.iter().map(|d| d.keyframes.len()).sum();
     let selected = select(args.device)?;
@@ -358,6 +492,11 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let abip_variant: AbipVariant = variant_of(variant);
     let mut trainer = PolicyTrainer::single_task(AbipConfig::new().init(abip_variant, &train_device));
     trainer.learning_rate = args.learning_rate;
+    // A resumed run keeps the ε it began with; runs from before ε was recorded had burn's.
+    let adam_epsilon = resumed
+        .as_ref()
+        .map_or(args.adam_epsilon, |s| s.adam_epsilon.unwrap_or(BURN_ADAM_EPSILON));
+    trainer.optimiser = saner_shared::model::adam().with_epsilon(adam_epsilon).init();
     let mut state = match resumed {
         Some(state) => {
             trainer.model = load_module(trainer.model, &out.join(&state.policy))?;
@@ -385,8 +524,20 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             policy: String::new(),
             optimiser: String::new(),
             position_error: None,
+            holdout_error: None,
+            adam_epsilon: Some(adam_epsilon),
+            scene_shift: Some(args.scene_shift),
+            loss_weights: Some(AbipLossWeights {
+                mrp_locality: args.mrp_locality_cost,
+                action_locality: args.action_locality_cost,
+                offset: args.offset_cost,
+                ..AbipLossWeights::SINGLE_TASK
+            }),
         },
     };
+    let weights = state.loss_weights.unwrap_or(AbipLossWeights::SINGLE_TASK);
+    trainer.weights = abip_variant.weights(weights);
+    tracing::info!(?weights, "loss weights");
     let pipeline = state.pipeline();
     // A resumed run draws fresh samples instead of replaying the ones it already saw.
     let mut replay = DemoReplay::new(
@@ -408,6 +559,25 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             b"step,total,position,rotation,gripper,completion,mrp_locality,action_locality,offset,seconds\n",
         )?;
     }
+
+    let holdout_path = out.join("holdout.csv");
+    let mut holdout_file = if holdout.is_empty() {
+        None
+    } else {
+        let new = !holdout_path.exists();
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&holdout_path)
+            .with_context(|| format!("opening {}", holdout_path.display()))?;
+        if new {
+            file.write_all(b"step,transitions,mean_error,worst_error,bias,spread,mrp_miss\n")?;
+        }
+        Some(file)
+    };
+    let measure_holdout = |model: &Abip, step: u64| -> anyhow::Result<FitReport> {
+        fit_report(model, &holdout, &pipeline, FIT_DRAWS, args.seed ^ step, &device)
+    };
 
     let interrupted = Arc::new(AtomicBool::new(false));
     {
@@ -461,6 +631,21 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
                 )
             });
         }
+        if let Some(file) = holdout_file.as_mut()
+            && trainer.steps.is_multiple_of(args.holdout_every)
+        {
+            let fit = measure_holdout(&trainer.model.valid(), trainer.steps)?;
+            file.write_all(fit.csv_line(trainer.steps).as_bytes())?;
+            bar.suspend(|| {
+                tracing::info!(
+                    step = trainer.steps,
+                    error = fit.mean_error,
+                    bias = fit.mean_bias,
+                    mrp_miss = fit.mean_mrp_miss,
+                    "held-out fit"
+                )
+            });
+        }
         if trainer.steps.is_multiple_of(args.checkpoint_every) {
             checkpoint(out, &trainer, &mut state)?;
         }
@@ -481,6 +666,19 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         &device,
     )?;
     state.position_error = Some(fit.mean_error);
+    let held_out = if holdout.is_empty() {
+        None
+    } else {
+        let fit = measure_holdout(&trainer.model.valid(), trainer.steps)?;
+        if let Some(file) = holdout_file.as_mut() {
+            if !trainer.steps.is_multiple_of(args.holdout_every) {
+                file.write_all(fit.csv_line(trainer.steps).as_bytes())?;
+            }
+            file.flush()?;
+        }
+        state.holdout_error = Some(fit.mean_error);
+        Some(fit)
+    };
     checkpoint(out, &trainer, &mut state)?;
     println!(
         "trained {trained} steps in {elapsed:.0} s ({:.2} s per step) on {}; now at step {}",
@@ -498,6 +696,23 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         fit.mean_bias * 100.0,
         fit.mean_spread * 100.0
     );
+    println!(
+        "the Most Relevant Point lies {:.1} cm from the demonstrated position on average",
+        fit.mean_mrp_miss * 100.0
+    );
+    if let Some(h) = held_out {
+        println!(
+            "held out (never trained on): position error over {} transitions: mean {:.1} cm, worst {:.1} cm, \
+             bias {:.1} cm, spread {:.1} cm; the MRP lies {:.1} cm from the target ({})",
+            h.transitions,
+            h.mean_error * 100.0,
+            h.worst_error * 100.0,
+            h.mean_bias * 100.0,
+            h.mean_spread * 100.0,
+            h.mean_mrp_miss * 100.0,
+            holdout_path.display()
+        );
+    }
     println!("policy: {}", out.join(&state.policy).display());
     Ok(())
 }

@@ -309,6 +309,122 @@ fn sim_demos_write_folders_that_demos_list_reads_and_refuse_to_overwrite() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The expert recorded in the unseen settings is what `train-policy --holdout` measures a
+/// policy's generalisation on: every few steps into `holdout.csv`, and at the end.
+#[test]
+fn unseen_settings_recorded_by_the_expert_measure_generalisation_during_training() {
+    let dir = std::env::temp_dir().join(format!("saner-cli-holdout-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (demos, unseen, run) = (dir.join("demos"), dir.join("unseen"), dir.join("run"));
+    let (demos, unseen, run) = (
+        demos.to_str().unwrap(),
+        unseen.to_str().unwrap(),
+        run.to_str().unwrap(),
+    );
+    let record = |out: &str, settings: &[&str]| {
+        let mut args = vec![
+            "sim",
+            "demos",
+            "--out",
+            out,
+            "--task",
+            "bottle-to-sink",
+            "--width",
+            "160",
+        ];
+        for s in settings {
+            args.extend_from_slice(&["--setting", s]);
+        }
+        saner(&args)
+    };
+    let out = record(demos, &[]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let out = record(unseen, &["unseen"]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let mut names: Vec<String> = std::fs::read_dir(unseen)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "bottle-to-sink-ood-1",
+            "bottle-to-sink-ood-2",
+            "bottle-to-sink-ood-3"
+        ]
+    );
+    let wrong = record(dir.join("wrong").to_str().unwrap(), &["ood-9"]);
+    assert!(!wrong.status.success());
+    assert!(
+        stderr(&wrong).contains("demo-0, demo-1, ood-1, ood-2, ood-3"),
+        "{}",
+        stderr(&wrong)
+    );
+    assert!(!dir.join("wrong").exists(), "a refused request writes nothing");
+
+    let train = |holdout: &str, out: &str| {
+        saner(&[
+            "train-policy",
+            "--demos",
+            demos,
+            "--holdout",
+            holdout,
+            "--holdout-every",
+            "2",
+            "--mrp-locality-cost",
+            "1200",
+            "--out",
+            out,
+            "--steps",
+            "3",
+            "--current-voxel",
+            "0.05",
+            "--context-voxel",
+            "0.08",
+            "--device",
+            "flex",
+        ])
+    };
+    let same = train(demos, dir.join("same").to_str().unwrap());
+    assert!(!same.status.success());
+    assert!(
+        stderr(&same).contains("the training folder itself"),
+        "{}",
+        stderr(&same)
+    );
+
+    let out = train(unseen, run);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let text = stdout(&out);
+    assert!(
+        text.contains("held out (never trained on): position error over 27 transitions"),
+        "{text}"
+    );
+    let csv = std::fs::read_to_string(std::path::Path::new(run).join("holdout.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.iter().map(|r| r[0]).collect::<Vec<_>>(), ["2", "3"], "{csv}");
+    for row in &rows {
+        assert_eq!(row[1], "27", "{csv}");
+        let error: f64 = row[2].parse().unwrap();
+        let mrp_miss: f64 = row[6].parse().unwrap();
+        assert!(
+            error > 0.0 && error < 2.0 && mrp_miss > 0.0 && mrp_miss < 2.0,
+            "{csv}"
+        );
+    }
+    let state: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(std::path::Path::new(run).join("training.json")).unwrap())
+            .unwrap();
+    assert!(
+        state["holdout_error"].as_f64().is_some_and(|e| e > 0.0),
+        "{state}"
+    );
+    assert_eq!(state["loss_weights"]["mrp_locality"], 1200.0, "{state}");
+    assert_eq!(state["loss_weights"]["offset"], 100.0, "{state}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn sim_eval_scores_the_expert_and_explains_a_wrong_setting() {
     let out = saner(&[

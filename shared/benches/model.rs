@@ -9,7 +9,7 @@
 //! and neighbourhoods are padded): 6,000 current + 800 context points for the paper's size
 //! (the action stream adds its end-effector lattice), 1,300 + 200 for the quick one.
 
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use saner_shared::model::batch::SamplingPlan;
@@ -82,7 +82,7 @@ fn abip(c: &mut Criterion) {
         let device = Device::flex().autodiff();
         device.seed(1);
         let mut model = Some(AbipConfig::new().init(AbipVariant::Full, &device));
-        let mut optimiser = AdamConfig::new().init();
+        let mut optimiser = saner_shared::model::adam().init();
         let fixed = training_batch(&frames, &plan, 1, &device).expect("batch");
         let mut step = |batch: &saner_shared::model::TrainingBatch| {
             let m = model.take().expect("model");

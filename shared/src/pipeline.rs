@@ -33,12 +33,25 @@ impl FrameRole {
     }
 }
 
-/// Training-time perturbations of a frame's cloud. Both are off by default, as at evaluation.
+/// Training-time perturbations of a frame's cloud. All are off by default, as at evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Augmentation {
     pub smooth_noise: Option<SmoothNoise>,
     /// Probability of dropping each pooled point.
     pub point_dropout: Option<f32>,
+    /// Move a training sample's whole scene, and its demonstrated position with it, by a
+    /// random offset drawn uniformly within these half-ranges (metres, base frame x y z).
+    /// Applied to a sample's two stream clouds and its target together (see
+    /// `model::PreparedFrames`), never to one frame alone.
+    pub scene_shift: Option<[f32; 3]>,
+}
+
+impl StreamClouds {
+    /// Both streams' clouds moved by `offset`.
+    pub fn translate(&mut self, offset: [f32; 3]) {
+        self.mrp.translate(offset);
+        self.action.translate(offset);
+    }
 }
 
 impl Augmentation {
@@ -49,7 +62,21 @@ impl Augmentation {
         Self {
             smooth_noise: Some(SmoothNoise::default()),
             point_dropout: Some(0.1),
+            scene_shift: None,
         }
+    }
+
+    /// The scene shift's offset for one sample, or `None` when it is off.
+    pub fn draw_scene_shift(&self, rng: &mut Rng) -> Option<[f32; 3]> {
+        self.scene_shift.map(|half| {
+            std::array::from_fn(|a| {
+                if half[a] > 0.0 {
+                    rng.uniform_f32(-half[a], half[a])
+                } else {
+                    0.0
+                }
+            })
+        })
     }
 }
 
@@ -296,6 +323,7 @@ mod tests {
                     factor_range: (4.0, 5.0),
                 }),
                 point_dropout: Some(0.5),
+                scene_shift: None,
             },
             ..plain
         };

@@ -513,6 +513,7 @@ mod tests {
                         factor_range: (12.0, 20.0),
                     }),
                     point_dropout: None,
+                    scene_shift: None,
                 },
                 ..CloudPipeline::default()
             };

@@ -155,13 +155,13 @@ fn the_mrp_finds_the_object_and_the_position_follows_it() {
     let training: Vec<([f32; 3], u64)> = (0..64).map(|i| (anywhere(&mut rng), 1000 + i)).collect();
     let mut trainer = PolicyTrainer::single_task(AbipConfig::new().init(AbipVariant::Full, &device));
     // A short test needs a faster schedule than the paper's 3e-4 over thousands of steps:
-    // 4e-3, then a quarter of it for the last third, to settle.
+    // 4e-3, then a tenth of it for the last third, to settle.
     trainer.learning_rate = 4e-3;
     let untrained = evaluate(&trainer, &training[..4], &mut rng, &device);
     let steps = 120;
     for step in 0..steps {
         if step == 80 {
-            trainer.learning_rate /= 4.0;
+            trainer.learning_rate /= 10.0;
         }
         // Fresh sampling (FPS starts, neighbours) every time a scene comes round, as training
         // on real frames resamples each one.

@@ -73,6 +73,12 @@ pub struct CommonArgs {
     #[arg(long)]
     pub width: Option<usize>,
 
+    /// The MRP stream's locality cost for every learner, in place of each learner's value
+    /// from the paper's tables (100 single task and EWC, 200 CLEAR, 1,200 SANER). RESULTS.md
+    /// measures 1e4 against them.
+    #[arg(long)]
+    pub mrp_locality_cost: Option<f32>,
+
     /// The robot's URDF. Default: $SANER_STRETCH_URDF.
     #[arg(long, value_name = "FILE")]
     pub urdf: Option<PathBuf>,

@@ -61,6 +61,11 @@ pub struct Profile {
     pub width: usize,
     pub policy_learning_rate: f64,
     pub critic_learning_rate: f64,
+    /// The MRP stream's locality cost for every learner, in place of the paper's per-method
+    /// value (100 single-task and EWC, 200 CLEAR, 1,200 SANER); `None` keeps the paper's.
+    /// Absent in results written before it existed, which kept the paper's.
+    #[serde(default)]
+    pub mrp_locality: Option<f32>,
 }
 
 impl Profile {
@@ -79,6 +84,12 @@ impl Profile {
                 // move the networks.
                 policy_learning_rate: 1e-3,
                 critic_learning_rate: 1e-3,
+                // The paper's per-learner values. An MRP locality of 1e4 makes the MRP follow a
+                // moved bottle after 1,500 updates (RESULTS.md, "The MRP follows the object
+                // when its locality is 100 times the paper's"), but at this profile's 150 it
+                // measured no better (one seed of the main job, Table 1's bottle to sink
+                // worse); `--mrp-locality-cost` sets it.
+                mrp_locality: None,
             },
             ProfileName::Paper => Self {
                 name: ProfileName::Paper,
@@ -90,6 +101,7 @@ impl Profile {
                 width: 640,
                 policy_learning_rate: 3e-4,
                 critic_learning_rate: 1e-4,
+                mrp_locality: None,
             },
         }
     }
@@ -110,6 +122,12 @@ impl Profile {
         }
         if let Some(v) = args.width {
             p.width = v;
+        }
+        if let Some(v) = args.mrp_locality_cost {
+            if !(v.is_finite() && v >= 0.0) {
+                bail!("--mrp-locality-cost must be a finite, non-negative weight, not {v}");
+            }
+            p.mrp_locality = Some(v);
         }
         if p.steps_per_task < 4 {
             bail!("--steps-per-task must be at least one batch (4)");
@@ -178,6 +196,7 @@ impl Profile {
         let per_period = paper.activation_every as f64 / activation_every as f64;
         let per_timestep = |gamma: f32| (f64::from(gamma).powf(per_period)) as f32;
         SanerConfig {
+            policy_weights: self.loss_weights(paper.policy_weights),
             policy_learning_rate: self.policy_learning_rate,
             critic_learning_rate: self.critic_learning_rate,
             activation_every,
@@ -189,9 +208,19 @@ impl Profile {
     }
 
     pub fn clear_config(&self) -> ClearConfig {
+        let paper = ClearConfig::default();
         ClearConfig {
             learning_rate: self.policy_learning_rate,
-            ..ClearConfig::default()
+            weights: self.loss_weights(paper.weights),
+            ..paper
+        }
+    }
+
+    /// A learner's loss weights (the paper's column for it) with this profile's MRP locality.
+    pub fn loss_weights(&self, paper: AbipLossWeights) -> AbipLossWeights {
+        AbipLossWeights {
+            mrp_locality: self.mrp_locality.unwrap_or(paper.mrp_locality),
+            ..paper
         }
     }
 
@@ -203,6 +232,7 @@ impl Profile {
         let paper = EwcConfig::default();
         EwcConfig {
             learning_rate: self.policy_learning_rate,
+            weights: self.loss_weights(paper.weights),
             lambda,
             task_frames: ((paper.task_frames as f64 * c) as usize).max(16),
             min_frames: ((paper.min_frames as f64 * c) as u64).max(4),
@@ -1300,11 +1330,12 @@ impl SingleRun<'_> {
         let sim = profile.sim_args(common.urdf.clone());
         let (store, ids) = prepare_demos(self.urdf, &sim, &[task])?;
         // ABIP alone, as the paper's Tables 1 and 2 train it: CLEAR on the one task, with the
-        // ablation table's loss weights (MRP locality 100, action locality 10, offset 100),
-        // not the continual-learning table's CLEAR column.
+        // ablation table's loss weights (MRP locality 100, action locality 10, offset 100, the
+        // MRP locality as the profile sets it), not the continual-learning table's CLEAR
+        // column.
         let networks = Networks::paper(variant_of(variant), common.seed);
         let config = ClearConfig {
-            weights: AbipLossWeights::SINGLE_TASK,
+            weights: profile.loss_weights(AbipLossWeights::SINGLE_TASK),
             ..profile.clear_config()
         };
         let mut learner: Box<dyn ContinualLearner> = Box::new(Clear::new(
@@ -1583,6 +1614,37 @@ mod tests {
     /// Timesteps until `factor`, decaying by `gamma` a timestep, falls below 1.
     fn until_below_one(factor: f64, gamma: f32) -> f64 {
         factor.ln() / -f64::from(gamma).ln()
+    }
+
+    /// `--mrp-locality-cost` gives every learner one MRP locality and keeps the rest of each
+    /// learner's column; without it both profiles keep the paper's columns whole.
+    #[test]
+    fn an_mrp_locality_override_reaches_every_learner_and_nothing_else() {
+        for name in [ProfileName::Quick, ProfileName::Paper] {
+            let paper = Profile::named(name);
+            assert_eq!(paper.clear_config().weights, AbipLossWeights::CLEAR);
+            assert_eq!(paper.saner_config().policy_weights, AbipLossWeights::SANER);
+            assert_eq!(paper.ewc_config(1e4).weights, AbipLossWeights::EWC);
+            let set = Profile {
+                mrp_locality: Some(1e4),
+                ..paper
+            };
+            for (weights, column) in [
+                (set.clear_config().weights, AbipLossWeights::CLEAR),
+                (set.saner_config().policy_weights, AbipLossWeights::SANER),
+                (set.ewc_config(1e4).weights, AbipLossWeights::EWC),
+                (
+                    set.loss_weights(AbipLossWeights::SINGLE_TASK),
+                    AbipLossWeights::SINGLE_TASK,
+                ),
+            ] {
+                assert_eq!(weights.mrp_locality, 1e4);
+                assert_eq!(
+                    (weights.actor, weights.action_locality, weights.offset),
+                    (column.actor, column.action_locality, column.offset)
+                );
+            }
+        }
     }
 
     /// A shorter run keeps the paper's clocks per activation: a new module's activation bonus

@@ -97,7 +97,7 @@ pub fn load_optimiser_bytes(
 mod tests {
     use super::*;
     use crate::store::tests::tempdir;
-    use burn::optim::{AdamConfig, GradientsParams};
+    use burn::optim::GradientsParams;
     use burn::prelude::*;
     use saner_shared::cloud::{PointCloud, PointKind};
     use saner_shared::model::batch::{CloudBatch, SamplingPlan};
@@ -179,18 +179,19 @@ mod tests {
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             optimiser.step(1e-3, model, grads)
         };
-        let mut optimiser = AdamConfig::new().init();
+        let mut optimiser = saner_shared::model::adam().init();
         let model = step(APointNetConfig::new().init(&device), &mut optimiser);
         save_module(model.clone(), &dir.join("m.bpk")).unwrap();
         save_optimiser(&optimiser, &dir.join("o.bpk")).unwrap();
 
         let continued = step(model, &mut optimiser);
-        let mut reloaded_optimiser = load_optimiser(AdamConfig::new().init(), &dir.join("o.bpk")).unwrap();
+        let mut reloaded_optimiser =
+            load_optimiser(saner_shared::model::adam().init(), &dir.join("o.bpk")).unwrap();
         let reloaded = load_module(APointNetConfig::new().init(&device), &dir.join("m.bpk")).unwrap();
         let resumed = step(reloaded, &mut reloaded_optimiser);
         let fresh_adam = step(
             load_module(APointNetConfig::new().init(&device), &dir.join("m.bpk")).unwrap(),
-            &mut AdamConfig::new().init(),
+            &mut saner_shared::model::adam().init(),
         );
         let plain = crate::device::ndarray();
         let eval_batch = CloudBatch::new(&[&cloud()], &SamplingPlan::default(), 2, &plain).unwrap();

@@ -34,7 +34,6 @@
 use crate::store::checkpoint::{load_module_bytes, load_optimiser_bytes, save_module, save_optimiser};
 use crate::store::write_atomically;
 use anyhow::{Context, bail};
-use burn::optim::AdamConfig;
 use burn::prelude::*;
 use burn::tensor::Bytes;
 use saner_shared::learn::{
@@ -655,7 +654,11 @@ fn sealed_module<M: burn::module::Module>(module: M, file: &SealedFile<'_>, name
 
 fn sealed_optimiser(file: &SealedFile<'_>, name: &str) -> anyhow::Result<burn::optim::ModuleOptimizer> {
     let (path, bytes) = file(name)?;
-    Ok(load_optimiser_bytes(AdamConfig::new().init(), bytes, &path)?)
+    Ok(load_optimiser_bytes(
+        saner_shared::model::adam().init(),
+        bytes,
+        &path,
+    )?)
 }
 
 fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibrary> {

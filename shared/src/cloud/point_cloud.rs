@@ -79,6 +79,15 @@ impl PointCloud {
         &self.positions
     }
 
+    /// Move every point by `offset` (metres, base frame).
+    pub fn translate(&mut self, offset: [f32; 3]) {
+        for p in &mut self.positions {
+            for (v, d) in p.iter_mut().zip(offset) {
+                *v += d;
+            }
+        }
+    }
+
     pub fn colors(&self) -> &[[u8; 3]] {
         &self.colors
     }

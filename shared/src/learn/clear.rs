@@ -6,7 +6,6 @@ use super::{
 use crate::demo::Observation;
 use crate::model::{AbipLossWeights, PolicyTrainer};
 use crate::rng::Rng;
-use burn::optim::AdamConfig;
 use burn::prelude::*;
 
 /// CLEAR's settings: the paper's continual-learning table.
@@ -56,7 +55,7 @@ impl Clear {
         Self {
             trainer: PolicyTrainer {
                 model: policy,
-                optimiser: AdamConfig::new().init(),
+                optimiser: crate::model::adam().init(),
                 learning_rate: config.learning_rate,
                 weights,
                 steps: 0,

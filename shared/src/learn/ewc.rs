@@ -7,7 +7,6 @@ use crate::demo::Observation;
 use crate::model::{Abip, AbipLossWeights, PolicyTrainer};
 use crate::rng::Rng;
 use burn::module::{ModuleVisitor, Param, ParamId};
-use burn::optim::AdamConfig;
 use burn::prelude::*;
 use burn::tensor::Gradients;
 use std::collections::{HashMap, VecDeque};
@@ -154,7 +153,7 @@ impl Ewc {
         Self {
             trainer: PolicyTrainer {
                 model: policy,
-                optimiser: AdamConfig::new().init(),
+                optimiser: crate::model::adam().init(),
                 learning_rate: config.learning_rate,
                 weights,
                 steps: 0,

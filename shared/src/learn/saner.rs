@@ -9,7 +9,6 @@ use crate::model::{
     target_score,
 };
 use crate::rng::Rng;
-use burn::optim::AdamConfig;
 use burn::prelude::*;
 use rayon::prelude::*;
 
@@ -150,14 +149,14 @@ impl SanerModule {
         Self {
             policy: PolicyTrainer {
                 model: policy,
-                optimiser: AdamConfig::new().init(),
+                optimiser: crate::model::adam().init(),
                 learning_rate: config.policy_learning_rate,
                 weights,
                 steps: 0,
             },
             critic: CriticTrainer {
                 model: critic,
-                optimiser: AdamConfig::new().init(),
+                optimiser: crate::model::adam().init(),
                 learning_rate: config.critic_learning_rate,
                 weights: config.critic_weights,
                 steps: 0,

@@ -29,7 +29,8 @@ pub use masked_instance_norm::masked_instance_norm;
 pub use set_abstraction::{SetAbstraction, SetAbstractionConfig, SetAbstractionIndices};
 pub use shared_mlp::{SharedMlp, SharedMlpConfig};
 pub use training::{
-    BatchError, CriticStepLosses, CriticTrainer, PolicyTrainer, PreparedFrames, StepLosses, TrainingBatch,
+    ADAM_EPSILON, BatchError, CriticStepLosses, CriticTrainer, PolicyTrainer, PreparedFrames, StepLosses,
+    TrainingBatch, adam,
 };
 
 /// `model` with every float parameter redrawn from a generator seeded with `seed`: uniform in

@@ -83,15 +83,27 @@ impl PreparedFrames {
         // One seed per frame, drawn in order, so the frames can be pipelined in parallel and
         // still come out the same on every run.
         let seeds: Vec<u64> = transitions.iter().map(|_| rng.next_u64()).collect();
-        let clouds = transitions
+        let prepared = transitions
             .par_iter()
             .zip(seeds)
-            .map(|(t, seed)| pipeline.observation_clouds(t.context, t.current, &mut Rng::seed_from_u64(seed)))
-            .collect::<Result<Vec<_>, _>>()?;
+            .map(|(t, seed)| {
+                let mut rng = Rng::seed_from_u64(seed);
+                let mut clouds = pipeline.observation_clouds(t.context, t.current, &mut rng)?;
+                let mut target = t.target;
+                if let Some(offset) = pipeline.augmentation.draw_scene_shift(&mut rng) {
+                    clouds.translate(offset);
+                    for (v, d) in target.position.iter_mut().zip(offset) {
+                        *v += d;
+                    }
+                }
+                Ok((clouds, target))
+            })
+            .collect::<Result<Vec<_>, PipelineError>>()?;
+        let (clouds, targets) = prepared.into_iter().unzip();
         Ok(Self {
             clouds,
             gripper: transitions.iter().map(|t| t.current.gripper).collect(),
-            targets: transitions.iter().map(|t| t.target).collect(),
+            targets,
         })
     }
 
@@ -199,7 +211,7 @@ impl PolicyTrainer {
         let weights = model.variant().weights(AbipLossWeights::SINGLE_TASK);
         Self {
             model,
-            optimiser: AdamConfig::new().init(),
+            optimiser: adam().init(),
             learning_rate: 3e-4,
             weights,
             steps: 0,
@@ -265,6 +277,19 @@ impl PolicyTrainer {
         report
     }
 }
+
+/// Adam as the original prototype ran it: PyTorch's defaults, β 0.9 / 0.999 and ε 1e-8.
+/// burn's default ε is 1e-5, and that difference is not a detail here: gradients are clipped
+/// to a global norm of 40 while the actor cost of 1e5 makes the raw norm thousands of times
+/// larger, so after clipping the attention networks' gradients are around 1e-6 to 1e-5 and
+/// an ε of 1e-5 shrank their steps several-fold: the MRP stream's attention never narrowed
+/// (its locality stayed at an untrained network's 0.33 m over 1,500 steps).
+pub fn adam() -> AdamConfig {
+    AdamConfig::new().with_epsilon(ADAM_EPSILON)
+}
+
+/// PyTorch's default Adam ε (see [`adam`]).
+pub const ADAM_EPSILON: f32 = 1e-8;
 
 /// The original prototype's gradient clipping: IMPALA's `grad_norm_clipping = 40`, a global
 /// norm over all of a network's gradients (torch's `clip_grad_norm_`).
@@ -362,7 +387,7 @@ impl CriticTrainer {
     pub fn saner(model: Critic) -> Self {
         Self {
             model,
-            optimiser: AdamConfig::new().init(),
+            optimiser: adam().init(),
             learning_rate: 1e-4,
             weights: CriticLossWeights::SANER,
             steps: 0,
@@ -476,6 +501,57 @@ mod tests {
         assert!(small_norm < GRADIENT_NORM_LIMIT);
         let (_, kept) = norm_and_values(&clip_global_norm(grads_for(1.0), &model, GRADIENT_NORM_LIMIT));
         assert_eq!(small, kept);
+    }
+
+    /// A scene shift moves a sample's two clouds and its demonstrated position by one
+    /// offset, within the half-ranges, a different offset per sample; everything else stays.
+    #[test]
+    fn a_scene_shift_moves_both_clouds_and_the_target_together() {
+        let demos = [reach()];
+        let transitions: Vec<Transition<'_>> = crate::demo::all_transitions(&demos).collect();
+        let plain = CloudPipeline {
+            current_voxel: 0.04,
+            context_voxel: 0.06,
+            ..CloudPipeline::default()
+        };
+        let half = [0.05, 0.04, 0.02];
+        let shifted = CloudPipeline {
+            augmentation: crate::pipeline::Augmentation {
+                scene_shift: Some(half),
+                ..Default::default()
+            },
+            ..plain
+        };
+        let a = PreparedFrames::new(&transitions, &plain, &mut Rng::seed_from_u64(3)).unwrap();
+        let b = PreparedFrames::new(&transitions, &shifted, &mut Rng::seed_from_u64(3)).unwrap();
+        assert_eq!(a.len(), 2);
+        let mut offsets = Vec::new();
+        for i in 0..a.len() {
+            let offset: [f32; 3] =
+                std::array::from_fn(|k| b.targets[i].position[k] - a.targets[i].position[k]);
+            assert!(
+                offset.iter().zip(half).all(|(d, h)| d.abs() <= h + 1e-6)
+                    && offset.iter().any(|d| d.abs() > 1e-4),
+                "{offset:?}"
+            );
+            for (moved, still) in [
+                (&b.clouds[i].mrp, &a.clouds[i].mrp),
+                (&b.clouds[i].action, &a.clouds[i].action),
+            ] {
+                assert_eq!(moved.len(), still.len());
+                assert_eq!(moved.colors(), still.colors());
+                for (p, q) in moved.positions().iter().zip(still.positions()) {
+                    assert!(
+                        (0..3).all(|k| (p[k] - q[k] - offset[k]).abs() < 1e-5),
+                        "{p:?} {q:?} {offset:?}"
+                    );
+                }
+            }
+            assert_eq!(b.targets[i].quaternion, a.targets[i].quaternion);
+            assert_eq!(b.targets[i].gripper, a.targets[i].gripper);
+            offsets.push(offset);
+        }
+        assert_ne!(offsets[0], offsets[1], "each sample draws its own offset");
     }
 
     #[test]

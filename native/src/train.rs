@@ -252,6 +252,21 @@ impl PolicySource {
     }
 }
 
+/// `path` opened for appending, with `header` written first when the file is new (a resumed
+/// run goes on in the same file).
+fn open_csv(path: &Path, header: &str) -> anyhow::Result<std::fs::File> {
+    let new = !path.exists();
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    if new {
+        file.write_all(format!("{header}\n").as_bytes())?;
+    }
+    Ok(file)
+}
+
 fn same_folder(a: &Path, b: &Path) -> bool {
     match (a.canonicalize(), b.canonicalize()) {
         (Ok(a), Ok(b)) => a == b,
@@ -547,33 +562,18 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let mut rng = Rng::seed_from_u64(args.seed).fork(trainer.steps);
     let plan = SamplingPlan::default();
 
-    let losses_path = out.join("losses.csv");
-    let new_log = !losses_path.exists();
-    let mut losses_file = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&losses_path)
-        .with_context(|| format!("opening {}", losses_path.display()))?;
-    if new_log {
-        losses_file.write_all(
-            b"step,total,position,rotation,gripper,completion,mrp_locality,action_locality,offset,seconds\n",
-        )?;
-    }
-
+    let mut losses_file = open_csv(
+        &out.join("losses.csv"),
+        "step,total,position,rotation,gripper,completion,mrp_locality,action_locality,offset,seconds",
+    )?;
     let holdout_path = out.join("holdout.csv");
     let mut holdout_file = if holdout.is_empty() {
         None
     } else {
-        let new = !holdout_path.exists();
-        let mut file = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&holdout_path)
-            .with_context(|| format!("opening {}", holdout_path.display()))?;
-        if new {
-            file.write_all(b"step,transitions,mean_error,worst_error,bias,spread,mrp_miss\n")?;
-        }
-        Some(file)
+        Some(open_csv(
+            &holdout_path,
+            "step,transitions,mean_error,worst_error,bias,spread,mrp_miss",
+        )?)
     };
     let measure_holdout = |model: &Abip, step: u64| -> anyhow::Result<FitReport> {
         fit_report(model, &holdout, &pipeline, FIT_DRAWS, args.seed ^ step, &device)

@@ -473,6 +473,27 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         }
         None
     };
+    for (flag, value) in [
+        ("--mrp-locality-cost", args.mrp_locality_cost),
+        ("--action-locality-cost", args.action_locality_cost),
+        ("--offset-cost", args.offset_cost),
+    ] {
+        if !(value.is_finite() && value >= 0.0) {
+            bail!("{flag} must be a finite, non-negative weight, not {value}");
+        }
+    }
+    if !(args.scene_shift.is_finite() && (0.0..=0.5).contains(&args.scene_shift)) {
+        bail!(
+            "--scene-shift must be between 0 and 0.5 m, not {}",
+            args.scene_shift
+        );
+    }
+    if !(args.adam_epsilon.is_finite() && args.adam_epsilon > 0.0) {
+        bail!(
+            "--adam-epsilon must be a positive number, not {}",
+            args.adam_epsilon
+        );
+    }
     let variant = resumed.as_ref().map_or(args.variant, |s| s.variant);
     if args.resume && variant != args.variant {
         tracing::warn!(saved = ?variant, asked = ?args.variant, "resuming the saved run's variant");

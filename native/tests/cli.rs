@@ -386,6 +386,20 @@ fn unseen_settings_recorded_by_the_expert_measure_generalisation_during_training
             "flex",
         ])
     };
+    let negative = saner(&[
+        "train-policy",
+        "--demos",
+        demos,
+        "--offset-cost=-1",
+        "--out",
+        dir.join("negative").to_str().unwrap(),
+    ]);
+    assert!(!negative.status.success());
+    assert!(
+        stderr(&negative).contains("--offset-cost must be"),
+        "{}",
+        stderr(&negative)
+    );
     let same = train(demos, dir.join("same").to_str().unwrap());
     assert!(!same.status.success());
     assert!(

@@ -274,13 +274,21 @@ fn same_folder(a: &Path, b: &Path) -> bool {
     }
 }
 
+/// The accepted demonstrations in `dir`, in order; `what` names them in an error.
+fn read_demonstrations(dir: &Path, what: &str) -> anyhow::Result<Vec<Demonstration>> {
+    Ok(read_for_training(dir)
+        .with_context(|| format!("reading {what} from {}", dir.display()))?
+        .into_iter()
+        .map(|(_, d)| d)
+        .collect())
+}
+
 fn load_demonstrations(args: &TrainArgs) -> anyhow::Result<(Vec<Demonstration>, String)> {
     match &args.demos {
         Some(dir) => {
-            let demos = read_for_training(dir)
-                .with_context(|| format!("reading demonstrations from {}", dir.display()))?;
+            let demos = read_demonstrations(dir, "demonstrations")?;
             let description = format!("{} ({} demonstrations)", dir.display(), demos.len());
-            Ok((demos.into_iter().map(|(_, d)| d).collect(), description))
+            Ok((demos, description))
         }
         None => {
             if args.synthetic == 0 {
@@ -507,11 +515,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             )
         }
         Some(dir) => {
-            let held: Vec<Demonstration> = read_for_training(dir)
-                .with_context(|| format!("reading the --holdout demonstrations from {}", dir.display()))?
-                .into_iter()
-                .map(|(_, d)| d)
-                .collect();
+            let held = read_demonstrations(dir, "the --holdout demonstrations")?;
             tracing::info!(holdout = %dir.display(), demonstrations = held.len(), "measuring generalisation on held-out demonstrations");
             held
         }
@@ -596,6 +600,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             "step,transitions,mean_error,worst_error,bias,spread,mrp_miss",
         )?)
     };
+    let mut last_holdout: Option<(u64, FitReport)> = None;
     let measure_holdout = |model: &Abip, step: u64| -> anyhow::Result<FitReport> {
         fit_report(model, &holdout, &pipeline, FIT_DRAWS, args.seed ^ step, &device)
     };
@@ -657,6 +662,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         {
             let fit = measure_holdout(&trainer.model.valid(), trainer.steps)?;
             file.write_all(fit.csv_line(trainer.steps).as_bytes())?;
+            last_holdout = Some((trainer.steps, fit));
             bar.suspend(|| {
                 tracing::info!(
                     step = trainer.steps,
@@ -687,19 +693,25 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         &device,
     )?;
     state.position_error = Some(fit.mean_error);
-    let held_out = if holdout.is_empty() {
-        None
-    } else {
-        let fit = measure_holdout(&trainer.model.valid(), trainer.steps)?;
-        if let Some(file) = holdout_file.as_mut() {
+    let held_out = match (holdout_file.as_mut(), last_holdout) {
+        (None, _) => None,
+        // The loop's last measure was of this very model.
+        (Some(_), Some((step, fit))) if step == trainer.steps => Some(fit),
+        (Some(file), _) => {
+            let fit = measure_holdout(&trainer.model.valid(), trainer.steps)?;
+            // A resumed run that trained nothing at a measuring step has that row already.
             if !trainer.steps.is_multiple_of(args.holdout_every) {
                 file.write_all(fit.csv_line(trainer.steps).as_bytes())?;
             }
-            file.flush()?;
+            Some(fit)
         }
-        state.holdout_error = Some(fit.mean_error);
-        Some(fit)
     };
+    if let Some(file) = holdout_file.as_mut() {
+        file.flush()?;
+    }
+    if let Some(fit) = &held_out {
+        state.holdout_error = Some(fit.mean_error);
+    }
     checkpoint(out, &trainer, &mut state)?;
     println!(
         "trained {trained} steps in {elapsed:.0} s ({:.2} s per step) on {}; now at step {}",

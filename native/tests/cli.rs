@@ -18,6 +18,14 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// A path of this test's own under the system's temporary folder, with whatever an earlier,
+/// interrupted run left there removed (the test creates what it needs in it).
+fn fresh_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("saner-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
 /// The number right after `label` in `text`.
 fn number_after(text: &str, label: &str) -> usize {
     let rest = &text[text
@@ -153,8 +161,7 @@ fn act_runs_a_policy_and_its_checkpoint_round_trips() {
 /// checkpoints, `--resume` continues where it stopped, and `saner act` runs the result.
 #[test]
 fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
-    let dir = std::env::temp_dir().join(format!("saner-cli-train-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh_dir("train");
     let demos = dir.join("demos");
     let out_dir = dir.join("run");
     let (demos_arg, out_arg) = (demos.to_str().expect("utf-8"), out_dir.to_str().expect("utf-8"));
@@ -267,8 +274,7 @@ fn sim_list_names_every_task_and_its_settings() {
 
 #[test]
 fn sim_demos_write_folders_that_demos_list_reads_and_refuse_to_overwrite() {
-    let dir = std::env::temp_dir().join(format!("saner-cli-sim-demos-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh_dir("sim-demos");
     let out_dir = dir.to_str().unwrap();
     let args = [
         "sim",
@@ -313,8 +319,7 @@ fn sim_demos_write_folders_that_demos_list_reads_and_refuse_to_overwrite() {
 /// policy's generalisation on: every few steps into `holdout.csv`, and at the end.
 #[test]
 fn unseen_settings_recorded_by_the_expert_measure_generalisation_during_training() {
-    let dir = std::env::temp_dir().join(format!("saner-cli-holdout-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh_dir("holdout");
     let (demos, unseen, run) = (dir.join("demos"), dir.join("unseen"), dir.join("run"));
     let (demos, unseen, run) = (
         demos.to_str().unwrap(),
@@ -496,8 +501,7 @@ fn sim_names_a_missing_urdf_and_how_to_get_one() {
 
 #[test]
 fn a_policy_trained_on_the_simulators_demonstrations_runs_scored_episodes() {
-    let dir = std::env::temp_dir().join(format!("saner-cli-sim-train-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh_dir("sim-train");
     let (demos, run, report) = (dir.join("demos"), dir.join("run"), dir.join("report.json"));
     let (demos, run, report) = (
         demos.to_str().unwrap(),

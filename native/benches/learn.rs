@@ -30,8 +30,8 @@ fn bench(c: &mut Criterion) {
             profile.context_voxel = 0.12;
         }
         let label = format!("{name:?}").to_lowercase();
-        let (store, ids) =
-            prepare_demos(&urdf, &profile.sim_args(None), &[Task::BottleToSink]).expect("the expert's demos");
+        let (store, ids) = prepare_demos(&urdf, &profile.sim_config(None), &[Task::BottleToSink])
+            .expect("the expert's demos");
         let mut stream = TaskStream::new(ids[0].clone(), 1);
         let mut rng = Rng::seed_from_u64(2);
         let networks = Networks::paper(AbipVariant::Full, 3);

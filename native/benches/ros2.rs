@@ -12,7 +12,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use saner_native::robot::kinematics::{StretchJoints, StretchKinematics};
 use saner_native::ros2::bridge::Listener;
-use saner_native::ros2::{DdsArgs, Ros, TopicPublisher, stamp_now, topic_publisher, topics};
+use saner_native::ros2::{DdsConfig, Ros, TopicPublisher, stamp_now, topic_publisher, topics};
 use saner_shared::camera::Intrinsics;
 use saner_shared::pipeline::{CloudPipeline, FrameRole};
 use saner_shared::rng::Rng;
@@ -127,9 +127,9 @@ fn stamp_of(i: u64) -> Time {
 fn bench(c: &mut Criterion) {
     let urdf = saner_native::sim::load_urdf(None).expect("the URDF");
     let kinematics = StretchKinematics::from_urdf(&urdf).expect("kinematics");
-    let dds = DdsArgs {
+    let dds = DdsConfig {
         domain_id: 91,
-        ..DdsArgs::default()
+        ..DdsConfig::default()
     };
     let listener = Listener::start(&dds).expect("the bridge");
     let (_context, mut node) = dds.node("bench_camera").expect("a node");

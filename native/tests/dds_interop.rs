@@ -6,7 +6,7 @@
 //! DDS fragment and the peer receives it byte for byte.
 
 use saner_native::ros2::bridge::Listener;
-use saner_native::ros2::{DdsArgs, Ros, topics};
+use saner_native::ros2::{DdsConfig, Ros, topics};
 use saner_shared::ros::sensor_msgs::{PointCloud2, PointField};
 use saner_shared::ros::std_msgs::Header;
 use std::path::{Path, PathBuf};
@@ -51,9 +51,9 @@ fn a_cyclone_dds_peer_and_the_bridge_understand_each_other() {
             .expect("python3 runs the Cyclone peer"),
     );
 
-    let dds = DdsArgs {
+    let dds = DdsConfig {
         domain_id: domain,
-        ..DdsArgs::default()
+        ..DdsConfig::default()
     };
     let listener = Listener::start(&dds).expect("the bridge's subscriptions");
     let deadline = Instant::now() + Duration::from_secs(40);

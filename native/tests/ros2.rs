@@ -7,8 +7,8 @@
 //! the lift moving, not at a guessed moment.
 
 use saner_native::robot::kinematics::StretchJoints;
-use saner_native::robot::{JointDriver, Robot, RobotError};
-use saner_native::ros2::DdsArgs;
+use saner_native::robot::{Act, JointDriver, Robot, RobotError};
+use saner_native::ros2::DdsConfig;
 use saner_native::ros2::bridge::{BridgeOptions, Ros2Robot};
 use saner_native::sim::episode::{self, EpisodeEnd, ExpertPolicy};
 use saner_native::sim::render::CameraModel;
@@ -55,10 +55,10 @@ fn serve(domain: u16, extra: &[&str]) -> Simulator {
     Simulator(child)
 }
 
-fn dds(domain: u16) -> DdsArgs {
-    DdsArgs {
+fn dds(domain: u16) -> DdsConfig {
+    DdsConfig {
         domain_id: domain,
-        ..DdsArgs::default()
+        ..DdsConfig::default()
     }
 }
 

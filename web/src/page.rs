@@ -1,4 +1,7 @@
 //! The DOM and socket glue of the page (wasm32 only).
+//!
+//! Kept whole: one function per element of `www/index.html` that the page wires, in the
+//! order the page shows them, so the file reads side by side with the markup.
 
 use crate::model::{Changed, ColourMode, LinkState, Model, vertices};
 use crate::view::{View, markers};

@@ -11,32 +11,37 @@
 //! Each run writes a results folder: `results.json` (every score), `table.md` (the paper's
 //! layout), `losses.csv`, and SVG plots.
 
+pub mod ablations;
+pub mod evaluation;
+pub mod ewc;
+pub mod fit;
 pub mod plots;
-mod run;
+pub mod profile;
+pub mod results;
+pub mod sequential;
+pub mod single;
+pub mod task_training;
 
-pub use run::{
-    EvalRecord, Evaluation, Evaluator, MethodResults, Profile, ProfileName, SequentialResults, prepare_demos,
-    progress,
-};
+pub use evaluation::{EvalRecord, Evaluation, Evaluator};
+pub use profile::{NetworkSize, Profile, ProfileName};
+pub use results::{MethodResults, SequentialResults};
+
+use evaluation::mean_std;
+use results::RESULTS_FORMAT;
+use single::{SingleResults, SingleRun, cell};
+use task_training::{TrainLog, keyframes_of, make_learner, ood_settings, regions, train_task};
 
 use crate::device::DeviceChoice;
-use crate::sim::task::Task;
-use clap::{Args, Subcommand, ValueEnum};
-use std::path::PathBuf;
-
-#[derive(Debug, Subcommand)]
-pub enum ExperimentCommand {
-    /// Table 3: the four tasks in sequence, no task id, with the paper's evaluation schedule
-    /// and the five metrics (R_final, ΔR, ZSFT, -F, -I).
-    Sequential(SequentialArgs),
-    /// Table 1: ABIP trained with CLEAR on each task alone, scored on the demonstrations'
-    /// settings (demo-0, demo-1) and the out-of-distribution ones.
-    Single(SingleArgs),
-    /// Table 2: the ABIP variants on bottle to sink, out of distribution.
-    Ablations(CommonArgs),
-    /// The appendix figure: EWC's error on the demonstrations over training, for each λ.
-    Ewc(EwcArgs),
-}
+use crate::robot::urdf::Urdf;
+use crate::sim::SimConfig;
+use crate::sim::episode;
+use crate::sim::task::{Task, settings};
+use crate::store::write_atomically;
+use anyhow::{Context, bail};
+use clap::ValueEnum;
+use saner_shared::learn::DemoStore;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
 
 /// Which learner.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -46,149 +51,115 @@ pub enum MethodChoice {
     Ewc,
 }
 
-#[derive(Debug, Clone, Args)]
-pub struct CommonArgs {
-    /// Sizes: `quick` finishes on two CPU cores (see `--help` of the fields it sets), `paper`
-    /// is the paper's (10,000 timesteps per task, 1 cm voxels, 3 trials).
-    #[arg(long, value_enum, default_value_t = ProfileName::Quick)]
-    pub profile: ProfileName,
-
-    /// Training timesteps (demonstrated transitions drawn) per task; overrides the profile.
-    #[arg(long)]
-    pub steps_per_task: Option<u64>,
-
-    /// Evaluation episodes per setting; overrides the profile.
-    #[arg(long)]
-    pub trials: Option<usize>,
-
-    /// Grid pooling voxel of the current frame, m; overrides the profile.
-    #[arg(long)]
-    pub current_voxel: Option<f32>,
-
-    /// Grid pooling voxel of the context frame, m; overrides the profile.
-    #[arg(long)]
-    pub context_voxel: Option<f32>,
-
-    /// Camera image width in the simulator; overrides the profile.
-    #[arg(long)]
-    pub width: Option<usize>,
-
-    /// The MRP stream's locality cost for every learner, in place of each learner's value
-    /// from the paper's tables (100 single task and EWC, 200 CLEAR, 1,200 SANER). RESULTS.md
-    /// measures 1e4 against them.
-    #[arg(long)]
-    pub mrp_locality_cost: Option<f32>,
-
-    /// The robot's URDF. Default: $SANER_STRETCH_URDF.
-    #[arg(long, value_name = "FILE")]
+/// What every experiment is run with.
+#[derive(Debug, Clone)]
+pub struct ExperimentSettings {
+    pub profile: Profile,
+    /// The robot's URDF; `None` is the default (see [`crate::sim::urdf_path`]).
     pub urdf: Option<PathBuf>,
-
-    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
     pub device: DeviceChoice,
-
-    /// Seed for the weights, the stream of transitions, augmentation and sampling.
-    #[arg(long, default_value_t = 7)]
+    /// Seeds the weights, the stream of transitions, augmentation and sampling.
     pub seed: u64,
-
-    /// The results folder. Default: saner-results/<experiment>-<time>. It must not exist yet.
-    #[arg(long, value_name = "DIR")]
+    /// The results folder; `None` is `saner-results/<experiment>-<time>`. It must not exist.
     pub out: Option<PathBuf>,
 }
 
-#[derive(Debug, Clone, Args)]
-pub struct SequentialArgs {
-    #[command(flatten)]
-    pub common: CommonArgs,
-
-    /// The learners to compare, in this order (repeat the option).
-    #[arg(long = "method", value_enum, default_values_t = [MethodChoice::Saner, MethodChoice::Clear])]
+/// Table 3's run.
+#[derive(Debug, Clone)]
+pub struct SequentialSettings {
+    pub common: ExperimentSettings,
+    /// The learners to compare, in this order.
     pub methods: Vec<MethodChoice>,
-
     /// EWC's λ when EWC is among the methods.
-    #[arg(long, default_value_t = 1e4)]
     pub lambda: f32,
-
-    /// The single-task scores R_i for the -I column: a `saner experiment single` results.json.
-    /// Without it, -I is left out.
-    #[arg(long, value_name = "FILE")]
+    /// A `saner experiment single` results.json with the R_i of the -I column.
     pub single: Option<PathBuf>,
-
-    /// Save each learner's final state (its skill library) under the results folder.
-    #[arg(long)]
+    /// Save each learner's final skill library under the results folder.
     pub save_library: bool,
-
-    /// Run this many seeds (--seed, --seed + 1, ...), each in a folder `seed-<s>` of the
-    /// results folder, and report every average metric as mean ± spread over them.
-    #[arg(long, default_value_t = 1)]
+    /// Seeds `seed`, `seed + 1`, ...: each a folder `seed-<s>`, metrics as mean ± spread.
     pub seeds: usize,
 }
 
-#[derive(Debug, Clone, Args)]
-pub struct SingleArgs {
-    #[command(flatten)]
-    pub common: CommonArgs,
-
-    /// The tasks (repeat the option); all four by default.
-    #[arg(long = "task", value_enum)]
+/// Table 1's run.
+#[derive(Debug, Clone)]
+pub struct SingleSettings {
+    pub common: ExperimentSettings,
+    /// The tasks; empty means all four.
     pub tasks: Vec<Task>,
 }
 
-#[derive(Debug, Clone, Args)]
-pub struct EwcArgs {
-    #[command(flatten)]
-    pub common: CommonArgs,
-
-    /// The λ values to run (repeat the option); the paper's three by default.
-    #[arg(long = "lambda", default_values_t = [1e3, 1e4, 1e5])]
+/// The appendix figure's run.
+#[derive(Debug, Clone)]
+pub struct EwcSettings {
+    pub common: ExperimentSettings,
     pub lambdas: Vec<f32>,
-
     /// Measure the error on every task's demonstrations every this many timesteps.
-    #[arg(long, default_value_t = 200)]
     pub eval_every: u64,
 }
 
-#[derive(Debug, Clone, Args)]
-pub struct MetricsArgs {
-    /// A results.json (from `saner experiment sequential`, or written by hand: `tasks` and, per
-    /// method, `name` and the lists `single` (R_i), `untrained` (R_{i,∅}), `before`
-    /// (R_{i,i-1}), `after` (R_{i,i}) and `last` (R_{i,N}), null where not measured). Repeat
-    /// the option for several runs (seeds): each table, then the averages' mean ± spread.
-    #[arg(long, value_name = "FILE", required = true)]
-    pub from: Vec<PathBuf>,
+/// The expert's two demonstrations of each task, recorded in the simulator, in one store.
+pub fn prepare_demos(
+    urdf: &Urdf,
+    sim: &SimConfig,
+    tasks: &[Task],
+) -> anyhow::Result<(DemoStore, Vec<Vec<u32>>)> {
+    // The expert's targets are exactly reachable: record with the simulator's strict IK.
+    let sim = SimConfig {
+        ik_position_tolerance: 0.01,
+        ik_angle_tolerance: 0.35,
+        ..sim.clone()
+    };
+    let mut store = DemoStore::new();
+    let mut ids = Vec::new();
+    let bar = progress((tasks.len() * 2) as u64, "recording the expert's demonstrations");
+    for &task in tasks {
+        let mut task_ids = Vec::new();
+        for s in settings(task).into_iter().filter(|s| s.in_distribution) {
+            let demo = episode::record_demonstration(urdf, &s, sim.options(s.seed)?)
+                .with_context(|| format!("recording {task} in {}", s.name))?;
+            task_ids.push(store.add(demo)?);
+            bar.inc(1);
+        }
+        ids.push(task_ids);
+    }
+    bar.finish_and_clear();
+    Ok((store, ids))
 }
 
-pub fn run(command: &ExperimentCommand) -> anyhow::Result<()> {
-    match command {
-        ExperimentCommand::Sequential(args) => run::sequential(args),
-        ExperimentCommand::Single(args) => run::single(args),
-        ExperimentCommand::Ablations(args) => run::ablations(args),
-        ExperimentCommand::Ewc(args) => run::ewc(args),
-    }
+/// Every progress bar of the process, so the bars of methods that run side by side are drawn
+/// one under the other instead of over each other.
+static BARS: std::sync::LazyLock<indicatif::MultiProgress> =
+    std::sync::LazyLock::new(indicatif::MultiProgress::new);
+
+pub fn progress(len: u64, message: &str) -> indicatif::ProgressBar {
+    let bar = BARS.add(indicatif::ProgressBar::new(len));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg:40} {bar:30} {pos}/{len} {elapsed_precise} eta {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_message(message.to_owned());
+    bar
 }
 
-pub fn metrics(args: &MetricsArgs) -> anyhow::Result<()> {
-    let mut runs = Vec::new();
-    for path in &args.from {
-        let results = run::read_results(path)?;
-        if args.from.len() > 1 {
-            println!("{}\n", path.display());
+fn out_dir(args: &ExperimentSettings, kind: &str) -> anyhow::Result<PathBuf> {
+    let dir = match &args.out {
+        Some(d) => d.clone(),
+        None => {
+            let secs = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_secs())
+                .unwrap_or(0);
+            PathBuf::from("saner-results").join(format!("{kind}-{secs}"))
         }
-        print!("{}", results.table());
-        let scores = results.method_scores();
-        if scores
-            .iter()
-            .any(|(name, _)| saner_shared::metrics::paper::rows(name).is_some())
-        {
-            print!(
-                "\n{}",
-                saner_shared::metrics::comparison_table(&results.tasks, &scores)
-            );
-        }
-        runs.push(scores);
-        println!();
+    };
+    if dir.exists() {
+        bail!("{} already exists; choose another --out", dir.display());
     }
-    if runs.len() > 1 {
-        print!("{}", saner_shared::metrics::seeds_table(&runs));
-    }
-    Ok(())
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    Ok(dir)
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
+    let json = serde_json::to_vec_pretty(value)?;
+    write_atomically(path, &json).with_context(|| format!("writing {}", path.display()))
 }

@@ -1,5 +1,8 @@
 //! Forward and inverse kinematics of the Stretch 3 arm and head camera, built from the robot's URDF.
 //!
+//! Kept whole: the flattened chains, forward kinematics and the IK share their types and are
+//! read together; the tests are most of the rest.
+//!
 //! The policy speaks in grasp poses and the driver in joint positions; this module is the bridge, and the
 //! URDF is the single source of the geometry so that the simulator, the safety layer and the real robot
 //! agree. The chains are flattened once (fixed joints folded into the next moving joint) because IK runs

@@ -4,8 +4,10 @@
 //! Every command takes one path: an [`Action`] (the policy's end-effector target) goes
 //! through the IK to joint goals, the joint goals through [`safety::SafetyLimits::command`],
 //! and only a [`safety::SafeCommand`] reaches [`JointDriver::drive`]. A robot cannot be moved
-//! any other way through this trait.
+//! any other way: [`Act`] is implemented once for every [`Robot`], from the robot's [`Arm`],
+//! and only the arm makes safe commands.
 
+pub mod episode;
 pub mod kinematics;
 pub mod safety;
 pub mod urdf;
@@ -63,35 +65,90 @@ pub trait JointDriver {
     fn drive(&mut self, command: &SafeCommand) -> Result<Motion, RobotError>;
 }
 
-/// A robot the agent can run on.
+/// What every command passes through, owned in one place: the robot's kinematics (from its
+/// URDF), the IK's tolerances, and the safety limits built from the same kinematics. A robot
+/// holds one and hands it out through [`Robot::arm`]; it cannot hold looser limits, because
+/// the limits are only ever made from the kinematics, and no [`SafeCommand`] is made but by
+/// the limits inside this module.
+#[derive(Debug, Clone)]
+pub struct Arm {
+    kinematics: StretchKinematics,
+    safety: SafetyLimits,
+    ik: IkOptions,
+}
+
+impl Arm {
+    /// The arm of `kinematics`, with the URDF's joint limits, the default workspace and steps.
+    pub fn new(kinematics: StretchKinematics, ik: IkOptions) -> Self {
+        let safety = SafetyLimits::default_for(&kinematics);
+        Self {
+            kinematics,
+            safety,
+            ik,
+        }
+    }
+
+    pub fn kinematics(&self) -> &StretchKinematics {
+        &self.kinematics
+    }
+
+    pub fn safety(&self) -> &SafetyLimits {
+        &self.safety
+    }
+
+    pub fn ik(&self) -> &IkOptions {
+        &self.ik
+    }
+
+    /// The same arm with other IK tolerances (the limits stay).
+    pub fn with_ik(self, ik: IkOptions) -> Self {
+        Self { ik, ..self }
+    }
+
+    /// The joint goal for `action` from `current`: IK for the arm (an unreachable target is an
+    /// error), the gripper as commanded, the head where it is.
+    fn goal_for(&self, action: &Action, current: &StretchJoints) -> Result<StretchJoints, RobotError> {
+        let target = action_pose(action)?;
+        let solution = self.kinematics.solve(&target, &current.arm, &self.ik)?;
+        Ok(StretchJoints {
+            arm: solution.joints,
+            gripper: f64::from(action.gripper),
+            ..*current
+        })
+    }
+
+    fn command(&self, current: &StretchJoints, goal: &StretchJoints) -> Result<SafeCommand, RobotError> {
+        Ok(self.safety.command(&self.kinematics, current, goal)?)
+    }
+}
+
+/// A robot the agent can run on: it observes, and it says which [`Arm`] its commands pass.
 pub trait Robot: JointDriver {
     fn observe(&mut self) -> Result<Observation, RobotError>;
-    fn kinematics(&self) -> &StretchKinematics;
-    fn safety(&self) -> &SafetyLimits;
-    fn ik_options(&self) -> &IkOptions;
+    fn arm(&self) -> &Arm;
+}
 
+/// How any robot is commanded. The blanket implementation below is the only one there can be,
+/// so no robot can override it: every motion goes through its arm's IK and safety limits.
+pub trait Act {
     /// Move the joints to `goal`, through the safety limits.
+    fn move_joints(&mut self, goal: &StretchJoints) -> Result<Motion, RobotError>;
+
+    /// Go to an end-effector target: IK from the current joints (an unreachable target is an
+    /// error and nothing moves), the gripper as commanded, the head where it is.
+    fn act(&mut self, action: &Action) -> Result<Motion, RobotError>;
+}
+
+impl<R: Robot + ?Sized> Act for R {
     fn move_joints(&mut self, goal: &StretchJoints) -> Result<Motion, RobotError> {
-        let current = self.joints();
-        let command = self.safety().command(self.kinematics(), &current, goal)?;
+        let command = self.arm().command(&self.joints(), goal)?;
         let mut motion = self.drive(&command)?;
         motion.limited |= command.clamped() || command.step_limited();
         Ok(motion)
     }
 
-    /// Go to an end-effector target: IK from the current joints (an unreachable target is an
-    /// error and nothing moves), the gripper as commanded, the head where it is.
     fn act(&mut self, action: &Action) -> Result<Motion, RobotError> {
-        let current = self.joints();
-        let target = action_pose(action)?;
-        let solution = self
-            .kinematics()
-            .solve(&target, &current.arm, self.ik_options())?;
-        let goal = StretchJoints {
-            arm: solution.joints,
-            gripper: f64::from(action.gripper),
-            ..current
-        };
+        let goal = self.arm().goal_for(action, &self.joints())?;
         self.move_joints(&goal)
     }
 }
@@ -139,9 +196,7 @@ mod tests {
     /// A robot without physics: it goes exactly where each command says, and remembers every
     /// command it was given, so the test sees what a real driver would receive.
     struct Recorder {
-        kinematics: StretchKinematics,
-        safety: SafetyLimits,
-        ik: IkOptions,
+        arm: Arm,
         joints: StretchJoints,
         commands: Vec<StretchJoints>,
     }
@@ -166,14 +221,8 @@ mod tests {
         fn observe(&mut self) -> Result<Observation, RobotError> {
             Err(RobotError::Observation("no camera".into()))
         }
-        fn kinematics(&self) -> &StretchKinematics {
-            &self.kinematics
-        }
-        fn safety(&self) -> &SafetyLimits {
-            &self.safety
-        }
-        fn ik_options(&self) -> &IkOptions {
-            &self.ik
+        fn arm(&self) -> &Arm {
+            &self.arm
         }
     }
 
@@ -188,10 +237,9 @@ mod tests {
 
     #[test]
     fn ten_thousand_random_actions_never_command_outside_the_limits_or_the_box() {
-        let path = crate::sim::urdf_path(None);
+        let path = urdf::urdf_path(None);
         let urdf = urdf::Urdf::from_file(&path).unwrap();
         let kinematics = StretchKinematics::from_urdf(&urdf).unwrap();
-        let safety = SafetyLimits::default_for(&kinematics);
         let start = StretchJoints {
             arm: ArmJoints {
                 lift: 0.9,
@@ -205,9 +253,7 @@ mod tests {
             head_tilt: -0.55,
         };
         let mut robot = Recorder {
-            kinematics,
-            safety,
-            ik: IkOptions::default(),
+            arm: Arm::new(kinematics, IkOptions::default()),
             joints: start,
             commands: Vec::new(),
         };
@@ -232,14 +278,14 @@ mod tests {
                 }
             } else {
                 let (lo, hi) = (
-                    robot.kinematics.limits().lower.arm.to_array(),
-                    robot.kinematics.limits().upper.arm.to_array(),
+                    robot.arm.kinematics().limits().lower.arm.to_array(),
+                    robot.arm.kinematics().limits().upper.arm.to_array(),
                 );
                 let joints: [f64; 5] = std::array::from_fn(|k| {
                     let span = hi[k] - lo[k];
                     r(lo[k] - span / 3.0, hi[k] + span / 3.0)
                 });
-                let pose = robot.kinematics.grasp_pose(&ArmJoints::from_array(joints));
+                let pose = robot.arm.kinematics().grasp_pose(&ArmJoints::from_array(joints));
                 action_at(&pose, r(-1.0, 1.0), 0.0)
             };
             match robot.act(&action) {
@@ -254,11 +300,11 @@ mod tests {
             moved > 100 && refused > 100,
             "both outcomes occur: {moved} moved, {refused} refused"
         );
-        let limits = robot.kinematics.limits();
-        let workspace = &robot.safety.workspace;
+        let limits = robot.arm.kinematics().limits();
+        let workspace = robot.arm.safety().workspace();
         for goal in &robot.commands {
             assert!(limits.contains(goal, 1e-12), "{goal:?}");
-            let p = robot.kinematics.grasp_pose(&goal.arm).translation.vector;
+            let p = robot.arm.kinematics().grasp_pose(&goal.arm).translation.vector;
             assert!(workspace.contains(&[p.x, p.y, p.z]), "{p}");
         }
     }

@@ -103,15 +103,18 @@ impl Workspace {
 }
 
 /// Everything [`SafetyLimits::command`] enforces.
+///
+/// Its fields are private and it is made only from a robot's kinematics ([`Self::default_for`]),
+/// so no caller can hand a robot looser limits than its URDF's.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SafetyLimits {
     /// Each commanded value's range; goals are clamped into it.
-    pub joints: JointLimits,
+    joints: JointLimits,
     /// Where the grasp centre may go.
-    pub workspace: Workspace,
+    workspace: Workspace,
     /// Largest change of each value in one command (m or rad, non-negative), so that one bad action
     /// cannot fling the arm: a longer move is shortened, keeping its direction in joint space.
-    pub max_step: StretchJoints,
+    max_step: StretchJoints,
 }
 
 /// A command that passed the checks.
@@ -162,6 +165,21 @@ impl SafetyLimits {
         }
     }
 
+    /// Each commanded value's range.
+    pub fn joints(&self) -> &JointLimits {
+        &self.joints
+    }
+
+    /// Where the grasp centre may go.
+    pub fn workspace(&self) -> &Workspace {
+        &self.workspace
+    }
+
+    /// Largest change of each value in one command.
+    pub fn max_step(&self) -> &StretchJoints {
+        &self.max_step
+    }
+
     /// The URDF's joint limits with the default workspace and steps.
     pub fn default_for(kinematics: &StretchKinematics) -> Self {
         Self {
@@ -183,7 +201,10 @@ impl SafetyLimits {
     ///    outside is refused only if it is farther from the box than the start is: when the robot starts
     ///    outside (stowed, say), moves that bring the gripper toward the box stay possible, while from
     ///    inside nothing may leave it.
-    pub fn command(
+    ///
+    /// Only the robot module calls it ([`super::Arm`]), so every [`SafeCommand`] a driver is
+    /// handed was checked against the limits of that robot's own kinematics.
+    pub(super) fn command(
         &self,
         kinematics: &StretchKinematics,
         current: &StretchJoints,

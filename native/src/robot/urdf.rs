@@ -431,6 +431,35 @@ fn parse_joint(node: roxmltree::Node<'_, '_>) -> Result<Joint, UrdfError> {
     })
 }
 
+/// Environment variable naming the Stretch URDF; the scripts point it at the SE3 dex-wrist +
+/// SG3 gripper model that `scripts/setup` unpacks.
+pub const URDF_VARIABLE: &str = "SANER_STRETCH_URDF";
+
+/// The URDF to load: the one given, else `$SANER_STRETCH_URDF`, else the set-up scripts'
+/// folder in this checkout.
+pub fn urdf_path(given: Option<&std::path::Path>) -> PathBuf {
+    if let Some(path) = given {
+        return path.to_owned();
+    }
+    if let Some(path) = std::env::var_os(URDF_VARIABLE) {
+        return PathBuf::from(path);
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../.deps/python/stretch_urdf/SE3/stretch_description_SE3_eoa_wrist_dw3_tool_sg3.urdf")
+}
+
+/// Read the robot's URDF, with an error that says where it looked and how to get it.
+pub fn load_urdf(given: Option<&std::path::Path>) -> anyhow::Result<Urdf> {
+    let path = urdf_path(given);
+    if !path.is_file() {
+        anyhow::bail!(
+            "no Stretch URDF at {}: run ./scripts/setup (it unpacks hello-robot-stretch-urdf), set {URDF_VARIABLE}, or pass --urdf",
+            path.display()
+        );
+    }
+    Ok(Urdf::from_file(&path)?)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

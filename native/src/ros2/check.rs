@@ -2,7 +2,7 @@
 //! which topics arrive, at what rate, which are missing or malformed, and whether the
 //! driver's trajectory action and mode service are there.
 
-use super::DdsArgs;
+use super::DdsConfig;
 use super::bridge::{Endpoint, Listener, TopicCounts};
 use super::topics::{self, TopicSpec};
 use std::collections::BTreeMap;
@@ -177,7 +177,7 @@ pub fn assess(
 /// Listen for `seconds` and assess what arrived. The listener is handed back still joined:
 /// RustDDS logs errors as a loopback-only participant leaves its multicast groups, which a
 /// command that exits right after need not show.
-pub fn check(dds: &DdsArgs, seconds: f64) -> anyhow::Result<(CheckReport, Listener)> {
+pub fn check(dds: &DdsConfig, seconds: f64) -> anyhow::Result<(CheckReport, Listener)> {
     let listen = Duration::try_from_secs_f64(seconds)
         .ok()
         .filter(|d| !d.is_zero())

@@ -13,7 +13,6 @@ pub mod sim_server;
 /// ros2-client itself, for tests and benchmarks that stand up their own nodes.
 pub use ros2_client;
 
-use clap::Args;
 use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{Context, Name, Node, NodeName, NodeOptions, QosProfile};
@@ -45,30 +44,27 @@ impl Ros2Error {
     }
 }
 
-/// Where DDS runs: the domain and the network interfaces (the command lines of `saner
-/// robot` and `saner sim serve` flatten this).
-#[derive(Debug, Clone, Args)]
-pub struct DdsArgs {
+/// Where DDS runs: the domain and the network interfaces.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DdsConfig {
     /// The DDS domain: agent and robot must use the same one. Default: $ROS_DOMAIN_ID, else 0.
-    #[arg(long, default_value_t = default_domain())]
     pub domain_id: u16,
 
     /// The local addresses DDS announces and multicasts on (repeatable). Loopback only by
     /// default: the agent runs on the robot's own computer. Give the robot network's
     /// address of this machine to reach a robot elsewhere.
-    #[arg(long = "dds-interface", value_name = "IP", default_values_t = [IpAddr::from([127, 0, 0, 1])])]
     pub interfaces: Vec<IpAddr>,
 }
 
 /// `$ROS_DOMAIN_ID` when it holds a domain, else 0, as ROS 2 itself chooses.
-fn default_domain() -> u16 {
+pub fn default_domain() -> u16 {
     std::env::var("ROS_DOMAIN_ID")
         .ok()
         .and_then(|v| v.trim().parse().ok())
         .unwrap_or(0)
 }
 
-impl Default for DdsArgs {
+impl Default for DdsConfig {
     fn default() -> Self {
         Self {
             domain_id: 0,
@@ -77,7 +73,7 @@ impl Default for DdsArgs {
     }
 }
 
-impl DdsArgs {
+impl DdsConfig {
     /// A ROS 2 context on a participant restricted to the chosen interfaces. RustDDS then
     /// joins multicast and advertises locators only there (its unicast sockets still bind the
     /// wildcard address, but no peer is told of another address).
@@ -297,5 +293,5 @@ pub fn ros_name(namespace: &str, base: &str) -> Result<Name, Ros2Error> {
 
 /// Now as a ROS stamp (wall clock; stamps before 1970 or after 2038 are zero).
 pub fn stamp_now() -> saner_shared::ros::builtin_interfaces::Time {
-    saner_shared::ros::builtin_interfaces::Time::from_nanos(crate::serve::unix_ns()).unwrap_or_default()
+    saner_shared::ros::builtin_interfaces::Time::from_nanos(crate::clock::unix_ns()).unwrap_or_default()
 }

@@ -1,35 +1,14 @@
-//! Episodes as the original live environment ran them, and demonstrations recorded from the
-//! expert.
-//!
-//! The loop (home-robot's `StretchLiveEnv`): take the context observation, then repeatedly
-//! observe, ask the policy, and carry out its action, until the predicted completion exceeds
-//! `(N - 0.9) / N`, more than `2N` steps have passed, or the IK cannot reach the target; then
-//! score. `N` is the keyframe count of the task's demonstrations.
+//! Episodes in the simulated kitchen: the loop of [`crate::robot::episode`], then the
+//! rubric's score; the expert as a policy, and demonstrations recorded from it.
 
 use super::expert::{self, ExpertError, ExpertPlan};
 use super::task::{Setting, Task};
 use super::world::{SimError, SimKitchen, SimOptions};
+use crate::robot::episode::StepError;
+pub use crate::robot::episode::{EpisodeEnd, Policy, hold_still, run_steps};
 use crate::robot::urdf::Urdf;
-use crate::robot::{Action, Robot, RobotError};
+use crate::robot::{Act, Action, Robot, RobotError};
 use saner_shared::demo::{Demonstration, Keyframe, Observation};
-
-/// Something that acts in an episode: the ABIP policy, the expert, or a test's stand-in.
-pub trait Policy {
-    /// The next action, seeing the episode's first observation and the current one.
-    fn act(&mut self, context: &Observation, current: &Observation) -> anyhow::Result<Action>;
-}
-
-/// Why an episode ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum EpisodeEnd {
-    /// The policy predicted the task done.
-    Completed,
-    /// More than 2N steps.
-    StepLimit,
-    /// The IK (or the safety limits) refused a target.
-    Unreachable,
-}
 
 /// What an episode did.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -56,6 +35,15 @@ pub enum EpisodeError {
     Policy(anyhow::Error),
 }
 
+impl From<StepError> for EpisodeError {
+    fn from(e: StepError) -> Self {
+        match e {
+            StepError::Robot(e) => Self::Robot(e),
+            StepError::Policy(e) => Self::Policy(e),
+        }
+    }
+}
+
 /// Build the simulation of `setting`, watching its task.
 pub fn simulate(urdf: &Urdf, setting: &Setting, options: SimOptions) -> Result<SimKitchen, SimError> {
     let state = setting.state();
@@ -70,7 +58,7 @@ pub fn simulate(urdf: &Urdf, setting: &Setting, options: SimOptions) -> Result<S
 
 /// The expert's plan for the simulation as it is now.
 pub fn expert_plan(sim: &SimKitchen, task: Task) -> Result<ExpertPlan, ExpertError> {
-    expert::plan(task, sim.kitchen(), &sim.truth(), sim.kinematics())
+    expert::plan(task, sim.kitchen(), &sim.truth(), sim.arm().kinematics())
 }
 
 /// Run one episode of `policy` in `sim` and score it.
@@ -92,62 +80,6 @@ pub fn run_episode(
         score: sim.score().unwrap_or(0.0),
         seconds: sim.time() - started,
     })
-}
-
-/// The episode loop on any robot, simulated or over ROS 2: the steps taken and why it ended.
-pub fn run_steps(
-    robot: &mut dyn Robot,
-    keyframes: usize,
-    policy: &mut dyn Policy,
-) -> Result<(usize, EpisodeEnd), EpisodeError> {
-    let n = keyframes.max(2);
-    let done_above = (n as f32 - 0.9) / n as f32;
-    let context = robot.observe()?;
-    let mut current = context.clone();
-    let mut steps = 0;
-    let end = loop {
-        let action = policy.act(&context, &current).map_err(EpisodeError::Policy)?;
-        steps += 1;
-        // Where the arm was and what the policy asked for, step by step: the first thing to
-        // read when an episode fails (`--log saner_native::sim::episode=debug`).
-        tracing::debug!(
-            step = steps,
-            end_effector = ?current.base_from_ee.translation,
-            gripper = current.gripper,
-            target = ?action.position,
-            target_gripper = action.gripper,
-            completion = action.completion,
-            "policy step"
-        );
-        match robot.act(&action) {
-            Ok(_) => {}
-            Err(RobotError::Unreachable(_) | RobotError::Unsafe(_) | RobotError::NotFinite) => {
-                break EpisodeEnd::Unreachable;
-            }
-            Err(other) => return Err(other.into()),
-        }
-        if action.completion > done_above {
-            break EpisodeEnd::Completed;
-        }
-        if steps > 2 * n {
-            break EpisodeEnd::StepLimit;
-        }
-        current = robot.observe()?;
-    };
-    Ok((steps, end))
-}
-
-/// The action that keeps the arm and the gripper where `current` has them, with the given
-/// completion estimate.
-pub fn hold_still(current: &Observation, completion: f32) -> Action {
-    let (position, quaternion) =
-        saner_shared::geometry::pose_to_translation_quaternion(&current.base_from_ee);
-    Action {
-        position,
-        quaternion,
-        gripper: current.gripper,
-        completion,
-    }
 }
 
 /// The expert as a policy: it plans once from the ground truth and then plays its keyframes

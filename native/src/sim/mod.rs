@@ -9,34 +9,76 @@ pub mod scene;
 pub mod task;
 pub mod world;
 
-use crate::robot::urdf::Urdf;
+use crate::robot::kinematics::IkOptions;
+pub use crate::robot::urdf::{URDF_VARIABLE, load_urdf, urdf_path};
+use render::CameraModel;
 use std::path::PathBuf;
+use world::SimOptions;
 
-/// Environment variable naming the Stretch URDF; the scripts point it at the SE3 dex-wrist +
-/// SG3 gripper model that `scripts/setup` unpacks.
-pub const URDF_VARIABLE: &str = "SANER_STRETCH_URDF";
-
-/// The URDF to load: the one given, else `$SANER_STRETCH_URDF`, else the set-up scripts'
-/// folder in this checkout.
-pub fn urdf_path(given: Option<&std::path::Path>) -> PathBuf {
-    if let Some(path) = given {
-        return path.to_owned();
-    }
-    if let Some(path) = std::env::var_os(URDF_VARIABLE) {
-        return PathBuf::from(path);
-    }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../.deps/python/stretch_urdf/SE3/stretch_description_SE3_eoa_wrist_dw3_tool_sg3.urdf")
+/// What every simulator run is set up with, whichever command starts it: the robot model, the
+/// camera, and when the IK calls a target unreachable. [`SimConfig::options`] checks it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    /// The robot's URDF; `None` is [`urdf_path`]'s default.
+    pub urdf: Option<PathBuf>,
+    /// Probability that a depth pixel reads nothing, as a real D435i loses about a third.
+    pub depth_dropout: f32,
+    /// Image width in pixels; the height follows and the field of view stays the D435i's.
+    pub width: usize,
+    /// A target the IK misses by more than this (m) is unreachable.
+    pub ik_position_tolerance: f64,
+    /// The same for the orientation, rad.
+    pub ik_angle_tolerance: f64,
 }
 
-/// Read the robot's URDF, with an error that says where it looked and how to get it.
-pub fn load_urdf(given: Option<&std::path::Path>) -> anyhow::Result<Urdf> {
-    let path = urdf_path(given);
-    if !path.is_file() {
-        anyhow::bail!(
-            "no Stretch URDF at {}: run ./scripts/setup (it unpacks hello-robot-stretch-urdf), set {URDF_VARIABLE}, or pass --urdf",
-            path.display()
-        );
+impl Default for SimConfig {
+    /// The real camera's size and the IK tolerances the expert's demonstrations are recorded
+    /// with.
+    fn default() -> Self {
+        Self {
+            urdf: None,
+            depth_dropout: 0.0,
+            width: 640,
+            ik_position_tolerance: 0.01,
+            ik_angle_tolerance: 0.35,
+        }
     }
-    Ok(Urdf::from_file(&path)?)
+}
+
+impl SimConfig {
+    /// The IK's tolerances, which the real robot's driver shares with the simulator.
+    pub fn ik(&self) -> IkOptions {
+        IkOptions {
+            position_tolerance: self.ik_position_tolerance,
+            angle_tolerance: self.ik_angle_tolerance,
+            ..IkOptions::default()
+        }
+    }
+
+    /// The world's options for an episode seeded `seed`; an error names the flag that set a
+    /// value out of range.
+    pub fn options(&self, seed: u64) -> anyhow::Result<SimOptions> {
+        if !(0.0..1.0).contains(&self.depth_dropout) {
+            anyhow::bail!("--depth-dropout must be in [0, 1), not {}", self.depth_dropout);
+        }
+        if !(32..=1280).contains(&self.width) {
+            anyhow::bail!("--width must be between 32 and 1280 pixels, not {}", self.width);
+        }
+        for (name, value) in [
+            ("--ik-position-tolerance", self.ik_position_tolerance),
+            ("--ik-angle-tolerance", self.ik_angle_tolerance),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                anyhow::bail!("{name} must be a positive number, not {value}");
+            }
+        }
+        let mut camera = CameraModel::stretch_head().scaled(self.width);
+        camera.depth_dropout = self.depth_dropout;
+        Ok(SimOptions {
+            camera,
+            seed,
+            ik: self.ik(),
+            ..SimOptions::default()
+        })
+    }
 }

@@ -1,6 +1,8 @@
 //! The simulated kitchen in one place: every size, mass and colour, and the MJCF model built
 //! from it and the robot's URDF.
 //!
+//! Kept whole: every size, mass and colour sits beside the MJCF that uses it.
+//!
 //! Frames: the world is the robot's `base_link` (the base never moves, as in the paper), so
 //! every pose the simulator reports is already in the frame the policy and the IK use. The
 //! arm reaches toward -y (the robot's right) and the lift raises it along +z. The robot is

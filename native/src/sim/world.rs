@@ -5,9 +5,9 @@ use super::render::{CameraModel, RayTable};
 use super::scene::{self, GROUP_KITCHEN, GROUP_ROBOT_VISIBLE, Kitchen};
 use super::task::{TaskMonitor, TaskState};
 use crate::robot::kinematics::{IkOptions, StretchJoints, StretchKinematics};
-use crate::robot::safety::{SafeCommand, SafetyLimits};
+use crate::robot::safety::SafeCommand;
 use crate::robot::urdf::{Urdf, UrdfError};
-use crate::robot::{JointDriver, Motion, Robot, RobotError};
+use crate::robot::{Arm, JointDriver, Motion, Robot, RobotError};
 use mujoco_rs::prelude::*;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use saner_shared::camera::{ImageOrientation, rotate_clockwise};
@@ -87,9 +87,7 @@ struct Ids {
 pub struct SimKitchen {
     data: Data,
     kitchen: Kitchen,
-    kinematics: StretchKinematics,
-    safety: SafetyLimits,
-    ik: IkOptions,
+    arm: Arm,
     rays: RayTable,
     options: SimOptions,
     rng: Rng,
@@ -142,8 +140,7 @@ impl SimKitchen {
     ) -> Result<Self, SimError> {
         let xml = scene::mjcf(urdf, &kitchen)?;
         let model = MjModel::from_xml_string(&xml).map_err(|e| SimError::Model(e.to_string()))?;
-        let kinematics = StretchKinematics::from_urdf(urdf)?;
-        let safety = SafetyLimits::default_for(&kinematics);
+        let arm = Arm::new(StretchKinematics::from_urdf(urdf)?, options.ik);
         let model = Box::new(model);
         let ids = {
             let m: &MjModel = &model;
@@ -209,9 +206,7 @@ impl SimKitchen {
         let mut sim = Self {
             data,
             kitchen,
-            kinematics,
-            safety,
-            ik: options.ik,
+            arm,
             rays,
             options,
             rng,
@@ -551,16 +546,8 @@ impl Robot for SimKitchen {
         })
     }
 
-    fn kinematics(&self) -> &StretchKinematics {
-        &self.kinematics
-    }
-
-    fn safety(&self) -> &SafetyLimits {
-        &self.safety
-    }
-
-    fn ik_options(&self) -> &IkOptions {
-        &self.ik
+    fn arm(&self) -> &Arm {
+        &self.arm
     }
 }
 
@@ -572,6 +559,7 @@ pub fn to_pose(p: &Isometry3<f64>) -> Pose {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::robot::Act;
     use crate::sim::task::{Task, setting};
 
     #[test]

@@ -1,6 +1,8 @@
 //! A skill library on disk: a learner's whole state, so that a trained Saner can be stopped and
 //! started again, or moved to the robot's computer.
 //!
+//! Kept whole: the format, its writer and its reader, so a change to one meets the others.
+//!
 //! ```text
 //! LIB/
 //!   CURRENT                  "gen-000000000600": the newest complete generation

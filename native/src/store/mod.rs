@@ -4,10 +4,12 @@
 pub mod checkpoint;
 pub mod demonstrations;
 pub mod keyframe_folder;
+pub mod label_edit;
 pub mod labels;
 pub mod library;
 pub mod original_demos;
 pub mod recording;
+pub mod training;
 
 use std::fs::{self, File};
 use std::io::{self, Write};

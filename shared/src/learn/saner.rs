@@ -1,3 +1,6 @@
+// Kept whole: SANER's one procedure (activation, drift check, creation, freezing, sample
+// exchange) reads as the appendix gives it.
+
 use super::{
     ContinualLearner, DemoStore, FrameRef, LearnError, LearnEvent, LearnerDecision, LearnerSettings, Method,
     ModuleScore, Networks, Reservoir, StepReport, act_with, finite,

@@ -1,5 +1,8 @@
 //! What travels on each key, version 1.
 //!
+//! Kept whole: every message of the wire's version 1, so that a version change is made and
+//! reviewed in one file.
+//!
 //! The cloud frame is binary (it is most of the traffic: 10 bytes a point); everything else
 //! is a JSON object with a `"version"` member, so a Zenoh tool can read it as it is. A
 //! message of another version is refused with [`WireError::Version`], which names both.

@@ -1,5 +1,8 @@
 //! The binary protocol of Zenoh's remote-api plugin, the subset Saner's page speaks.
 //!
+//! Kept whole: the remote-api protocol's codec, with its tests against the plugin's own byte
+//! layout.
+//!
 //! `zenoh-plugin-remote-api` =1.10.2 (`src/interface/mod.rs`, `src/lib.rs`): every WebSocket
 //! message is binary, one header byte (`id & 0x7f`, bit 7 set when a `u32` LE sequence id
 //! follows and the plugin must answer it), then the body in zenoh-ext's serialisation. The

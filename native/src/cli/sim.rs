@@ -1,16 +1,15 @@
 //! `saner sim`: the simulated kitchen from the command line.
 
-use crate::cli::{Variant, variant_of};
+use super::flags::{DdsFlags, SimFlags};
 use crate::device::{DeviceChoice, select};
 use crate::robot::Action;
-use crate::robot::kinematics::IkOptions;
+use crate::ros2::sim_server::SimServerConfig;
+use crate::sim::SimConfig;
 use crate::sim::episode::{self, EpisodeReport, ExpertPolicy, Policy};
-use crate::sim::render::CameraModel;
 use crate::sim::task::{Setting, Task, setting, settings};
-use crate::sim::world::SimOptions;
 use crate::store::checkpoint::load_module;
 use crate::store::demonstrations::write_recorded;
-use crate::train::PolicySource;
+use crate::store::training::{PolicySource, Variant};
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use saner_shared::demo::Observation;
@@ -43,7 +42,7 @@ pub enum SimCommand {
     /// camera, joint state and TF topics, the FollowJointTrajectory action and the mode
     /// services of the stretch_ros2 driver, so that `saner robot --ros2` runs against it as
     /// against the real robot. Runs until Ctrl-C.
-    Serve(crate::ros2::sim_server::SimServeArgs),
+    Serve(SimServeArgs),
 }
 
 #[derive(Debug, Args)]
@@ -59,67 +58,7 @@ pub struct ShowArgs {
     pub png: Option<PathBuf>,
 
     #[command(flatten)]
-    pub sim: SimArgs,
-}
-
-/// Options every simulator command shares.
-#[derive(Debug, Clone, Args)]
-pub struct SimArgs {
-    /// The robot's URDF (a calibrated one of your own, say). Default: $SANER_STRETCH_URDF,
-    /// which the scripts point at the Stretch 3 SE3 dex wrist + SG3 gripper model.
-    #[arg(long, value_name = "FILE")]
-    pub urdf: Option<PathBuf>,
-
-    /// Probability that a depth pixel reads nothing, as a real D435i loses about a third.
-    #[arg(long, default_value_t = 0.0)]
-    pub depth_dropout: f32,
-
-    /// Render at this image width (the height follows; the field of view stays that of the
-    /// 640 x 480 D435i).
-    #[arg(long, default_value_t = 640)]
-    pub width: usize,
-
-    /// A target the IK misses by more than this (m) is unreachable: the episode ends and the
-    /// robot does not move. With the base still the arm has 5 degrees of freedom, so most
-    /// 6-D targets are met only in a least-squares sense.
-    #[arg(long, default_value_t = 0.01)]
-    pub ik_position_tolerance: f64,
-
-    /// The same for the orientation, rad.
-    #[arg(long, default_value_t = 0.35)]
-    pub ik_angle_tolerance: f64,
-}
-
-impl SimArgs {
-    pub fn options(&self, seed: u64) -> anyhow::Result<SimOptions> {
-        if !(0.0..1.0).contains(&self.depth_dropout) {
-            anyhow::bail!("--depth-dropout must be in [0, 1), not {}", self.depth_dropout);
-        }
-        if !(32..=1280).contains(&self.width) {
-            anyhow::bail!("--width must be between 32 and 1280 pixels, not {}", self.width);
-        }
-        for (name, value) in [
-            ("--ik-position-tolerance", self.ik_position_tolerance),
-            ("--ik-angle-tolerance", self.ik_angle_tolerance),
-        ] {
-            if !(value.is_finite() && value > 0.0) {
-                anyhow::bail!("{name} must be a positive number, not {value}");
-            }
-        }
-        let mut camera = CameraModel::stretch_head().scaled(self.width);
-        camera.depth_dropout = self.depth_dropout;
-        let ik = IkOptions {
-            position_tolerance: self.ik_position_tolerance,
-            angle_tolerance: self.ik_angle_tolerance,
-            ..IkOptions::default()
-        };
-        Ok(SimOptions {
-            camera,
-            seed,
-            ik,
-            ..SimOptions::default()
-        })
-    }
+    pub sim: SimFlags,
 }
 
 #[derive(Debug, Args)]
@@ -145,7 +84,7 @@ pub struct DemosArgs {
     pub setting: Vec<String>,
 
     #[command(flatten)]
-    pub sim: SimArgs,
+    pub sim: SimFlags,
 }
 
 /// Which settings `sim demos` records for a task: the demonstrations' by default.
@@ -208,7 +147,7 @@ pub struct EvalArgs {
     pub report: Option<PathBuf>,
 
     #[command(flatten)]
-    pub sim: SimArgs,
+    pub sim: SimFlags,
 }
 
 #[derive(Debug, Args)]
@@ -218,7 +157,7 @@ pub struct RunArgs {
     pub out: PathBuf,
 
     #[command(flatten)]
-    pub sim: SimArgs,
+    pub sim: SimFlags,
 }
 
 pub fn run(command: &SimCommand) -> anyhow::Result<()> {
@@ -243,19 +182,19 @@ pub fn run(command: &SimCommand) -> anyhow::Result<()> {
             } else {
                 args.task.clone()
             };
-            write_demos(&args.out, &tasks, &args.setting, &args.sim, args.replace)
+            write_demos(&args.out, &tasks, &args.setting, &args.sim.config(), args.replace)
         }
         SimCommand::Eval(args) => eval(args),
         SimCommand::Show(args) => show(args),
-        SimCommand::Serve(args) => crate::ros2::sim_server::run(args),
+        SimCommand::Serve(args) => crate::ros2::sim_server::run(&args.config()),
         SimCommand::Run(args) => {
             // The expert's demonstrations are the same every run: a rerun replaces them.
-            write_demos(&args.out, &Task::ALL, &[], &args.sim, true)?;
+            write_demos(&args.out, &Task::ALL, &[], &args.sim.config(), true)?;
             println!("\nreplaying one episode of each task with the scripted expert:");
             let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
             for task in Task::ALL {
                 let s = setting(task, "demo-0").context("every task has a demo-0 setting")?;
-                let report = expert_episode(&urdf, &s, &args.sim)?;
+                let report = expert_episode(&urdf, &s, &args.sim.config())?;
                 print_report(&report);
             }
             Ok(())
@@ -267,7 +206,7 @@ fn write_demos(
     out: &Path,
     tasks: &[Task],
     setting_names: &[String],
-    sim: &SimArgs,
+    sim: &SimConfig,
     replace: bool,
 ) -> anyhow::Result<()> {
     let chosen: Vec<(Task, Vec<Setting>)> = tasks
@@ -335,7 +274,7 @@ fn replace_demonstration(
 fn expert_episode(
     urdf: &crate::robot::urdf::Urdf,
     s: &Setting,
-    sim: &SimArgs,
+    sim: &SimConfig,
 ) -> anyhow::Result<EpisodeReport> {
     let mut world = episode::simulate(urdf, s, sim.options(s.seed)?)?;
     let mut expert = ExpertPolicy::for_sim(&world, s.task)?;
@@ -389,7 +328,7 @@ fn find_setting(task: Task, name: &str) -> anyhow::Result<Setting> {
 fn show(args: &ShowArgs) -> anyhow::Result<()> {
     let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
     let s = find_setting(args.task, &args.setting)?;
-    let mut world = episode::simulate(&urdf, &s, args.sim.options(s.seed)?)?;
+    let mut world = episode::simulate(&urdf, &s, args.sim.config().options(s.seed)?)?;
     let kitchen = world.kitchen().clone();
     let fmt = |p: [f64; 3]| format!("({:.3}, {:.3}, {:.3})", p[0], p[1], p[2]);
     println!("{} {}: {} (seed {})", s.task, s.name, s.description, s.seed);
@@ -467,7 +406,7 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
             pipeline,
         } = PolicySource::resolve(path, args.variant)?;
         let selected = select(args.device)?;
-        let model = AbipConfig::new().init(variant_of(variant), &selected.device);
+        let model = AbipConfig::new().init(Variant::abip(variant), &selected.device);
         let model =
             load_module(model, &file).with_context(|| format!("loading the policy {}", file.display()))?;
         tracing::info!(policy = %file.display(), device = %selected.description, "evaluating");
@@ -483,7 +422,11 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
         let mut scores = Vec::new();
         for trial in 0..args.trials {
             let trial_setting = s.trial(trial);
-            let mut world = episode::simulate(&urdf, &trial_setting, args.sim.options(trial_setting.seed)?)?;
+            let mut world = episode::simulate(
+                &urdf,
+                &trial_setting,
+                args.sim.config().options(trial_setting.seed)?,
+            )?;
             // N of the stopping rule: the keyframes of this setting's demonstration.
             let mut expert = ExpertPolicy::for_sim(&world, s.task)?;
             let keyframes = expert.keyframe_count();
@@ -514,4 +457,50 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
         println!("wrote {}", path.display());
     }
     Ok(())
+}
+
+#[derive(Debug, Args)]
+pub struct SimServeArgs {
+    /// The task whose kitchen is simulated (and scored).
+    #[arg(long, value_enum, default_value_t = Task::BottleToSink)]
+    pub task: Task,
+
+    /// The task's setting (`saner sim list`).
+    #[arg(long, default_value = "demo-0")]
+    pub setting: String,
+
+    /// Camera frames per second (colour, aligned depth, camera info). A 640 x 480 frame
+    /// takes about 90 ms to ray cast on one core, so below about 320 pixels wide (--width)
+    /// the rate holds on a small machine; a frame that is late is sent late, never skipped
+    /// silently (the log says the rate reached).
+    #[arg(long, default_value_t = 15.0)]
+    pub camera_hz: f64,
+
+    /// Joint states and TF per second.
+    #[arg(long, default_value_t = 30.0)]
+    pub joint_hz: f64,
+
+    /// Simulated seconds per wall-clock second.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+
+    #[command(flatten)]
+    pub sim: SimFlags,
+
+    #[command(flatten)]
+    pub dds: DdsFlags,
+}
+
+impl SimServeArgs {
+    fn config(&self) -> SimServerConfig {
+        SimServerConfig {
+            task: self.task,
+            setting: self.setting.clone(),
+            camera_hz: self.camera_hz,
+            joint_hz: self.joint_hz,
+            speed: self.speed,
+            sim: self.sim.config(),
+            dds: self.dds.config(),
+        }
+    }
 }

@@ -11,7 +11,7 @@
 //! reseeded on resume.
 
 use crate::device::{DeviceChoice, select};
-use crate::experiment::{Profile, ProfileName};
+use crate::experiment::{NetworkSize, Profile, ProfileName};
 use crate::store::demonstrations::{self, read_for_training};
 use crate::store::library::{self, DemoSource, GenerationExtras};
 use anyhow::{Context, bail};
@@ -19,7 +19,7 @@ use burn::prelude::*;
 use clap::{Args, ValueEnum};
 use saner_shared::camera::ImageOrientation;
 use saner_shared::demo::Demonstration;
-use saner_shared::learn::{Clear, ContinualLearner, DemoStore, LearnEvent, Networks, Saner, TaskStream};
+use saner_shared::learn::{Clear, ContinualLearner, DemoStore, LearnEvent, Saner, TaskStream};
 use saner_shared::model::AbipVariant;
 use saner_shared::rng::Rng;
 use saner_shared::synthetic::SyntheticKitchen;
@@ -98,13 +98,6 @@ pub enum LibraryMethod {
     Saner,
     /// One ABIP with a reservoir replay buffer (the paper's baseline).
     Clear,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum NetworkSize {
-    Paper,
-    Small,
 }
 
 /// The transitions per update, as in the paper.
@@ -277,10 +270,7 @@ fn profile_of(args: &TrainArgs) -> Profile {
 }
 
 fn new_learner(args: &TrainArgs, profile: &Profile, device: &Device) -> Box<dyn ContinualLearner> {
-    let networks = match args.network {
-        NetworkSize::Paper => Networks::paper(AbipVariant::Full, args.seed),
-        NetworkSize::Small => Networks::small(AbipVariant::Full, args.seed),
-    };
+    let networks = args.network.networks(AbipVariant::Full, args.seed);
     let settings = profile.learner_settings();
     match args.method {
         LibraryMethod::Saner => Box::new(Saner::new(profile.saner_config(), settings, networks, device)),

@@ -1,7 +1,8 @@
 //! `saner cloud`: one step of the cloud pipeline on a scene, stage by stage.
 
-use crate::cli::{CloudArgs, Orientation, Scene};
+use super::Scene;
 use anyhow::{Context, bail};
+use clap::{Args, ValueEnum};
 use saner_shared::camera::{DepthRange, ImageOrientation};
 use saner_shared::cloud::PointCloud;
 use saner_shared::demo::Observation;
@@ -12,6 +13,49 @@ use saner_shared::sampling::{FpsStart, Neighbourhoods, furthest_point_sampling, 
 use saner_shared::synthetic::{Moment, SyntheticKitchen};
 use std::fmt::Write as _;
 use std::time::Instant;
+
+/// How the stored images are laid out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Orientation {
+    /// As the sensor delivers them (640 x 480 landscape).
+    Sensor,
+    /// Rotated 90 degrees clockwise to upright (480 x 640), as the original system stores
+    /// them; the intrinsics stay those of the sensor.
+    Portrait,
+}
+
+#[derive(Debug, Args)]
+pub struct CloudArgs {
+    #[arg(long, value_enum, default_value_t = Scene::SyntheticKitchen)]
+    pub scene: Scene,
+
+    /// Seed for depth dropout, grid pooling, sampling and augmentation.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+
+    #[arg(long, value_enum, default_value_t = Orientation::Portrait)]
+    pub orientation: Orientation,
+
+    /// Keep points up to this depth along the optical axis, in metres (the paper: 1).
+    #[arg(long, default_value_t = 1.0)]
+    pub max_depth: f32,
+
+    /// Grid pooling voxel of the current frame, in metres (the paper: 0.01).
+    #[arg(long, default_value_t = 0.01)]
+    pub current_voxel: f32,
+
+    /// Grid pooling voxel of the context frame, in metres (the paper: 0.025).
+    #[arg(long, default_value_t = 0.025)]
+    pub context_voxel: f32,
+
+    /// Apply the training augmentation: smooth additive noise and point dropout.
+    #[arg(long)]
+    pub augment: bool,
+
+    /// Point dropout probability used with --augment.
+    #[arg(long, default_value_t = 0.1, requires = "augment")]
+    pub dropout: f32,
+}
 
 pub fn run(args: &CloudArgs) -> anyhow::Result<()> {
     let pipeline = pipeline_from(args)?;

@@ -1,8 +1,8 @@
 //! `saner robot`: the agent on a Stretch over ROS 2, and the check of what a robot publishes.
 
-use crate::ros2::DdsArgs;
-use crate::ros2::bridge::BridgeOptions;
-use crate::serve::{Backend, ServeArgs, run_on};
+use super::flags::{BridgeFlags, DdsFlags};
+use super::serve::ServeArgs;
+use crate::agent::Backend;
 use clap::Args;
 
 #[derive(Debug, Args)]
@@ -23,10 +23,10 @@ pub struct RobotArgs {
     pub seconds: f64,
 
     #[command(flatten)]
-    pub dds: DdsArgs,
+    pub dds: DdsFlags,
 
     #[command(flatten)]
-    pub bridge: BridgeOptions,
+    pub bridge: BridgeFlags,
 
     #[command(flatten)]
     pub agent: ServeArgs,
@@ -34,18 +34,18 @@ pub struct RobotArgs {
 
 pub fn run(args: &RobotArgs) -> anyhow::Result<()> {
     if args.check {
-        let (report, _listener) = crate::ros2::check::check(&args.dds, args.seconds)?;
+        let (report, _listener) = crate::ros2::check::check(&args.dds.config(), args.seconds)?;
         print!("{}", report.render());
         use std::io::Write;
         let _ = std::io::stdout().flush();
         // Exits with the listener still joined (see `check`).
         std::process::exit(if report.ready() { 0 } else { 1 });
     }
-    run_on(
-        &args.agent,
+    crate::agent::run(
+        &args.agent.config()?,
         &Backend::Ros2 {
-            dds: args.dds.clone(),
-            bridge: args.bridge.clone(),
+            dds: args.dds.config(),
+            bridge: args.bridge.options(),
         },
     )
 }

@@ -12,238 +12,78 @@
 //! The physics runs on this thread against the wall clock (`--speed` times real time); the
 //! action and the services run on an async runtime and hand their work to it over a channel.
 
-use super::topics::{self, TopicSpec};
-use super::{DdsArgs, Ros, ros_name, stamp_now, topic_publisher};
+mod goals;
+mod services;
+
+pub use goals::goal_targets;
+use goals::*;
+use services::*;
+
 use crate::robot::kinematics::StretchJoints;
 use crate::robot::{JointDriver, Robot};
 use crate::robot::{Motion, RobotError};
+use crate::ros2::topics::{self, TopicSpec};
+use crate::ros2::{DdsConfig, Ros, stamp_now, topic_publisher};
+use crate::sim::SimConfig;
 use crate::sim::episode;
 use crate::sim::task::{Setting, Task, setting};
-use crate::sim::world::{SimKitchen, SimMotion, to_pose};
-use crate::sim_cmd::SimArgs;
+use crate::sim::world::{SimKitchen, to_pose};
 use crate::store::recording::convert::{frame_messages, transform};
 use crate::store::recording::topics::{CAMERA_FRAME, END_EFFECTOR_FRAME};
 use anyhow::{Context as _, bail};
-use clap::Args;
-use ros2_client::action::{ActionServerQosPolicies, AsyncActionServer, GoalEndStatus, GoalId};
-use ros2_client::{ActionTypeName, Node, Publisher, ServiceMapping, ServiceTypeName};
+use ros2_client::action::GoalEndStatus;
+use ros2_client::{Node, Publisher};
 use saner_shared::camera::ImageOrientation;
-use saner_shared::ros::control_msgs::{
-    FollowJointTrajectoryFeedback, FollowJointTrajectoryGoal, FollowJointTrajectoryResult,
-};
+use saner_shared::ros::control_msgs::FollowJointTrajectoryResult;
 use saner_shared::ros::sensor_msgs::{CameraInfo, Image, JointState};
 use saner_shared::ros::std_msgs::Header;
-use saner_shared::ros::std_srvs::{TriggerRequest, TriggerResponse};
 use saner_shared::ros::tf2_msgs::TFMessage;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tokio::sync::oneshot;
 
-#[derive(Debug, Args)]
-pub struct SimServeArgs {
+#[derive(Debug, Clone)]
+pub struct SimServerConfig {
     /// The task whose kitchen is simulated (and scored).
-    #[arg(long, value_enum, default_value_t = Task::BottleToSink)]
     pub task: Task,
 
     /// The task's setting (`saner sim list`).
-    #[arg(long, default_value = "demo-0")]
     pub setting: String,
 
     /// Camera frames per second (colour, aligned depth, camera info). A 640 x 480 frame
     /// takes about 90 ms to ray cast on one core, so below about 320 pixels wide (--width)
     /// the rate holds on a small machine; a frame that is late is sent late, never skipped
     /// silently (the log says the rate reached).
-    #[arg(long, default_value_t = 15.0)]
     pub camera_hz: f64,
 
     /// Joint states and TF per second.
-    #[arg(long, default_value_t = 30.0)]
     pub joint_hz: f64,
 
     /// Simulated seconds per wall-clock second.
-    #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
-
-    #[command(flatten)]
-    pub sim: SimArgs,
-
-    #[command(flatten)]
-    pub dds: DdsArgs,
+    pub sim: SimConfig,
+    pub dds: DdsConfig,
 }
 
-/// The driver's modes (stretch.md §9.3); goals run only in position mode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Mode {
-    Position,
-    Navigation,
-    Trajectory,
+pub(super) struct Publishers {
+    pub(super) color: Publisher<Ros<Image>>,
+    pub(super) depth: Publisher<Ros<Image>>,
+    pub(super) color_info: Publisher<Ros<CameraInfo>>,
+    pub(super) depth_info: Publisher<Ros<CameraInfo>>,
+    pub(super) joints: Publisher<Ros<JointState>>,
+    pub(super) tf: Publisher<Ros<TFMessage>>,
 }
 
-impl Mode {
-    fn name(self) -> &'static str {
-        match self {
-            Self::Position => "position",
-            Self::Navigation => "navigation",
-            Self::Trajectory => "trajectory",
-        }
-    }
-}
-
-/// What one trajectory point asks of each value of [`StretchJoints::to_array`]; `None` keeps
-/// the joint where it is.
-pub type PointTargets = [Option<f64>; 8];
-
-/// The targets of every point of a goal, as the driver's position mode reads joint names
-/// (stretch.md §9.2), or the result code and text it answers a bad goal with.
-pub fn goal_targets(goal: &FollowJointTrajectoryGoal) -> Result<Vec<PointTargets>, (i32, String)> {
-    let invalid_joints = |s: String| (FollowJointTrajectoryResult::INVALID_JOINTS, s);
-    let invalid_goal = |s: String| (FollowJointTrajectoryResult::INVALID_GOAL, s);
-    let trajectory = &goal.trajectory;
-    if trajectory.points.is_empty() {
-        return Err(invalid_goal("the trajectory has no points".into()));
-    }
-    if !goal.multi_dof_trajectory.joint_names.is_empty() {
-        return Err(invalid_joints(
-            "the simulated base does not move (multi_dof_trajectory)".into(),
-        ));
-    }
-    let names = &trajectory.joint_names;
-    if names.is_empty() {
-        return Err(invalid_joints("the trajectory names no joints".into()));
-    }
-    let has = |n: &str| names.iter().any(|x| x == n);
-    if has("joint_arm") && has("wrist_extension") {
-        return Err(invalid_joints("joint_arm and wrist_extension together".into()));
-    }
-    let segments = ["joint_arm_l0", "joint_arm_l1", "joint_arm_l2", "joint_arm_l3"];
-    let segment_count = segments.iter().filter(|s| has(s)).count();
-    if segment_count != 0 && segment_count != 4 {
-        return Err(invalid_joints(
-            "the arm's segments must be given all four or none".into(),
-        ));
-    }
-    if segment_count == 4 && (has("joint_arm") || has("wrist_extension")) {
-        return Err(invalid_joints(
-            "the arm given both by segments and as a whole".into(),
-        ));
-    }
-    let fingers = [
-        "joint_gripper_finger_left",
-        "joint_gripper_finger_right",
-        "gripper_aperture",
-    ];
-    if fingers.iter().filter(|f| has(f)).count() > 1 {
-        return Err(invalid_joints("more than one gripper joint".into()));
-    }
-    let mut seen = std::collections::HashSet::new();
-    for name in names {
-        if !seen.insert(name) {
-            return Err(invalid_joints(format!("{name} given twice")));
-        }
-    }
-    let mut points = Vec::with_capacity(trajectory.points.len());
-    for (p, point) in trajectory.points.iter().enumerate() {
-        if point.positions.len() != names.len() {
-            return Err(invalid_goal(format!(
-                "point {p} has {} positions for {} joints",
-                point.positions.len(),
-                names.len()
-            )));
-        }
-        let mut targets: PointTargets = [None; 8];
-        let mut arm_sum = 0.0;
-        for (name, &value) in names.iter().zip(&point.positions) {
-            if !value.is_finite() {
-                return Err(invalid_goal(format!("point {p}: {name} is {value}")));
-            }
-            let slot = match name.as_str() {
-                "joint_lift" => 0,
-                "joint_arm" | "wrist_extension" => 1,
-                n if segments.contains(&n) => {
-                    arm_sum += value;
-                    continue;
-                }
-                "joint_wrist_yaw" => 2,
-                "joint_wrist_pitch" => 3,
-                "joint_wrist_roll" => 4,
-                "joint_gripper_finger_left" | "joint_gripper_finger_right" => 5,
-                "gripper_aperture" => {
-                    return Err(invalid_joints(
-                        "gripper_aperture is not simulated: give the finger angle".into(),
-                    ));
-                }
-                "joint_head_pan" => 6,
-                "joint_head_tilt" => 7,
-                "translate_mobile_base" | "rotate_mobile_base" => {
-                    return Err(invalid_joints(format!(
-                        "{name}: the simulated base does not move"
-                    )));
-                }
-                other => return Err(invalid_joints(format!("no command group for joint {other}"))),
-            };
-            targets[slot] = Some(value);
-        }
-        if segment_count == 4 {
-            targets[1] = Some(arm_sum);
-        }
-        points.push(targets);
-    }
-    Ok(points)
-}
-
-/// Work for the physics thread, from the action and the services.
-enum Work {
-    Goal {
-        points: Vec<PointTargets>,
-        done: oneshot::Sender<(GoalEndStatus, FollowJointTrajectoryResult)>,
-    },
-    Cancel,
-    Stop(oneshot::Sender<TriggerResponse>),
-    Mode(Mode, oneshot::Sender<TriggerResponse>),
-    Episode(oneshot::Sender<TriggerResponse>),
-    Camera(bool, oneshot::Sender<TriggerResponse>),
-    Reset(oneshot::Sender<TriggerResponse>),
-}
-
-/// The goal being executed, point after point.
-struct Running {
-    points: Vec<PointTargets>,
-    next: usize,
-    motion: Option<SimMotion>,
-    done: oneshot::Sender<(GoalEndStatus, FollowJointTrajectoryResult)>,
-}
-
-fn result(code: i32, text: impl Into<String>) -> FollowJointTrajectoryResult {
-    FollowJointTrajectoryResult {
-        error_code: code,
-        error_string: text.into(),
-    }
-}
-
-fn trigger(success: bool, message: impl Into<String>) -> TriggerResponse {
-    TriggerResponse {
-        success,
-        message: message.into(),
-    }
-}
-
-struct Publishers {
-    color: Publisher<Ros<Image>>,
-    depth: Publisher<Ros<Image>>,
-    color_info: Publisher<Ros<CameraInfo>>,
-    depth_info: Publisher<Ros<CameraInfo>>,
-    joints: Publisher<Ros<JointState>>,
-    tf: Publisher<Ros<TFMessage>>,
-}
-
-fn publisher<M: serde::Serialize>(node: &mut Node, spec: &TopicSpec) -> anyhow::Result<Publisher<Ros<M>>> {
+pub(super) fn publisher<M: serde::Serialize>(
+    node: &mut Node,
+    spec: &TopicSpec,
+) -> anyhow::Result<Publisher<Ros<M>>> {
     topic_publisher(node, spec).with_context(|| format!("publishing {}", spec.ros_name()))
 }
 
 /// Serve the simulated robot until Ctrl-C (or `quit` is raised).
-pub fn run(args: &SimServeArgs) -> anyhow::Result<()> {
+pub fn run(args: &SimServerConfig) -> anyhow::Result<()> {
     let quit = Arc::new(AtomicBool::new(false));
     {
         let quit = quit.clone();
@@ -254,7 +94,7 @@ pub fn run(args: &SimServeArgs) -> anyhow::Result<()> {
 }
 
 /// [`run`] with the caller's quit flag.
-pub fn serve(args: &SimServeArgs, quit: &AtomicBool) -> anyhow::Result<()> {
+pub fn serve(args: &SimServerConfig, quit: &AtomicBool) -> anyhow::Result<()> {
     for (name, value) in [
         ("--camera-hz", args.camera_hz),
         ("--joint-hz", args.joint_hz),
@@ -464,6 +304,7 @@ pub fn serve(args: &SimServeArgs, quit: &AtomicBool) -> anyhow::Result<()> {
                         }
                         // As the driver does with fail_out_of_range_goal off: into the limits.
                         let goal_joints = sim
+                            .arm()
                             .kinematics()
                             .limits()
                             .clamp(&StretchJoints::from_array(values));
@@ -601,234 +442,4 @@ fn publish_camera(sim: &mut SimKitchen, publishers: &Publishers) -> anyhow::Resu
         tracing::warn!("publishing a camera frame: {e}");
     }
     Ok(())
-}
-
-type TriggerServer = ros2_client::service::Server<Ros<TriggerRequest>, Ros<TriggerResponse>>;
-
-fn serve_trigger(
-    runtime: &tokio::runtime::Runtime,
-    node: &mut Node,
-    namespace: &str,
-    service: &str,
-    make: fn(oneshot::Sender<TriggerResponse>) -> Work,
-    work: mpsc::Sender<Work>,
-) -> anyhow::Result<()> {
-    let qos = topics::reliable_qos(10);
-    let server: TriggerServer = node
-        .create_server(
-            ServiceMapping::Enhanced,
-            &ros_name(namespace, service)?,
-            &ServiceTypeName::new("std_srvs", "Trigger"),
-            qos.clone(),
-            qos,
-        )
-        .map_err(|e| anyhow::anyhow!("the service {service}: {e:?}"))?;
-    let service = service.to_owned();
-    runtime.spawn(async move {
-        loop {
-            let (id, _request) = match server.async_receive_request().await {
-                Ok(request) => request,
-                Err(e) => {
-                    tracing::warn!("{service}: a request that is not a Trigger: {e:?}");
-                    continue;
-                }
-            };
-            let (tx, rx) = oneshot::channel();
-            let answer = if work.send(make(tx)).is_ok() {
-                rx.await
-                    .unwrap_or_else(|_| trigger(false, "the simulation stopped"))
-            } else {
-                trigger(false, "the simulation stopped")
-            };
-            if let Err(e) = server.async_send_response(id, Ros(answer)).await {
-                tracing::warn!("{service}: answering: {e:?}");
-            }
-        }
-    });
-    Ok(())
-}
-
-type TrajectoryServer = AsyncActionServer<
-    Ros<FollowJointTrajectoryGoal>,
-    Ros<FollowJointTrajectoryResult>,
-    Ros<FollowJointTrajectoryFeedback>,
->;
-
-fn serve_action(
-    runtime: &tokio::runtime::Runtime,
-    node: &mut Node,
-    work: mpsc::Sender<Work>,
-) -> anyhow::Result<()> {
-    let qos = topics::reliable_qos(10);
-    let server = node
-        .create_action_server(
-            ServiceMapping::Enhanced,
-            &ros_name(topics::TRAJECTORY_ACTION.0, topics::TRAJECTORY_ACTION.1)?,
-            &ActionTypeName::new("control_msgs", "FollowJointTrajectory"),
-            ActionServerQosPolicies {
-                goal_service: qos.clone(),
-                result_service: qos.clone(),
-                cancel_service: qos,
-                feedback_publisher: topics::reliable_qos(1),
-                status_publisher: topics::static_qos(1),
-            },
-        )
-        .map_err(|e| anyhow::anyhow!("the trajectory action: {e:?}"))?;
-    let server = Arc::new(AsyncActionServer::new(server) as TrajectoryServer);
-    // The goal being executed, for the cancel task to match requests against.
-    let current: Arc<Mutex<Option<GoalId>>> = Arc::default();
-    runtime.spawn({
-        let (server, current, work) = (server.clone(), current.clone(), work.clone());
-        async move {
-            loop {
-                if let Err(e) = serve_one_goal(&server, &current, &work).await {
-                    tracing::warn!("the trajectory action: {e}");
-                }
-            }
-        }
-    });
-    // Cancels are answered whenever they come, against the goal running at that moment.
-    runtime.spawn(async move {
-        loop {
-            let cancel = match server.receive_cancel_request().await {
-                Ok(cancel) => cancel,
-                Err(e) => {
-                    tracing::warn!("a cancel request that could not be read: {e:?}");
-                    continue;
-                }
-            };
-            let running = *current.lock().unwrap_or_else(|e| e.into_inner());
-            let mine = running.filter(|goal| cancel.contains_goal(goal));
-            if mine.is_some() && work.send(Work::Cancel).is_err() {
-                break;
-            }
-            if let Err(e) = server.respond_to_cancel_requests(&cancel, mine.into_iter()).await {
-                tracing::warn!("answering a cancel: {e:?}");
-            }
-        }
-    });
-    Ok(())
-}
-
-async fn serve_one_goal(
-    server: &TrajectoryServer,
-    current: &Mutex<Option<GoalId>>,
-    work: &mpsc::Sender<Work>,
-) -> Result<(), String> {
-    let handle = server
-        .receive_new_goal()
-        .await
-        .map_err(|e| format!("receiving a goal: {e:?}"))?;
-    let Some(Ros(goal)) = server.get_new_goal(handle.clone()) else {
-        return Err("a goal vanished before it was read".into());
-    };
-    let accepted = server
-        .accept_goal(handle)
-        .await
-        .map_err(|e| format!("accepting: {e:?}"))?;
-    let executing = server
-        .start_executing_goal(accepted)
-        .await
-        .map_err(|e| format!("starting: {e:?}"))?;
-    // From here on the goal always ends with a result.
-    let (status, outcome) = match goal_targets(&goal) {
-        Err((code, text)) => {
-            tracing::warn!("refusing a trajectory goal: {text}");
-            (GoalEndStatus::Aborted, result(code, text))
-        }
-        Ok(points) => {
-            let (done, finished) = oneshot::channel();
-            *current.lock().unwrap_or_else(|e| e.into_inner()) = Some(executing.goal_id());
-            let stopped = (GoalEndStatus::Aborted, result(-100, "the simulation stopped"));
-            let end = if work.send(Work::Goal { points, done }).is_ok() {
-                finished.await.unwrap_or(stopped)
-            } else {
-                stopped
-            };
-            *current.lock().unwrap_or_else(|e| e.into_inner()) = None;
-            end
-        }
-    };
-    // A client that never asks for the result must not hold the action forever.
-    tokio::time::timeout(
-        Duration::from_secs(10),
-        server.send_result_response(executing, status, Ros(outcome)),
-    )
-    .await
-    .map_err(|_| "no client asked for the result within 10 s".to_owned())?
-    .map_err(|e| format!("sending the result: {e:?}"))
-}
-
-#[cfg(test)]
-mod tests {
-    #![allow(clippy::unwrap_used)]
-    use super::*;
-    use saner_shared::ros::trajectory_msgs::{JointTrajectory, JointTrajectoryPoint};
-
-    fn goal(names: &[&str], points: &[&[f64]]) -> FollowJointTrajectoryGoal {
-        FollowJointTrajectoryGoal {
-            trajectory: JointTrajectory {
-                joint_names: names.iter().map(|n| (*n).to_owned()).collect(),
-                points: points
-                    .iter()
-                    .map(|p| JointTrajectoryPoint {
-                        positions: p.to_vec(),
-                        ..JointTrajectoryPoint::default()
-                    })
-                    .collect(),
-                ..JointTrajectory::default()
-            },
-            ..FollowJointTrajectoryGoal::default()
-        }
-    }
-
-    #[test]
-    fn joint_names_are_read_as_the_position_mode_driver_reads_them() {
-        let t = goal_targets(&goal(
-            &["joint_lift", "joint_arm", "joint_gripper_finger_right"],
-            &[&[0.5, 0.2, 0.1]],
-        ))
-        .unwrap();
-        assert_eq!(
-            t,
-            vec![[Some(0.5), Some(0.2), None, None, None, Some(0.1), None, None]]
-        );
-        let segments = goal(
-            &[
-                "joint_arm_l0",
-                "joint_arm_l1",
-                "joint_arm_l2",
-                "joint_arm_l3",
-                "joint_head_tilt",
-            ],
-            &[&[0.1, 0.1, 0.1, 0.05, -0.5], &[0.0, 0.0, 0.0, 0.0, 0.0]],
-        );
-        let t = goal_targets(&segments).unwrap();
-        assert_eq!(t.len(), 2);
-        assert!((t[0][1].unwrap() - 0.35).abs() < 1e-12);
-        assert_eq!(t[0][7], Some(-0.5));
-    }
-
-    #[test]
-    fn bad_goals_get_the_drivers_error_codes() {
-        let joints = FollowJointTrajectoryResult::INVALID_JOINTS;
-        let invalid = FollowJointTrajectoryResult::INVALID_GOAL;
-        for (g, code) in [
-            (goal(&["joint_arm", "wrist_extension"], &[&[0.1, 0.1]]), joints),
-            (goal(&["joint_arm_l0", "joint_arm_l1"], &[&[0.1, 0.1]]), joints),
-            (
-                goal(&["joint_gripper_finger_left", "gripper_aperture"], &[&[0.1, 0.1]]),
-                joints,
-            ),
-            (goal(&["joint_lift", "joint_lift"], &[&[0.1, 0.1]]), joints),
-            (goal(&["translate_mobile_base"], &[&[0.1]]), joints),
-            (goal(&["joint_elbow"], &[&[0.1]]), joints),
-            (goal(&["joint_lift"], &[]), invalid),
-            (goal(&["joint_lift"], &[&[0.1, 0.2]]), invalid),
-            (goal(&["joint_lift"], &[&[f64::NAN]]), invalid),
-        ] {
-            let (c, text) = goal_targets(&g).unwrap_err();
-            assert_eq!(c, code, "{text}");
-        }
-    }
 }

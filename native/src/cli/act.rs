@@ -1,10 +1,12 @@
 //! `saner act`: one step of an ABIP policy on a scene.
 
-use crate::cli::{ActArgs, Scene, variant_of};
+use super::Scene;
+use crate::device::DeviceChoice;
 use crate::device::select;
 use crate::store::checkpoint::{load_module, save_module};
-use crate::train::PolicySource;
+use crate::store::training::{PolicySource, Variant};
 use anyhow::Context;
+use clap::Args;
 use saner_shared::camera::ImageOrientation;
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipConfig, act};
@@ -13,6 +15,38 @@ use saner_shared::rng::Rng;
 use saner_shared::synthetic::{Moment, SyntheticKitchen};
 use std::fmt::Write as _;
 use std::time::Instant;
+
+#[derive(Debug, Args)]
+pub struct ActArgs {
+    #[arg(long, value_enum, default_value_t = Scene::SyntheticKitchen)]
+    pub scene: Scene,
+
+    /// Seed for the scene, the sampling and a fresh policy's weights.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+
+    /// Load the policy from this burnpack file (as --save-policy writes it), or from a
+    /// `saner train-policy` output folder (its newest checkpoint, with its variant).
+    #[arg(long, value_name = "FILE|DIR")]
+    pub policy: Option<std::path::PathBuf>,
+
+    /// Write the policy's weights to this file after acting (atomically: the old file stays
+    /// whole until the new one is complete).
+    #[arg(long, value_name = "FILE")]
+    pub save_policy: Option<std::path::PathBuf>,
+
+    /// Which ABIP variant the policy is; it must match the one a --policy file was saved
+    /// from (a training folder says which it is).
+    #[arg(long, value_enum, default_value_t = Variant::Full)]
+    pub variant: Variant,
+
+    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
+    pub device: DeviceChoice,
+
+    /// How many of each stream's most attended points to list.
+    #[arg(long, default_value_t = 5)]
+    pub top: usize,
+}
 
 pub fn run(args: &ActArgs) -> anyhow::Result<()> {
     // A training folder names its newest checkpoint and the variant it trained.
@@ -23,7 +57,7 @@ pub fn run(args: &ActArgs) -> anyhow::Result<()> {
         }
         None => (None, args.variant),
     };
-    let variant = variant_of(variant);
+    let variant = Variant::abip(variant);
     let (context, current) = match args.scene {
         Scene::SyntheticKitchen => {
             let kitchen = SyntheticKitchen::new(args.seed);

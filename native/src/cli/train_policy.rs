@@ -1,43 +1,35 @@
 //! `saner train-policy`: single-task ABIP training from demonstrations, with checkpoints that
 //! survive a crash and a run that can be resumed.
 //!
-//! The output folder holds one complete generation at any moment:
-//!
-//! ```text
-//! OUT/
-//!   training.json               what was trained, how far, and which files hold it
-//!   policy-00000500.bpk         the policy's weights at step 500 (burnpack)
-//!   optimiser-00000500.bpk      Adam's state at step 500
-//!   losses.csv                  every step's losses, appended
-//! ```
-//!
-//! A checkpoint writes the new generation's weight files first and then replaces
-//! `training.json` atomically; only then are the previous generation's files removed. A crash
-//! at any point leaves `training.json` naming files that are complete.
+//! The output folder's layout and crash safety are [`crate::store::training`]'s.
 
-use crate::cli::{Variant, variant_of};
 use crate::device::{DeviceChoice, select};
-use crate::store::checkpoint::{load_module, load_optimiser, save_module, save_optimiser};
+use crate::experiment::fit::{FitReport, fit_report};
+use crate::store::checkpoint::{load_module, load_optimiser};
 use crate::store::demonstrations::read_for_training;
-use crate::store::write_atomically;
+use crate::store::training::{
+    BURN_ADAM_EPSILON, STATE_FILE, STATE_FORMAT, STATE_VERSION, TrainingState, Variant, checkpoint,
+};
 use anyhow::{Context, bail};
 use burn::prelude::*;
 use clap::Args;
 use saner_shared::camera::ImageOrientation;
-use saner_shared::demo::{DemoReplay, Demonstration, Transition, all_transitions};
+use saner_shared::demo::{DemoReplay, Demonstration, Transition};
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{
-    Abip, AbipConfig, AbipLossWeights, AbipVariant, PolicyTrainer, StepLosses, TrainingBatch, act,
+    Abip, AbipConfig, AbipLossWeights, AbipVariant, PolicyTrainer, StepLosses, TrainingBatch,
 };
-use saner_shared::pipeline::{Augmentation, CloudPipeline};
 use saner_shared::rng::Rng;
 use saner_shared::synthetic::SyntheticKitchen;
-use serde::{Deserialize, Serialize};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
+
+/// Samplings per transition in the end-of-training fit report: enough to tell bias from spread
+/// at a few seconds' cost.
+const FIT_DRAWS: usize = 4;
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
@@ -141,117 +133,6 @@ pub struct TrainArgs {
     pub no_augment: bool,
 }
 
-/// `training.json`: a run's settings and its newest complete checkpoint.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct TrainingState {
-    pub format: String,
-    pub version: u32,
-    pub variant: Variant,
-    pub step: u64,
-    pub learning_rate: f64,
-    pub batch: u32,
-    pub seed: u64,
-    pub current_voxel: f32,
-    pub context_voxel: f32,
-    pub augment: bool,
-    /// Where the demonstrations came from, in words.
-    pub demos: String,
-    /// File names inside the output folder.
-    pub policy: String,
-    pub optimiser: String,
-    /// Mean position error of a single prediction over every demonstrated transition, in
-    /// metres, when last evaluated.
-    pub position_error: Option<f32>,
-    /// The same over the --holdout demonstrations, which the run never trained on.
-    #[serde(default)]
-    pub holdout_error: Option<f32>,
-    /// The scene shift's half-range in x and y (see `--scene-shift`); absent in runs written
-    /// before it existed, which had none.
-    #[serde(default)]
-    pub scene_shift: Option<f32>,
-    /// Adam's ε; absent in runs from before it was recorded, which used burn's 1e-5.
-    #[serde(default)]
-    pub adam_epsilon: Option<f32>,
-    /// The loss weights the run trains with (before the variant drops its unused terms);
-    /// absent in runs written before they were configurable, which used the single-task ones.
-    #[serde(default)]
-    pub loss_weights: Option<AbipLossWeights>,
-}
-
-pub const STATE_FILE: &str = "training.json";
-/// burn's default Adam ε, which runs written before ε was recorded trained with.
-const BURN_ADAM_EPSILON: f32 = 1e-5;
-/// Samplings per transition in the end-of-training fit report: enough to tell bias from spread
-/// at a few seconds' cost.
-const FIT_DRAWS: usize = 4;
-const STATE_FORMAT: &str = "saner-abip-training";
-const STATE_VERSION: u32 = 1;
-
-impl TrainingState {
-    /// Read `training.json` from a training output folder.
-    pub fn read(out: &Path) -> anyhow::Result<Self> {
-        let path = out.join(STATE_FILE);
-        let text = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
-        let state: Self = serde_json::from_slice(&text)
-            .with_context(|| format!("{} is not a valid training state", path.display()))?;
-        if state.format != STATE_FORMAT || state.version > STATE_VERSION {
-            bail!(
-                "{}: format {:?} version {}; this build reads {STATE_FORMAT:?} up to version {STATE_VERSION}",
-                path.display(),
-                state.format,
-                state.version
-            );
-        }
-        Ok(state)
-    }
-
-    /// The cloud pipeline this run trains with.
-    pub fn pipeline(&self) -> CloudPipeline {
-        CloudPipeline {
-            current_voxel: self.current_voxel,
-            context_voxel: self.context_voxel,
-            augmentation: if self.augment {
-                Augmentation {
-                    scene_shift: self.scene_shift.filter(|&r| r > 0.0).map(|r| [r, r, r / 2.0]),
-                    ..Augmentation::training()
-                }
-            } else {
-                Augmentation::default()
-            },
-            ..CloudPipeline::default()
-        }
-    }
-}
-
-/// Where a policy's weights are and how it was trained, from what a user passes as
-/// `--policy`: a training folder (its newest checkpoint, its variant and clouds) or a
-/// burnpack file (the variant the user names, the default clouds).
-#[derive(Debug, Clone)]
-pub struct PolicySource {
-    pub file: PathBuf,
-    pub variant: Variant,
-    pub pipeline: CloudPipeline,
-}
-
-impl PolicySource {
-    pub fn resolve(path: &Path, file_variant: Variant) -> anyhow::Result<Self> {
-        if path.is_dir() {
-            let state = TrainingState::read(path)?;
-            Ok(Self {
-                file: path.join(&state.policy),
-                variant: state.variant,
-                pipeline: state.pipeline(),
-            })
-        } else {
-            Ok(Self {
-                file: path.to_owned(),
-                variant: file_variant,
-                pipeline: CloudPipeline::default(),
-            })
-        }
-    }
-}
-
 /// `path` opened for appending, with `header` written first when the file is new (a resumed
 /// run goes on in the same file).
 fn open_csv(path: &Path, header: &str) -> anyhow::Result<std::fs::File> {
@@ -308,157 +189,6 @@ fn load_demonstrations(args: &TrainArgs) -> anyhow::Result<(Vec<Demonstration>, 
             ))
         }
     }
-}
-
-/// How closely a policy reproduces its demonstrations' end-effector positions, in metres.
-/// Each transition is scored over `draws` samplings of its clouds (grid pooling keeps a random
-/// point per voxel, FPS starts anywhere), so a systematic miss (bias) can be told from the
-/// scatter that sampling alone causes (spread): a coarse cloud's spread is a floor that more
-/// training cannot lower.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FitReport {
-    pub transitions: usize,
-    pub draws: usize,
-    /// Mean distance of a single prediction from its target.
-    pub mean_error: f32,
-    /// The largest single-prediction distance.
-    pub worst_error: f32,
-    /// Mean distance of a transition's mean prediction from its target.
-    pub mean_bias: f32,
-    /// Mean RMS distance of a transition's predictions from their own mean.
-    pub mean_spread: f32,
-    /// Mean distance of the Most Relevant Point from the target position: how much of the
-    /// action the offset has to carry. An MRP that follows the object keeps this small
-    /// wherever the object is.
-    pub mean_mrp_miss: f32,
-}
-
-impl FitReport {
-    /// One `holdout.csv` row.
-    fn csv_line(&self, step: u64) -> String {
-        format!(
-            "{step},{},{:.5},{:.5},{:.5},{:.5},{:.5}\n",
-            self.transitions,
-            self.mean_error,
-            self.worst_error,
-            self.mean_bias,
-            self.mean_spread,
-            self.mean_mrp_miss
-        )
-    }
-}
-
-pub fn fit_report(
-    policy: &Abip,
-    demos: &[Demonstration],
-    pipeline: &CloudPipeline,
-    draws: usize,
-    seed: u64,
-    device: &Device,
-) -> anyhow::Result<FitReport> {
-    let plain = CloudPipeline {
-        augmentation: Augmentation::default(),
-        ..*pipeline
-    };
-    let draws = draws.max(1);
-    let mut rng = Rng::seed_from_u64(seed);
-    let distance = |p: [f32; 3], q: [f32; 3]| {
-        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
-    };
-    let (mut errors, mut biases, mut spreads, mut mrp_misses) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for t in all_transitions(demos) {
-        let mut predictions = Vec::with_capacity(draws);
-        for _ in 0..draws {
-            let decision = act(
-                policy,
-                &plain,
-                &SamplingPlan::default(),
-                t.context,
-                t.current,
-                &mut rng,
-                device,
-            )
-            .with_context(|| format!("evaluating demonstration {} step {}", t.demo, t.step))?;
-            predictions.push(decision.action.position);
-            mrp_misses.push(distance(decision.mrp, t.target.position));
-            if tracing::enabled!(tracing::Level::TRACE) {
-                let mut top = decision.mrp_attention.clone();
-                top.sort_by(|a, b| b.1.total_cmp(&a.1));
-                let effective = 1.0
-                    / decision
-                        .mrp_attention
-                        .iter()
-                        .map(|(_, a)| a * a)
-                        .sum::<f32>()
-                        .max(1e-12);
-                tracing::trace!(
-                    demo = t.demo,
-                    step = t.step,
-                    mrp = ?decision.mrp,
-                    centres = decision.mrp_attention.len(),
-                    effective_centres = effective,
-                    top = ?&top[..top.len().min(4)],
-                    "MRP attention"
-                );
-            }
-        }
-        let k = draws as f32;
-        let mean: [f32; 3] = std::array::from_fn(|a| predictions.iter().map(|p| p[a]).sum::<f32>() / k);
-        let recent = &mrp_misses[mrp_misses.len() - draws..];
-        tracing::debug!(
-            demo = t.demo,
-            step = t.step,
-            target = ?t.target.position,
-            prediction = ?mean,
-            miss = distance(mean, t.target.position),
-            mrp_miss = recent.iter().sum::<f32>() / k,
-            "fit"
-        );
-        errors.extend(predictions.iter().map(|&p| distance(p, t.target.position)));
-        biases.push(distance(mean, t.target.position));
-        spreads.push(
-            (predictions
-                .iter()
-                .map(|&p| distance(p, mean).powi(2))
-                .sum::<f32>()
-                / k)
-                .sqrt(),
-        );
-    }
-    let average = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
-    Ok(FitReport {
-        transitions: biases.len(),
-        draws,
-        mean_error: average(&errors),
-        worst_error: errors.iter().copied().fold(0.0, f32::max),
-        mean_bias: average(&biases),
-        mean_spread: average(&spreads),
-        mean_mrp_miss: average(&mrp_misses),
-    })
-}
-
-/// Write the trainer's weights and optimiser as generation `step`, point `training.json` at
-/// them, then drop the previous generation.
-fn checkpoint(out: &Path, trainer: &PolicyTrainer, state: &mut TrainingState) -> anyhow::Result<()> {
-    let previous = (state.policy.clone(), state.optimiser.clone());
-    let policy = format!("policy-{:08}.bpk", trainer.steps);
-    let optimiser = format!("optimiser-{:08}.bpk", trainer.steps);
-    save_module(trainer.model.clone(), &out.join(&policy))?;
-    save_optimiser(&trainer.optimiser, &out.join(&optimiser))?;
-    state.step = trainer.steps;
-    state.policy = policy;
-    state.optimiser = optimiser;
-    let json = serde_json::to_vec_pretty(state)?;
-    let path = out.join(STATE_FILE);
-    write_atomically(&path, &json).with_context(|| format!("writing {}", path.display()))?;
-    for old in [previous.0, previous.1] {
-        if !old.is_empty() && old != state.policy && old != state.optimiser {
-            // A leftover old generation wastes space but harms nothing.
-            let _ = std::fs::remove_file(out.join(old));
-        }
-    }
-    Ok(())
 }
 
 fn losses_line(step: u64, l: &StepLosses, seconds: f64) -> String {
@@ -529,7 +259,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let train_device = device.clone().autodiff();
     tracing::info!(device = %selected.description, %source, keyframes, "training ABIP {variant:?}");
 
-    let abip_variant: AbipVariant = variant_of(variant);
+    let abip_variant: AbipVariant = variant.abip();
     let mut trainer = PolicyTrainer::single_task(AbipConfig::new().init(abip_variant, &train_device));
     trainer.learning_rate = args.learning_rate;
     // A resumed run keeps the ε it began with; runs from before ε was recorded had burn's.

@@ -1,0 +1,202 @@
+//! `saner experiment …`: the flags of the paper's experiments, turned into their settings.
+
+use crate::device::DeviceChoice;
+use crate::experiment::{
+    self, EwcSettings, ExperimentSettings, MethodChoice, Profile, ProfileName, SequentialSettings,
+    SingleSettings,
+};
+use crate::sim::task::Task;
+use anyhow::bail;
+use clap::{Args, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Debug, Subcommand)]
+pub enum ExperimentCommand {
+    /// Table 3: the four tasks in sequence, no task id, with the paper's evaluation schedule
+    /// and the five metrics (R_final, ΔR, ZSFT, -F, -I).
+    Sequential(SequentialArgs),
+    /// Table 1: ABIP trained with CLEAR on each task alone, scored on the demonstrations'
+    /// settings (demo-0, demo-1) and the out-of-distribution ones.
+    Single(SingleArgs),
+    /// Table 2: the ABIP variants on bottle to sink, out of distribution.
+    Ablations(CommonArgs),
+    /// The appendix figure: EWC's error on the demonstrations over training, for each λ.
+    Ewc(EwcArgs),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct CommonArgs {
+    /// Sizes: `quick` finishes on two CPU cores (see `--help` of the fields it sets), `paper`
+    /// is the paper's (10,000 timesteps per task, 1 cm voxels, 3 trials).
+    #[arg(long, value_enum, default_value_t = ProfileName::Quick)]
+    pub profile: ProfileName,
+
+    /// Training timesteps (demonstrated transitions drawn) per task; overrides the profile.
+    #[arg(long)]
+    pub steps_per_task: Option<u64>,
+
+    /// Evaluation episodes per setting; overrides the profile.
+    #[arg(long)]
+    pub trials: Option<usize>,
+
+    /// Grid pooling voxel of the current frame, m; overrides the profile.
+    #[arg(long)]
+    pub current_voxel: Option<f32>,
+
+    /// Grid pooling voxel of the context frame, m; overrides the profile.
+    #[arg(long)]
+    pub context_voxel: Option<f32>,
+
+    /// Camera image width in the simulator; overrides the profile.
+    #[arg(long)]
+    pub width: Option<usize>,
+
+    /// The MRP stream's locality cost for every learner, in place of each learner's value
+    /// from the paper's tables (100 single task and EWC, 200 CLEAR, 1,200 SANER). RESULTS.md
+    /// measures 1e4 against them.
+    #[arg(long)]
+    pub mrp_locality_cost: Option<f32>,
+
+    /// The robot's URDF. Default: $SANER_STRETCH_URDF.
+    #[arg(long, value_name = "FILE")]
+    pub urdf: Option<PathBuf>,
+
+    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
+    pub device: DeviceChoice,
+
+    /// Seed for the weights, the stream of transitions, augmentation and sampling.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+
+    /// The results folder. Default: saner-results/<experiment>-<time>. It must not exist yet.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct SequentialArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+
+    /// The learners to compare, in this order (repeat the option).
+    #[arg(long = "method", value_enum, default_values_t = [MethodChoice::Saner, MethodChoice::Clear])]
+    pub methods: Vec<MethodChoice>,
+
+    /// EWC's λ when EWC is among the methods.
+    #[arg(long, default_value_t = 1e4)]
+    pub lambda: f32,
+
+    /// The single-task scores R_i for the -I column: a `saner experiment single` results.json.
+    /// Without it, -I is left out.
+    #[arg(long, value_name = "FILE")]
+    pub single: Option<PathBuf>,
+
+    /// Save each learner's final state (its skill library) under the results folder.
+    #[arg(long)]
+    pub save_library: bool,
+
+    /// Run this many seeds (--seed, --seed + 1, ...), each in a folder `seed-<s>` of the
+    /// results folder, and report every average metric as mean ± spread over them.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: usize,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct SingleArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+
+    /// The tasks (repeat the option); all four by default.
+    #[arg(long = "task", value_enum)]
+    pub tasks: Vec<Task>,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct EwcArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+
+    /// The λ values to run (repeat the option); the paper's three by default.
+    #[arg(long = "lambda", default_values_t = [1e3, 1e4, 1e5])]
+    pub lambdas: Vec<f32>,
+
+    /// Measure the error on every task's demonstrations every this many timesteps.
+    #[arg(long, default_value_t = 200)]
+    pub eval_every: u64,
+}
+
+impl CommonArgs {
+    fn profile(&self) -> anyhow::Result<Profile> {
+        let args = self;
+        let mut p = Profile::named(args.profile);
+        if let Some(v) = args.steps_per_task {
+            p.steps_per_task = v;
+        }
+        if let Some(v) = args.trials {
+            p.trials = v;
+        }
+        if let Some(v) = args.current_voxel {
+            p.current_voxel = v;
+        }
+        if let Some(v) = args.context_voxel {
+            p.context_voxel = v;
+        }
+        if let Some(v) = args.width {
+            p.width = v;
+        }
+        if let Some(v) = args.mrp_locality_cost {
+            if !(v.is_finite() && v >= 0.0) {
+                bail!("--mrp-locality-cost must be a finite, non-negative weight, not {v}");
+            }
+            p.mrp_locality = Some(v);
+        }
+        if p.steps_per_task < 4 {
+            bail!("--steps-per-task must be at least one batch (4)");
+        }
+        if p.trials == 0 {
+            bail!("--trials must be at least 1");
+        }
+        for (name, v) in [
+            ("--current-voxel", p.current_voxel),
+            ("--context-voxel", p.context_voxel),
+        ] {
+            if !(v.is_finite() && (0.002..=0.5).contains(&v)) {
+                bail!("{name} must be between 0.002 and 0.5 m, not {v}");
+            }
+        }
+        Ok(p)
+    }
+
+    fn settings(&self) -> anyhow::Result<ExperimentSettings> {
+        Ok(ExperimentSettings {
+            profile: self.profile()?,
+            urdf: self.urdf.clone(),
+            device: self.device,
+            seed: self.seed,
+            out: self.out.clone(),
+        })
+    }
+}
+
+pub fn run(command: &ExperimentCommand) -> anyhow::Result<()> {
+    match command {
+        ExperimentCommand::Sequential(args) => experiment::sequential::run(&SequentialSettings {
+            common: args.common.settings()?,
+            methods: args.methods.clone(),
+            lambda: args.lambda,
+            single: args.single.clone(),
+            save_library: args.save_library,
+            seeds: args.seeds,
+        }),
+        ExperimentCommand::Single(args) => experiment::single::run(&SingleSettings {
+            common: args.common.settings()?,
+            tasks: args.tasks.clone(),
+        }),
+        ExperimentCommand::Ablations(args) => experiment::ablations::run(&args.settings()?),
+        ExperimentCommand::Ewc(args) => experiment::ewc::run(&EwcSettings {
+            common: args.common.settings()?,
+            lambdas: args.lambdas.clone(),
+            eval_every: args.eval_every,
+        }),
+    }
+}

@@ -1,0 +1,132 @@
+//! Flag groups that several commands flatten, each turned into its subsystem's settings.
+
+use crate::robot::kinematics::IkOptions;
+use crate::ros2::DdsConfig;
+use crate::ros2::bridge::{ArmJointName, BridgeOptions, ServiceLayout};
+use crate::sim::SimConfig;
+use clap::Args;
+use std::net::IpAddr;
+use std::path::PathBuf;
+
+/// Options every simulator command shares.
+#[derive(Debug, Clone, Args)]
+pub struct SimFlags {
+    /// The robot's URDF (a calibrated one of your own, say). Default: $SANER_STRETCH_URDF,
+    /// which the scripts point at the Stretch 3 SE3 dex wrist + SG3 gripper model.
+    #[arg(long, value_name = "FILE")]
+    pub urdf: Option<PathBuf>,
+
+    /// Probability that a depth pixel reads nothing, as a real D435i loses about a third.
+    #[arg(long, default_value_t = 0.0)]
+    pub depth_dropout: f32,
+
+    /// Render at this image width (the height follows; the field of view stays that of the
+    /// 640 x 480 D435i).
+    #[arg(long, default_value_t = 640)]
+    pub width: usize,
+
+    #[command(flatten)]
+    pub ik: IkFlags,
+}
+
+/// When the IK calls a target unreachable, on the simulator and the real robot alike.
+#[derive(Debug, Clone, Args)]
+pub struct IkFlags {
+    /// A target the IK misses by more than this (m) is unreachable: the episode ends and the
+    /// robot does not move. With the base still the arm has 5 degrees of freedom, so most
+    /// 6-D targets are met only in a least-squares sense.
+    #[arg(long, default_value_t = 0.01)]
+    pub ik_position_tolerance: f64,
+
+    /// The same for the orientation, rad.
+    #[arg(long, default_value_t = 0.35)]
+    pub ik_angle_tolerance: f64,
+}
+
+impl IkFlags {
+    pub fn options(&self) -> IkOptions {
+        IkOptions {
+            position_tolerance: self.ik_position_tolerance,
+            angle_tolerance: self.ik_angle_tolerance,
+            ..IkOptions::default()
+        }
+    }
+}
+
+impl SimFlags {
+    pub fn config(&self) -> SimConfig {
+        SimConfig {
+            urdf: self.urdf.clone(),
+            depth_dropout: self.depth_dropout,
+            width: self.width,
+            ik_position_tolerance: self.ik.ik_position_tolerance,
+            ik_angle_tolerance: self.ik.ik_angle_tolerance,
+        }
+    }
+}
+
+/// Where DDS runs: the domain and the network interfaces .
+#[derive(Debug, Clone, Args)]
+pub struct DdsFlags {
+    /// The DDS domain: agent and robot must use the same one. Default: $ROS_DOMAIN_ID, else 0.
+    #[arg(long, default_value_t = crate::ros2::default_domain())]
+    pub domain_id: u16,
+
+    /// The local addresses DDS announces and multicasts on (repeatable). Loopback only by
+    /// default: the agent runs on the robot's own computer. Give the robot network's
+    /// address of this machine to reach a robot elsewhere.
+    #[arg(long = "dds-interface", value_name = "IP", default_values_t = [IpAddr::from([127, 0, 0, 1])])]
+    pub interfaces: Vec<IpAddr>,
+}
+
+impl DdsFlags {
+    pub fn config(&self) -> DdsConfig {
+        DdsConfig {
+            domain_id: self.domain_id,
+            interfaces: self.interfaces.clone(),
+        }
+    }
+}
+
+/// How the bridge judges and commands the robot.
+#[derive(Debug, Clone, Args)]
+pub struct BridgeFlags {
+    /// An observation older than this (ms) is stale: the robot is not commanded, and a
+    /// motion in progress is cancelled.
+    #[arg(long = "stale-after-ms", value_name = "MS", default_value_t = 500)]
+    pub stale_after_ms: u64,
+
+    /// Colour and depth images pair when their stamps are at most this far apart (ms).
+    #[arg(long = "pair-tolerance-ms", value_name = "MS", default_value_t = 20)]
+    pub pair_tolerance_ms: u64,
+
+    /// The longest one motion may take (s); then it is cancelled.
+    #[arg(long = "goal-timeout", value_name = "S", default_value_t = 30.0)]
+    pub goal_timeout_s: f64,
+
+    /// How long to wait at start for the topics and the driver's action (s).
+    #[arg(long = "connect-timeout", value_name = "S", default_value_t = 20.0)]
+    pub connect_timeout_s: f64,
+
+    /// The arm's joint name in trajectory goals.
+    #[arg(long, value_enum, default_value_t = ArmJointName::JointArm)]
+    pub arm_joint: ArmJointName,
+
+    /// How services and actions are laid out on DDS: as rmw_fastrtps (Humble's default, the
+    /// Stretch's) and saner sim serve do, or as rmw_cyclonedds_cpp does.
+    #[arg(long, value_enum, default_value_t = ServiceLayout::Fastrtps)]
+    pub service_layout: ServiceLayout,
+}
+
+impl BridgeFlags {
+    pub fn options(&self) -> BridgeOptions {
+        BridgeOptions {
+            stale_after_ms: self.stale_after_ms,
+            pair_tolerance_ms: self.pair_tolerance_ms,
+            goal_timeout_s: self.goal_timeout_s,
+            connect_timeout_s: self.connect_timeout_s,
+            arm_joint: self.arm_joint,
+            service_layout: self.service_layout,
+        }
+    }
+}

@@ -1,0 +1,133 @@
+//! Scoring a learner in the simulator: episodes on chosen settings, each scored with the
+//! paper's rubric, and which module acted.
+
+use crate::robot::Action;
+use crate::robot::urdf::Urdf;
+use crate::sim::SimConfig;
+use crate::sim::episode::{self, Policy};
+use crate::sim::task::{Setting, Task};
+use anyhow::Context;
+use saner_shared::demo::Observation;
+use saner_shared::learn::{ContinualLearner, ModuleScore};
+use saner_shared::rng::Rng;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// One scored episode.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalRecord {
+    pub setting: String,
+    pub trial: usize,
+    pub score: f32,
+    pub steps: usize,
+    pub end: String,
+    /// The module that acted (SANER's choice at the episode's start).
+    pub module: Option<usize>,
+    /// Why it acted: every module's critic on the episode's first observation.
+    #[serde(default)]
+    pub scores: Vec<ModuleScore>,
+    /// Wall-clock seconds the episode took (building the scene, the policy, the simulator).
+    #[serde(default)]
+    pub wall_seconds: f64,
+}
+
+/// A task's score over its settings and trials.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Evaluation {
+    pub task: Task,
+    pub mean: f64,
+    pub std: f64,
+    pub episodes: Vec<EvalRecord>,
+}
+
+pub(super) fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+/// A learner acting in the simulator: it picks its module on the episode's first observation.
+struct LearnerPolicy<'a> {
+    learner: &'a mut dyn ContinualLearner,
+    rng: Rng,
+    module: Option<usize>,
+    scores: Vec<ModuleScore>,
+}
+
+impl Policy for LearnerPolicy<'_> {
+    /// The module that acts for the whole episode, chosen by the critics on its first
+    /// observation.
+    fn begin(&mut self, context: &Observation) -> anyhow::Result<()> {
+        let (module, scores) = self.learner.begin_episode(context, &mut self.rng)?;
+        self.module = Some(module);
+        self.scores = scores;
+        Ok(())
+    }
+
+    fn act(&mut self, context: &Observation, current: &Observation) -> anyhow::Result<Action> {
+        anyhow::ensure!(
+            self.module.is_some(),
+            "the episode was not begun: no module is chosen"
+        );
+        Ok(self.learner.act(context, current, &mut self.rng)?.decision.action)
+    }
+}
+
+/// Scores learners in the simulator: `trials` episodes per setting.
+#[derive(Debug)]
+pub struct Evaluator<'a> {
+    pub urdf: &'a Urdf,
+    pub sim: SimConfig,
+    pub trials: usize,
+    pub seed: u64,
+}
+
+impl Evaluator<'_> {
+    /// Score `learner` on `task` in the `chosen` settings; `keyframes` is the task's
+    /// demonstration length (the episode's N).
+    pub fn evaluate(
+        &self,
+        learner: &mut dyn ContinualLearner,
+        task: Task,
+        chosen: &[Setting],
+        keyframes: usize,
+    ) -> anyhow::Result<Evaluation> {
+        let mut episodes = Vec::new();
+        let modular = learner.method() == saner_shared::learn::Method::Saner;
+        for s in chosen {
+            for trial in 0..self.trials {
+                let s = s.trial(trial);
+                let started = Instant::now();
+                let mut world = episode::simulate(self.urdf, &s, self.sim.options(s.seed)?)?;
+                let mut policy = LearnerPolicy {
+                    learner: &mut *learner,
+                    rng: Rng::seed_from_u64(self.seed ^ s.seed),
+                    module: None,
+                    scores: Vec::new(),
+                };
+                let report = episode::run_episode(&mut world, &s, keyframes, &mut policy)
+                    .with_context(|| format!("evaluating {task} in {} (trial {trial})", s.name))?;
+                let wall_seconds = started.elapsed().as_secs_f64();
+                episodes.push(EvalRecord {
+                    setting: s.name.to_owned(),
+                    trial,
+                    score: report.score,
+                    steps: report.steps,
+                    end: format!("{:?}", report.end),
+                    module: if modular { policy.module } else { None },
+                    scores: policy.scores,
+                    wall_seconds,
+                });
+            }
+        }
+        let scores: Vec<f64> = episodes.iter().map(|e| f64::from(e.score)).collect();
+        let (mean, std) = mean_std(&scores);
+        Ok(Evaluation {
+            task,
+            mean,
+            std,
+            episodes,
+        })
+    }
+}

@@ -1,0 +1,327 @@
+//! The sizes of a run: the quick profile the main job uses and the paper's, with every
+//! learner's configuration derived from them.
+
+use crate::sim::SimConfig;
+use clap::ValueEnum;
+use saner_shared::cloud::EndEffectorPrism;
+use saner_shared::learn::{ClearConfig, EwcConfig, LearnerSettings, Networks, SanerConfig};
+use saner_shared::model::batch::SamplingPlan;
+use saner_shared::model::{AbipLossWeights, AbipVariant};
+use saner_shared::pipeline::{Augmentation, CloudPipeline};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The paper's timesteps per task (T).
+const PAPER_TASK_TIMESTEPS: u64 = 10_000;
+
+/// The networks' sizes: the paper's, or smaller ones that learn in seconds on a CPU (the
+/// supervisor page's live demo).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NetworkSize {
+    Paper,
+    Small,
+}
+
+impl NetworkSize {
+    /// A learner's networks of this size, seeded.
+    pub fn networks(self, variant: AbipVariant, seed: u64) -> Networks {
+        match self {
+            Self::Paper => Networks::paper(variant, seed),
+            Self::Small => Networks::small(variant, seed),
+        }
+    }
+}
+
+/// The sizes a run uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ProfileName {
+    /// The main job's: SANER and CLEAR on the four tasks in about 9 minutes on two CPU cores
+    /// (the budget is 20): 600 timesteps per task, 3 cm / 6 cm voxels (a bottle is a few
+    /// dozen points, the oven handle a row; at 6 cm the bottle is a handful), 320 px frames, 3
+    /// trials per setting, activations every 40 timesteps. It leaves half the budget for
+    /// slower machines: the single-task runs that learned more needed far more updates than
+    /// the budget holds (RESULTS.md: 1,500 updates of the plain trainer for 0.2 out of
+    /// distribution on bottle to sink).
+    Quick,
+    /// The paper's: 10,000 timesteps per task, 1 cm / 2.5 cm voxels, 640 px, 3 trials.
+    Paper,
+}
+
+/// Every size of a run, as recorded in its results.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Profile {
+    pub name: ProfileName,
+    pub steps_per_task: u64,
+    pub trials: usize,
+    pub current_voxel: f32,
+    pub context_voxel: f32,
+    /// Spacing of the end-effector lattice the action stream inserts, m: no finer than the
+    /// cloud around it, or the gripper outweighs the scene.
+    pub lattice_spacing: f32,
+    pub width: usize,
+    pub policy_learning_rate: f64,
+    pub critic_learning_rate: f64,
+    /// The MRP stream's locality cost for every learner, in place of the paper's per-method
+    /// value (100 single-task and EWC, 200 CLEAR, 1,200 SANER); `None` keeps the paper's.
+    /// Absent in results written before it existed, which kept the paper's.
+    #[serde(default)]
+    pub mrp_locality: Option<f32>,
+}
+
+impl Profile {
+    /// The profile `name` without overrides.
+    pub fn named(name: ProfileName) -> Self {
+        match name {
+            ProfileName::Quick => Self {
+                name: ProfileName::Quick,
+                steps_per_task: 600,
+                trials: 3,
+                current_voxel: 0.03,
+                context_voxel: 0.06,
+                lattice_spacing: 0.04,
+                width: 320,
+                // A hundred updates per task instead of 2,500: the paper's rates would barely
+                // move the networks.
+                policy_learning_rate: 1e-3,
+                critic_learning_rate: 1e-3,
+                // The paper's per-learner values. An MRP locality of 1e4 makes the MRP follow a
+                // moved bottle after 1,500 updates (RESULTS.md, "The MRP follows the object
+                // when its locality is 100 times the paper's"), but at this profile's 150 it
+                // measured no better (one seed of the main job, Table 1's bottle to sink
+                // worse); `--mrp-locality-cost` sets it.
+                mrp_locality: None,
+            },
+            ProfileName::Paper => Self {
+                name: ProfileName::Paper,
+                steps_per_task: 10_000,
+                trials: 3,
+                current_voxel: 0.01,
+                context_voxel: 0.025,
+                lattice_spacing: 0.02,
+                width: 640,
+                policy_learning_rate: 3e-4,
+                critic_learning_rate: 1e-4,
+                mrp_locality: None,
+            },
+        }
+    }
+
+    /// This run's timesteps per task over the paper's.
+    fn compression(&self) -> f64 {
+        self.steps_per_task as f64 / PAPER_TASK_TIMESTEPS as f64
+    }
+
+    pub fn learner_settings(&self) -> LearnerSettings {
+        LearnerSettings {
+            pipeline: CloudPipeline {
+                current_voxel: self.current_voxel,
+                context_voxel: self.context_voxel,
+                augmentation: Augmentation::training(),
+                prism: EndEffectorPrism {
+                    insertion_spacing: self.lattice_spacing,
+                    ..EndEffectorPrism::default()
+                },
+                ..CloudPipeline::default()
+            },
+            plan: SamplingPlan::default(),
+        }
+    }
+
+    /// SANER with this profile's learning rates and its clocks set for a shorter task (the
+    /// paper's are 10,000 timesteps):
+    /// - activations (each with a drift check) every 1.5 % of a task (150 timesteps in the
+    ///   paper), but never more often than every 40 timesteps (10 updates), justified per
+    ///   update: a drift check compares a critic with its anchor, and a few updates apart that
+    ///   difference is noise;
+    /// - the factors decay by the paper's amount per activation period (γ^150): they act only
+    ///   at activations and drift checks, and exist to give the critic's uncertainty time to
+    ///   converge, so what must be kept is how many activations a new module's bonus lasts
+    ///   (3: 100 × 0.99^150 a period falls below 1 after 460 timesteps) and how many drift
+    ///   checks a source's upper-bound protection lasts (k_s,ub = 100 × 0.995^150 a period:
+    ///   6). Where the period is 1.5 % of the task this is also the paper's share of a task;
+    ///   where the 40-timestep floor holds, the factors last longer in share of a task than in
+    ///   the paper. A per-timestep scaling kept the share instead and measured worse: at 880
+    ///   timesteps a task a source's protection lasted two checks, and SANER created six
+    ///   modules within the first task (`events.jsonl`, 2026-12-20);
+    /// - the chance of a sample exchange per activation raised by as much as activations are
+    ///   fewer, so a task sees the paper's expected 6.7 exchanges (0.1 of 66.7 activations).
+    pub fn saner_config(&self) -> SanerConfig {
+        let c = self.compression().min(1.0);
+        let paper = SanerConfig::default();
+        let activation_every = ((paper.activation_every as f64 * c).round() as u64).max(40);
+        let paper_activations = PAPER_TASK_TIMESTEPS as f64 / paper.activation_every as f64;
+        let activations = self.steps_per_task as f64 / activation_every as f64;
+        let exchange_probability = (f64::from(paper.exchange_probability) * paper_activations / activations)
+            .clamp(f64::from(paper.exchange_probability), 1.0) as f32;
+        let per_period = paper.activation_every as f64 / activation_every as f64;
+        let per_timestep = |gamma: f32| (f64::from(gamma).powf(per_period)) as f32;
+        SanerConfig {
+            policy_weights: self.loss_weights(paper.policy_weights),
+            policy_learning_rate: self.policy_learning_rate,
+            critic_learning_rate: self.critic_learning_rate,
+            activation_every,
+            activation_decay: per_timestep(paper.activation_decay),
+            upper_bound_decay: per_timestep(paper.upper_bound_decay),
+            exchange_probability,
+            ..paper
+        }
+    }
+
+    pub fn clear_config(&self) -> ClearConfig {
+        let paper = ClearConfig::default();
+        ClearConfig {
+            learning_rate: self.policy_learning_rate,
+            weights: self.loss_weights(paper.weights),
+            ..paper
+        }
+    }
+
+    /// A learner's loss weights (the paper's column for it) with this profile's MRP locality.
+    pub fn loss_weights(&self, paper: AbipLossWeights) -> AbipLossWeights {
+        AbipLossWeights {
+            mrp_locality: self.mrp_locality.unwrap_or(paper.mrp_locality),
+            ..paper
+        }
+    }
+
+    /// EWC with this profile's learning rate; its frames per task (4,000) and before the
+    /// penalty (2,000) keep their share of a shorter task, and the quick profile averages 20
+    /// batches into the Fisher instead of 100.
+    pub fn ewc_config(&self, lambda: f32) -> EwcConfig {
+        let c = self.compression().min(1.0);
+        let paper = EwcConfig::default();
+        EwcConfig {
+            learning_rate: self.policy_learning_rate,
+            weights: self.loss_weights(paper.weights),
+            lambda,
+            task_frames: ((paper.task_frames as f64 * c) as usize).max(16),
+            min_frames: ((paper.min_frames as f64 * c) as u64).max(4),
+            fisher_batches: if self.name == ProfileName::Quick { 20 } else { 100 },
+            ..paper
+        }
+    }
+
+    /// The simulator as the experiments run it. The IK accepts a target it meets within 3 cm
+    /// and 0.5 rad (the expert's demonstrations use 1 cm): a learned target a little off the
+    /// 5-degree-of-freedom arm's reach is carried out as nearly as the arm can, as the
+    /// original system's optimising IK did, instead of ending the episode.
+    pub fn sim_config(&self, urdf: Option<PathBuf>) -> SimConfig {
+        SimConfig {
+            urdf,
+            depth_dropout: 0.0,
+            width: self.width,
+            ik_position_tolerance: 0.03,
+            ik_angle_tolerance: 0.5,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Timesteps until `factor`, decaying by `gamma` a timestep, falls below 1.
+    fn until_below_one(factor: f64, gamma: f32) -> f64 {
+        factor.ln() / -f64::from(gamma).ln()
+    }
+
+    /// `--mrp-locality-cost` gives every learner one MRP locality and keeps the rest of each
+    /// learner's column; without it both profiles keep the paper's columns whole.
+    #[test]
+    fn an_mrp_locality_override_reaches_every_learner_and_nothing_else() {
+        for name in [ProfileName::Quick, ProfileName::Paper] {
+            let paper = Profile::named(name);
+            assert_eq!(paper.clear_config().weights, AbipLossWeights::CLEAR);
+            assert_eq!(paper.saner_config().policy_weights, AbipLossWeights::SANER);
+            assert_eq!(paper.ewc_config(1e4).weights, AbipLossWeights::EWC);
+            let set = Profile {
+                mrp_locality: Some(1e4),
+                ..paper
+            };
+            for (weights, column) in [
+                (set.clear_config().weights, AbipLossWeights::CLEAR),
+                (set.saner_config().policy_weights, AbipLossWeights::SANER),
+                (set.ewc_config(1e4).weights, AbipLossWeights::EWC),
+                (
+                    set.loss_weights(AbipLossWeights::SINGLE_TASK),
+                    AbipLossWeights::SINGLE_TASK,
+                ),
+            ] {
+                assert_eq!(weights.mrp_locality, 1e4);
+                assert_eq!(
+                    (weights.actor, weights.action_locality, weights.offset),
+                    (column.actor, column.action_locality, column.offset)
+                );
+            }
+        }
+    }
+
+    /// A shorter run keeps the paper's clocks per activation: a new module's activation bonus
+    /// and a source's upper-bound factor fade over as many activation periods as in the
+    /// paper (at 600 timesteps a task, where the 40-timestep floor holds, and at 4,000, where
+    /// the period is the paper's 1.5 % of a task and so is the share), and a task sees as
+    /// many sample exchanges.
+    #[test]
+    fn a_compressed_run_keeps_the_papers_clocks_per_activation() {
+        let paper = SanerConfig::default();
+        let mut profile = Profile::named(ProfileName::Quick);
+        let periods = |config: &SanerConfig, factor: f64, decay: fn(&SanerConfig) -> f32| {
+            until_below_one(factor, decay(config)) / config.activation_every as f64
+        };
+        for steps in [600, 4_000] {
+            profile.steps_per_task = steps;
+            let config = profile.saner_config();
+            for (what, factor, decay) in [
+                (
+                    "f_act",
+                    100.0,
+                    (|c: &SanerConfig| c.activation_decay) as fn(&SanerConfig) -> f32,
+                ),
+                ("f_ub", 100.0, |c: &SanerConfig| c.upper_bound_decay),
+            ] {
+                let (theirs, ours) = (periods(&paper, factor, decay), periods(&config, factor, decay));
+                assert!(
+                    (ours / theirs - 1.0).abs() < 1e-3,
+                    "{what} at {steps} timesteps a task: {ours} periods against {theirs}"
+                );
+            }
+        }
+        profile.steps_per_task = 4_000;
+        let config = profile.saner_config();
+        assert_eq!(config.activation_every, 60, "1.5 % of 4,000 timesteps");
+        profile.steps_per_task = 600;
+        let config = profile.saner_config();
+        let exchanges = |config: &SanerConfig, steps: u64| {
+            f64::from(config.exchange_probability) * steps as f64 / config.activation_every as f64
+        };
+        let (theirs, ours) = (exchanges(&paper, 10_000), exchanges(&config, 600));
+        assert!(
+            (ours - theirs).abs() < 0.05,
+            "{ours} exchanges a task against {theirs}"
+        );
+        assert!(
+            config.activation_every >= 40,
+            "a drift check every {} timesteps",
+            config.activation_every
+        );
+        // The paper's own length keeps the paper's values.
+        profile.steps_per_task = 10_000;
+        let full = profile.saner_config();
+        assert_eq!(
+            (
+                full.activation_decay,
+                full.upper_bound_decay,
+                full.activation_every,
+                full.exchange_probability
+            ),
+            (
+                paper.activation_decay,
+                paper.upper_bound_decay,
+                paper.activation_every,
+                paper.exchange_probability
+            )
+        );
+    }
+}

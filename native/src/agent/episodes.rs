@@ -12,11 +12,12 @@ use crate::sim::task::settings;
 use crate::store::demonstrations::{self};
 use crate::store::library;
 use anyhow::{Context, bail};
-use saner_shared::learn::{ContinualLearner, DemoStore, Saner, TaskStream};
+use saner_shared::learn::{self as learn, ContinualLearner, DemoStore, LearnerConfig, TaskStream};
 use saner_shared::model::AbipVariant;
 use saner_shared::rng::Rng;
 use saner_shared::wire::keys::Stream;
 use saner_shared::wire::messages::{CloudFrame, CloudMeta, CloudSource, EpisodeStatus, TrainingProgress};
+use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -246,43 +247,52 @@ pub(super) fn train_live(
     }
     link.publish(Stream::Recordings, &recording_list(&args.demos)?)?;
     let networks = args.network.networks(AbipVariant::Full, args.seed);
-    let mut learner: Box<dyn ContinualLearner> = Box::new(Saner::new(
-        profile.saner_config(),
-        profile.learner_settings(),
-        networks,
-        device,
-    ));
+    let mut learner =
+        LearnerConfig::Saner(profile.saner_config()).build(profile.learner_settings(), networks, device);
     let mut rng = Rng::seed_from_u64(args.seed);
     let started = Instant::now();
     for (index, (ids, &task)) in per_task.iter().zip(&args.tasks).enumerate() {
-        let mut stream = TaskStream::new(ids.clone(), args.seed ^ ((index as u64) << 20));
-        let mut done = 0;
-        while done < args.train_steps {
-            if !control.hold() {
-                bail!("stopped while training");
-            }
-            control.set_activity(&format!("training {task}: {done}/{} timesteps", args.train_steps));
-            let frames = stream.next_batch(&store, 4)?;
-            let report = learner.train(&store, &frames, &mut rng)?;
-            done += frames.len() as u64;
-            link.publish(
-                Stream::Training,
-                &TrainingProgress {
-                    timesteps: report.timesteps,
-                    task_index: index,
-                    tasks: args.tasks.len(),
-                    task: Some(task.to_string()),
-                    module: report.module,
-                    // A diverged loss is shown as missing rather than breaking the message.
-                    policy_loss: report.policy.map(|p| p.total).filter(|l| l.is_finite()),
-                    critic_loss: report.critic.map(|c| c.total).filter(|l| l.is_finite()),
-                },
-            )?;
-            link.publish(
-                Stream::Modules,
-                &modules_status(&*learner, Some(report.module), &[]),
-            )?;
+        let mut stream = TaskStream::for_task(ids.clone(), args.seed, index);
+        if !control.hold() {
+            bail!("stopped while training");
         }
+        control.set_activity(&format!("training {task}: 0/{} timesteps", args.train_steps));
+        learn::train_task(
+            learner.as_mut(),
+            &store,
+            &mut stream,
+            &mut rng,
+            0,
+            args.train_steps,
+            |p| {
+                let report = p.report;
+                link.publish(
+                    Stream::Training,
+                    &TrainingProgress {
+                        timesteps: report.timesteps,
+                        task_index: index,
+                        tasks: args.tasks.len(),
+                        task: Some(task.to_string()),
+                        module: report.module,
+                        // A diverged loss is shown as missing rather than breaking the message.
+                        policy_loss: report.policy.map(|p| p.total).filter(|l| l.is_finite()),
+                        critic_loss: report.critic.map(|c| c.total).filter(|l| l.is_finite()),
+                    },
+                )?;
+                link.publish(
+                    Stream::Modules,
+                    &modules_status(p.learner, Some(report.module), &[]),
+                )?;
+                if !control.hold() {
+                    bail!("stopped while training");
+                }
+                control.set_activity(&format!(
+                    "training {task}: {}/{} timesteps",
+                    p.drawn, args.train_steps
+                ));
+                anyhow::Ok(ControlFlow::Continue(()))
+            },
+        )?;
     }
     tracing::info!(
         seconds = started.elapsed().as_secs_f64(),

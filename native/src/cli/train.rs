@@ -11,7 +11,7 @@
 //! reseeded on resume.
 
 use crate::device::{DeviceChoice, select};
-use crate::experiment::{NetworkSize, Profile, ProfileName};
+use crate::experiment::{MethodChoice, NetworkSize, Profile, ProfileName};
 use crate::store::demonstrations::{self, read_for_training};
 use crate::store::library::{self, DemoSource, GenerationExtras};
 use anyhow::{Context, bail};
@@ -19,11 +19,12 @@ use burn::prelude::*;
 use clap::{Args, ValueEnum};
 use saner_shared::camera::ImageOrientation;
 use saner_shared::demo::Demonstration;
-use saner_shared::learn::{Clear, ContinualLearner, DemoStore, LearnEvent, Saner, TaskStream};
+use saner_shared::learn::{self as learn, ContinualLearner, DemoStore, LearnEvent, TaskStream, task_rng};
 use saner_shared::model::AbipVariant;
 use saner_shared::rng::Rng;
 use saner_shared::synthetic::SyntheticKitchen;
 use serde::{Deserialize, Serialize};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -100,8 +101,6 @@ pub enum LibraryMethod {
     Clear,
 }
 
-/// The transitions per update, as in the paper.
-const BATCH: usize = 4;
 const RUN_FORMAT: &str = "saner-training-run";
 const RUN_VERSION: u32 = 1;
 
@@ -139,8 +138,8 @@ impl RunState {
     /// The stream and generator of the task in progress, fresh or as saved.
     fn generators(&self) -> anyhow::Result<(TaskStream, Rng)> {
         let task = &self.tasks[self.task];
-        let fresh_stream = || TaskStream::new(task.demos.clone(), self.seed ^ ((self.task as u64) << 20));
-        let fresh_rng = || Rng::seed_from_u64(self.seed).fork(self.task as u64 + 1);
+        let fresh_stream = || TaskStream::for_task(task.demos.clone(), self.seed, self.task);
+        let fresh_rng = || task_rng(self.seed, self.task);
         let stream = match self.stream_rng {
             Some(state) => TaskStream::from_state(task.demos.clone(), state)
                 .context("the saved stream generator state is impossible (all zero)")?,
@@ -270,12 +269,15 @@ fn profile_of(args: &TrainArgs) -> Profile {
 }
 
 fn new_learner(args: &TrainArgs, profile: &Profile, device: &Device) -> Box<dyn ContinualLearner> {
-    let networks = args.network.networks(AbipVariant::Full, args.seed);
-    let settings = profile.learner_settings();
-    match args.method {
-        LibraryMethod::Saner => Box::new(Saner::new(profile.saner_config(), settings, networks, device)),
-        LibraryMethod::Clear => Box::new(Clear::new(profile.clear_config(), settings, networks, device)),
-    }
+    let method = match args.method {
+        LibraryMethod::Saner => MethodChoice::Saner,
+        LibraryMethod::Clear => MethodChoice::Clear,
+    };
+    profile.learner_config(method, 0.0).build(
+        profile.learner_settings(),
+        args.network.networks(AbipVariant::Full, args.seed),
+        device,
+    )
 }
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
@@ -425,36 +427,47 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         let task = state.tasks[state.task].clone();
         let bar = crate::experiment::progress(task.steps, &task.name);
         bar.set_position(state.task_timesteps);
-        while state.task_timesteps < task.steps && !interrupted.load(Ordering::SeqCst) {
-            let frames = stream.next_batch(&store, BATCH)?;
-            let report = learner
-                .train(&store, &frames, &mut rng)
-                .with_context(|| format!("training on {} at timestep {}", task.name, learner.timesteps()))?;
-            for e in &report.events {
-                if let LearnEvent::Created { source, module, .. } = e {
-                    bar.suspend(|| {
-                        tracing::info!(source, module, "drift: module {module} created from {source}")
-                    });
+        let drawn = learn::train_task(
+            learner.as_mut(),
+            &store,
+            &mut stream,
+            &mut rng,
+            state.task_timesteps,
+            task.steps,
+            |p| {
+                for e in &p.report.events {
+                    if let LearnEvent::Created { source, module, .. } = e {
+                        bar.suspend(|| {
+                            tracing::info!(source, module, "drift: module {module} created from {source}")
+                        });
+                    }
                 }
-            }
-            state.task_timesteps += frames.len() as u64;
-            state.stream_rng = Some(stream.state().1);
-            state.train_rng = Some(rng.state());
-            bar.set_position(state.task_timesteps.min(task.steps));
-            if let Some(p) = report.policy {
-                bar.set_message(format!(
-                    "{} (position loss {:.1e}, {} modules)",
-                    task.name,
-                    p.position,
-                    learner.module_count()
-                ));
-            }
-            updates_since_save += 1;
-            if updates_since_save >= args.save_every && state.task_timesteps < task.steps {
-                bar.suspend(|| save(learner.as_ref(), &state))?;
-                updates_since_save = 0;
-            }
-        }
+                state.task_timesteps = p.drawn;
+                state.stream_rng = Some(p.stream.state().1);
+                state.train_rng = Some(p.rng.state());
+                bar.set_position(p.drawn.min(task.steps));
+                if let Some(l) = p.report.policy {
+                    bar.set_message(format!(
+                        "{} (position loss {:.1e}, {} modules)",
+                        task.name,
+                        l.position,
+                        p.learner.module_count()
+                    ));
+                }
+                updates_since_save += 1;
+                if updates_since_save >= args.save_every && p.drawn < task.steps {
+                    bar.suspend(|| save(p.learner, &state))?;
+                    updates_since_save = 0;
+                }
+                anyhow::Ok(if interrupted.load(Ordering::SeqCst) {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                })
+            },
+        )
+        .with_context(|| format!("training on {}", task.name))?;
+        state.task_timesteps = drawn;
         bar.finish_and_clear();
         if state.task_timesteps >= task.steps {
             state.task += 1;

@@ -7,7 +7,7 @@ use crate::device::select;
 use crate::sim::task::Task;
 use burn::prelude::*;
 use saner_shared::demo::Demonstration;
-use saner_shared::learn::{ContinualLearner, Ewc, Networks, TaskStream};
+use saner_shared::learn::{BATCH, ContinualLearner, Ewc, Networks, TaskStream};
 use saner_shared::model::AbipVariant;
 use saner_shared::rng::Rng;
 
@@ -69,7 +69,9 @@ pub fn run(args: &EwcSettings) -> anyhow::Result<()> {
         );
         let mut rng = Rng::seed_from_u64(args.common.seed);
         for (i, _) in tasks.iter().enumerate() {
-            let mut stream = TaskStream::new(ids[i].clone(), args.common.seed ^ (i as u64) << 20);
+            // Its own loop, not `learn::train_task`: the error is measured on the concrete EWC
+            // between updates.
+            let mut stream = TaskStream::for_task(ids[i].clone(), args.common.seed, i);
             let mut done = 0;
             while done < profile.steps_per_task {
                 if ewc.timesteps.is_multiple_of(args.eval_every.max(4)) {
@@ -78,7 +80,7 @@ pub fn run(args: &EwcSettings) -> anyhow::Result<()> {
                         s.points.push((ewc.timesteps as f64, e));
                     }
                 }
-                let frames = stream.next_batch(&store, 4)?;
+                let frames = stream.next_batch(&store, BATCH)?;
                 let report = ewc.train(&store, &frames, &mut rng)?;
                 log.record(i, &report)?;
                 done += frames.len() as u64;

@@ -1,10 +1,11 @@
 //! The sizes of a run: the quick profile the main job uses and the paper's, with every
 //! learner's configuration derived from them.
 
+use super::MethodChoice;
 use crate::sim::SimConfig;
 use clap::ValueEnum;
 use saner_shared::cloud::EndEffectorPrism;
-use saner_shared::learn::{ClearConfig, EwcConfig, LearnerSettings, Networks, SanerConfig};
+use saner_shared::learn::{ClearConfig, EwcConfig, LearnerConfig, LearnerSettings, Networks, SanerConfig};
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipLossWeights, AbipVariant};
 use saner_shared::pipeline::{Augmentation, CloudPipeline};
@@ -175,6 +176,15 @@ impl Profile {
             learning_rate: self.policy_learning_rate,
             weights: self.loss_weights(paper.weights),
             ..paper
+        }
+    }
+
+    /// The learner `method` names with this profile's configuration for it (`lambda` is EWC's).
+    pub fn learner_config(&self, method: MethodChoice, lambda: f32) -> LearnerConfig {
+        match method {
+            MethodChoice::Saner => LearnerConfig::Saner(self.saner_config()),
+            MethodChoice::Clear => LearnerConfig::Clear(self.clear_config()),
+            MethodChoice::Ewc => LearnerConfig::Ewc(self.ewc_config(lambda)),
         }
     }
 

@@ -8,7 +8,7 @@ use crate::store::training::Variant;
 use crate::store::write_atomically;
 use burn::prelude::*;
 use clap::ValueEnum;
-use saner_shared::learn::{Clear, ClearConfig, ContinualLearner, Networks};
+use saner_shared::learn::{ClearConfig, LearnerConfig, Networks};
 use saner_shared::model::AbipLossWeights;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -75,12 +75,8 @@ impl SingleRun<'_> {
             weights: profile.loss_weights(AbipLossWeights::SINGLE_TASK),
             ..profile.clear_config()
         };
-        let mut learner: Box<dyn ContinualLearner> = Box::new(Clear::new(
-            config,
-            profile.learner_settings(),
-            networks,
-            self.device,
-        ));
+        let mut learner =
+            LearnerConfig::Clear(config).build(profile.learner_settings(), networks, self.device);
         let variant_name = variant
             .to_possible_value()
             .map_or(String::new(), |v| v.get_name().to_owned());

@@ -7,11 +7,11 @@ use crate::sim::task::{Setting, Task, settings};
 use anyhow::Context;
 use burn::prelude::*;
 use saner_shared::learn::{
-    Clear, ContinualLearner, DemoStore, Ewc, LearnEvent, Networks, Saner, StepReport, TaskStream,
+    self as learn, ContinualLearner, DemoStore, LearnEvent, Networks, StepReport, TaskStream, task_rng,
 };
 use saner_shared::model::AbipVariant;
-use saner_shared::rng::Rng;
 use std::io::Write as _;
+use std::ops::ControlFlow;
 use std::path::Path;
 
 /// The learner a method names, on `device` (autodiff).
@@ -23,13 +23,11 @@ pub(super) fn make_learner(
     seed: u64,
     device: &Device,
 ) -> Box<dyn ContinualLearner> {
-    let networks = Networks::paper(variant, seed);
-    let settings = profile.learner_settings();
-    match method {
-        MethodChoice::Saner => Box::new(Saner::new(profile.saner_config(), settings, networks, device)),
-        MethodChoice::Clear => Box::new(Clear::new(profile.clear_config(), settings, networks, device)),
-        MethodChoice::Ewc => Box::new(Ewc::new(profile.ewc_config(lambda), settings, networks, device)),
-    }
+    profile.learner_config(method, lambda).build(
+        profile.learner_settings(),
+        Networks::paper(variant, seed),
+        device,
+    )
 }
 
 /// The training log of one learner: every step's losses in a CSV file of its own, and every
@@ -129,15 +127,11 @@ pub(super) fn train_task(
     seed: u64,
     log: &mut TrainLog,
 ) -> anyhow::Result<()> {
-    let batch = 4;
-    let mut stream = TaskStream::new(demos.to_vec(), seed ^ (task_index as u64) << 20);
-    let mut rng = Rng::seed_from_u64(seed).fork(task_index as u64 + 1);
+    let mut stream = TaskStream::for_task(demos.to_vec(), seed, task_index);
+    let mut rng = task_rng(seed, task_index);
     let bar = progress(steps, label);
-    let mut done = 0;
-    while done < steps {
-        let frames = stream.next_batch(store, batch)?;
-        let report = learner.train(store, &frames, &mut rng)?;
-        for e in &report.events {
+    learn::train_task(learner, store, &mut stream, &mut rng, 0, steps, |p| {
+        for e in &p.report.events {
             if let LearnEvent::Created {
                 timestep,
                 source,
@@ -155,17 +149,17 @@ pub(super) fn train_task(
                 });
             }
         }
-        log.record(task_index, &report)?;
-        done += frames.len() as u64;
-        bar.set_position(done.min(steps));
-        if let Some(p) = report.policy {
+        log.record(task_index, p.report)?;
+        bar.set_position(p.drawn.min(steps));
+        if let Some(l) = p.report.policy {
             bar.set_message(format!(
                 "{label} (position loss {:.1e}, {} modules)",
-                p.position,
-                learner.module_count()
+                l.position,
+                p.learner.module_count()
             ));
         }
-    }
+        anyhow::Ok(ControlFlow::Continue(()))
+    })?;
     bar.finish_and_clear();
     Ok(())
 }

@@ -11,12 +11,14 @@ mod ewc;
 mod reservoir;
 mod saner;
 mod stream;
+mod training;
 
 pub use clear::{Clear, ClearConfig};
 pub use ewc::{Ewc, EwcConfig, EwcTask, ParamVector, parameter_vectors};
 pub use reservoir::Reservoir;
 pub use saner::{Anchor, Saner, SanerConfig, SanerModule, SanerState, UncertaintyFactors};
 pub use stream::{DemoStore, FrameRef, StreamError};
+pub use training::{BATCH, LearnerConfig, TaskProgress, task_rng, train_task};
 
 use crate::demo::Observation;
 use crate::model::batch::SamplingPlan;

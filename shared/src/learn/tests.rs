@@ -434,3 +434,36 @@ fn an_episode_runs_the_best_scored_module_not_the_newest() {
         "an episode runs the module expected to do best"
     );
 }
+
+/// The one training routine draws batches of four from where a task stands until its length,
+/// shows every update to its caller, and ends the task early when the caller says so; the
+/// learner a configuration names is the one built.
+#[test]
+fn train_task_draws_to_the_task_length_and_stops_when_told() {
+    let device = test_device().autodiff();
+    let store = two_tasks();
+    let config = LearnerConfig::Clear(ClearConfig::default());
+    assert_eq!(config.method(), Method::Clear);
+    let mut learner = config.build(settings(), small_networks(), &device);
+    assert_eq!(learner.method(), Method::Clear);
+    let mut stream = TaskStream::for_task(vec![0, 1], 5, 0);
+    let mut rng = task_rng(5, 0);
+    let mut seen = Vec::new();
+    let drawn = train_task(learner.as_mut(), &store, &mut stream, &mut rng, 4, 14, |p| {
+        seen.push((p.drawn, p.learner.timesteps()));
+        Ok::<_, LearnError>(std::ops::ControlFlow::Continue(()))
+    })
+    .unwrap();
+    assert_eq!(drawn, 16, "a resumed task goes on from 4 to past its 14");
+    assert_eq!(seen, [(8, 4), (12, 8), (16, 12)]);
+    let drawn = train_task(learner.as_mut(), &store, &mut stream, &mut rng, 0, 100, |p| {
+        Ok::<_, LearnError>(if p.drawn >= 8 {
+            std::ops::ControlFlow::Break(())
+        } else {
+            std::ops::ControlFlow::Continue(())
+        })
+    })
+    .unwrap();
+    assert_eq!(drawn, 8, "the caller ended the task after two updates");
+    assert_eq!(learner.timesteps(), 20);
+}

@@ -22,7 +22,10 @@ pub mod session;
 pub mod tls;
 pub mod users;
 
-pub use front::{FrontLimits, FrontStats, STATIC_CONTENT_TYPES};
+pub use front::{
+    FrontError, FrontLimits, FrontStats, Head as RequestHead, STATIC_CONTENT_TYPES,
+    parse_head as parse_request_head,
+};
 
 use saner_shared::wire::WireError;
 use saner_shared::wire::keys::{RequestKey, RobotKeys, Stream};

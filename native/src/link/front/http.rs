@@ -7,14 +7,14 @@ use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 
 /// A parsed request head.
 #[derive(Debug, Default)]
-pub(super) struct Head {
-    pub(super) method: String,
-    pub(super) path: String,
+pub struct Head {
+    pub method: String,
+    pub path: String,
     pub(super) headers: Vec<(String, String)>,
 }
 
 impl Head {
-    pub(super) fn header(&self, name: &str) -> Option<&str> {
+    pub fn header(&self, name: &str) -> Option<&str> {
         self.headers
             .iter()
             .find(|(n, _)| n.eq_ignore_ascii_case(name))
@@ -52,37 +52,45 @@ impl Head {
     }
 }
 
-pub(super) fn parse_head(bytes: &[u8]) -> Result<Head, String> {
-    let text = std::str::from_utf8(bytes).map_err(|_| "request head is not UTF-8".to_owned())?;
-    let mut lines = text.split("\r\n");
-    let first = lines.next().unwrap_or_default();
-    let mut parts = first.split(' ');
-    let (Some(method), Some(target), Some(version)) = (parts.next(), parts.next(), parts.next()) else {
-        return Err(format!("bad request line {first:?}"));
-    };
-    if !version.starts_with("HTTP/1.") {
-        return Err(format!("unsupported version {version:?}"));
+/// Headers a request may carry; a browser sends about fifteen.
+pub(super) const MAX_HEADERS: usize = 64;
+
+/// A request head (without its blank line) as httparse reads it: HTTP/1.x only, every header
+/// name and value UTF-8, at most [`MAX_HEADERS`] of them.
+pub fn parse_head(bytes: &[u8]) -> Result<Head, FrontError> {
+    let mut with_end = Vec::with_capacity(bytes.len() + 4);
+    with_end.extend_from_slice(bytes);
+    with_end.extend_from_slice(b"\r\n\r\n");
+    let mut headers = [httparse::EMPTY_HEADER; MAX_HEADERS];
+    let mut request = httparse::Request::new(&mut headers);
+    match request.parse(&with_end) {
+        Ok(httparse::Status::Complete(_)) => {}
+        Ok(httparse::Status::Partial) => {
+            return Err(FrontError::Request("an incomplete request head".into()));
+        }
+        Err(e) => return Err(FrontError::Request(format!("{e}"))),
     }
-    let path = target.split('?').next().unwrap_or("/").to_owned();
-    let mut headers = Vec::new();
-    for line in lines.filter(|l| !l.is_empty()) {
-        let (name, value) = line
-            .split_once(':')
-            .ok_or_else(|| format!("bad header line {line:?}"))?;
-        headers.push((name.trim().to_owned(), value.trim().to_owned()));
+    let (Some(method), Some(target)) = (request.method, request.path) else {
+        return Err(FrontError::Request("no request line".into()));
+    };
+    let mut parsed = Vec::with_capacity(request.headers.len());
+    for h in request.headers.iter() {
+        let value = std::str::from_utf8(h.value)
+            .map_err(|_| FrontError::Request(format!("header {} is not UTF-8", h.name)))?;
+        parsed.push((h.name.to_owned(), value.trim().to_owned()));
     }
     Ok(Head {
         method: method.to_owned(),
-        path,
-        headers,
+        path: target.split('?').next().unwrap_or("/").to_owned(),
+        headers: parsed,
     })
 }
 
-pub(super) async fn read_head<S: AsyncRead + Unpin>(stream: &mut S) -> Result<(Head, Vec<u8>), String> {
+pub(super) async fn read_head<S: AsyncRead + Unpin>(stream: &mut S) -> Result<(Head, Vec<u8>), FrontError> {
     let mut buf = Vec::with_capacity(1024);
     let mut chunk = [0u8; 2048];
     loop {
-        let n = stream.read(&mut chunk).await.map_err(|e| e.to_string())?;
+        let n = stream.read(&mut chunk).await?;
         if n == 0 {
             return Err("closed before the request head ended".into());
         }
@@ -102,19 +110,19 @@ pub(super) async fn read_body<S: AsyncRead + Unpin>(
     stream: &mut S,
     head: &Head,
     mut rest: Vec<u8>,
-) -> Result<Vec<u8>, String> {
+) -> Result<Vec<u8>, FrontError> {
     let length: usize = head
         .header("Content-Length")
         .and_then(|l| l.parse().ok())
         .ok_or("a POST needs a Content-Length")?;
     if length > MAX_REQUEST_BODY {
-        return Err(format!(
+        return Err(FrontError::Request(format!(
             "a body of {length} bytes: the limit is {MAX_REQUEST_BODY}"
-        ));
+        )));
     }
     let mut chunk = [0u8; 1024];
     while rest.len() < length {
-        let n = stream.read(&mut chunk).await.map_err(|e| e.to_string())?;
+        let n = stream.read(&mut chunk).await?;
         if n == 0 {
             return Err("closed before the body ended".into());
         }

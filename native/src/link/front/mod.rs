@@ -20,6 +20,7 @@ mod static_files;
 mod tests;
 
 use http::*;
+pub use http::{Head, parse_head};
 use pump::*;
 use sign_in::*;
 use static_files::*;
@@ -35,6 +36,35 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 use tokio::io::{AsyncRead, AsyncWrite};
 use tokio::net::TcpListener;
+
+/// Why the front ended a connection or refused a request. It is logged, never sent: a page
+/// gets a status line or a close frame.
+#[derive(Debug, thiserror::Error)]
+pub enum FrontError {
+    #[error("the connection: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("a malformed request: {0}")]
+    Request(String),
+    #[error("the WebSocket: {0}")]
+    WebSocket(#[from] tokio_tungstenite::tungstenite::Error),
+    #[error("a page's frame: {0}")]
+    Frame(#[from] saner_shared::wire::WireError),
+    /// Everything else the front reports in words: a refusal, a timeout, a closed peer.
+    #[error("{0}")]
+    Ended(String),
+}
+
+impl From<String> for FrontError {
+    fn from(why: String) -> Self {
+        Self::Ended(why)
+    }
+}
+
+impl From<&str> for FrontError {
+    fn from(why: &str) -> Self {
+        Self::Ended(why.to_owned())
+    }
+}
 
 const MAX_REQUEST_HEAD: usize = 16 * 1024;
 /// The login form is two short fields.
@@ -247,7 +277,7 @@ pub(super) async fn serve(listener: TcpListener, config: FrontConfig, stats: Arc
                 None => connection(stream, peer, &config, &stats).await,
                 Some(acceptor) => match tokio::time::timeout(HEAD_TIMEOUT, acceptor.accept(stream)).await {
                     Ok(Ok(tls)) => connection(tls, peer, &config, &stats).await,
-                    Ok(Err(e)) => Err(format!("TLS handshake: {e}")),
+                    Ok(Err(e)) => Err(format!("TLS handshake: {e}").into()),
                     Err(_) => Err("no TLS handshake within 10 s".into()),
                 },
             };
@@ -280,19 +310,20 @@ async fn connection<S>(
     peer: SocketAddr,
     config: &FrontConfig,
     stats: &FrontStats,
-) -> Result<(), String>
+) -> Result<(), FrontError>
 where
     S: AsyncRead + AsyncWrite + Unpin,
 {
     let (head, rest) = match tokio::time::timeout(HEAD_TIMEOUT, read_head(&mut stream)).await {
         Ok(Ok(h)) => h,
         Ok(Err(e)) => {
-            let _ = Response::text("400 Bad Request", &e).send(&mut stream).await;
+            let _ = Response::text("400 Bad Request", &e.to_string())
+                .send(&mut stream)
+                .await;
             return Err(e);
         }
         Err(_) => return Err("no request head within 10 s".into()),
     };
-    let io = |e: std::io::Error| e.to_string();
     if config.sessions.is_none() && !head.host_is_loopback() {
         tracing::warn!(%peer, host = head.header("Host"), "refused a request for another host name");
         return Response::text(
@@ -301,7 +332,7 @@ where
         )
         .send(&mut stream)
         .await
-        .map_err(io);
+        .map_err(FrontError::from);
     }
     match (head.method.as_str(), head.path.as_str()) {
         ("GET", "/login") => {
@@ -309,7 +340,7 @@ where
             return Response::new("200 OK", "text/html; charset=utf-8", page.as_bytes())
                 .send(&mut stream)
                 .await
-                .map_err(io);
+                .map_err(FrontError::from);
         }
         ("POST", "/login") => return login(stream, peer, head, rest, config).await,
         ("POST", "/logout") => {
@@ -324,7 +355,7 @@ where
                 .with("Set-Cookie", session::clear_cookie())
                 .send(&mut stream)
                 .await
-                .map_err(io);
+                .map_err(FrontError::from);
         }
         ("GET", _) => {}
         _ => {
@@ -334,7 +365,7 @@ where
             )
             .send(&mut stream)
             .await
-            .map_err(io);
+            .map_err(FrontError::from);
         }
     }
     let Some((signed, token)) = who(&head, config) else {
@@ -348,7 +379,7 @@ where
         if head.path == "/link" {
             tracing::warn!(%peer, "refused a link without a session");
         }
-        return response.send(&mut stream).await.map_err(io);
+        return response.send(&mut stream).await.map_err(FrontError::from);
     };
     if head.path == "/link" {
         return link(stream, peer, head, rest, config, stats, signed, token).await;
@@ -363,20 +394,23 @@ where
         return Response::new("200 OK", "application/json", &info.encode())
             .send(&mut stream)
             .await
-            .map_err(io);
+            .map_err(FrontError::from);
     }
     match static_file(&config.www, &head.path).await {
         Ok((content_type, body)) => Response::new("200 OK", content_type, &body)
             .send(&mut stream)
             .await
-            .map_err(io),
+            .map_err(FrontError::from),
         Err(status) => {
             let body = if status.starts_with("404") && head.path.starts_with("/pkg/") {
                 "the page's WebAssembly is not built: run scripts/build-web"
             } else {
                 status
             };
-            Response::text(status, body).send(&mut stream).await.map_err(io)
+            Response::text(status, body)
+                .send(&mut stream)
+                .await
+                .map_err(FrontError::from)
         }
     }
 }

@@ -28,31 +28,30 @@ pub(super) async fn link<S>(
     stats: &FrontStats,
     signed: Signed,
     token: Option<String>,
-) -> Result<(), String>
+) -> Result<(), FrontError>
 where
     S: AsyncRead + AsyncWrite + Unpin,
 {
-    let io = |e: std::io::Error| e.to_string();
     let key = head.header("Sec-WebSocket-Key").map(str::to_owned);
     let upgrade = head.has_token("Connection", "upgrade") && head.has_token("Upgrade", "websocket");
     let (Some(key), true) = (key, upgrade) else {
         return Response::text("426 Upgrade Required", "/link is a WebSocket")
             .send(&mut stream)
             .await
-            .map_err(io);
+            .map_err(FrontError::from);
     };
     if !head.same_origin() {
         tracing::warn!(%peer, origin = head.header("Origin"), host = head.header("Host"), "refused a link from another origin");
         return Response::text("403 Forbidden", "the page's origin is not this agent")
             .send(&mut stream)
             .await
-            .map_err(io);
+            .map_err(FrontError::from);
     }
     if head.header("Sec-WebSocket-Version") != Some("13") || !rest.is_empty() {
         return Response::text("400 Bad Request", "WebSocket version 13 only")
             .send(&mut stream)
             .await
-            .map_err(io);
+            .map_err(FrontError::from);
     }
     // The slot is taken before any await, so pages upgrading at once cannot pass the limit
     // together; it is given back when this function returns, however it returns.
@@ -64,14 +63,17 @@ where
             return Response::text("503 Service Unavailable", why)
                 .send(&mut stream)
                 .await
-                .map_err(io);
+                .map_err(FrontError::from);
         }
     };
     let accept = derive_accept_key(key.as_bytes());
     let response = format!(
         "HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Accept: {accept}\r\n\r\n"
     );
-    stream.write_all(response.as_bytes()).await.map_err(io)?;
+    stream
+        .write_all(response.as_bytes())
+        .await
+        .map_err(FrontError::from)?;
     let client_config = WebSocketConfig::default()
         .max_message_size(Some(config.limits.max_client_frame))
         .max_frame_size(Some(config.limits.max_client_frame));
@@ -220,12 +222,12 @@ impl RateLimit {
 
 /// A label request with its `by` set to the signed-in user, so the labels' history says who
 /// made each change whatever the page claims.
-pub(super) fn stamp_label(mut frame: ClientFrame, user: &str) -> Result<Vec<u8>, String> {
+pub(super) fn stamp_label(mut frame: ClientFrame, user: &str) -> Result<Vec<u8>, FrontError> {
     let payload = match &mut frame.message {
         ClientMessage::Put { payload, .. } | ClientMessage::PublisherPut { payload, .. } => payload,
         _ => return Ok(frame.encode()),
     };
-    let mut request = Request::decode(payload).map_err(|e| e.to_string())?;
+    let mut request = Request::decode(payload)?;
     if let RequestBody::Label { by, .. } = &mut request.body {
         *by = Some(format!("{user} via page"));
     }
@@ -243,7 +245,7 @@ pub(super) async fn pump<C, P>(
     limits: &FrontLimits,
     signer: Option<&str>,
     still_signed: impl Fn() -> bool,
-) -> Result<(), String>
+) -> Result<(), FrontError>
 where
     C: AsyncRead + AsyncWrite + Unpin,
     P: AsyncRead + AsyncWrite + Unpin,

@@ -18,32 +18,31 @@ pub(super) async fn login<S>(
     head: Head,
     rest: Vec<u8>,
     config: &FrontConfig,
-) -> Result<(), String>
+) -> Result<(), FrontError>
 where
     S: AsyncRead + AsyncWrite + Unpin,
 {
-    let io = |e: std::io::Error| e.to_string();
     let Some(sessions) = &config.sessions else {
         return Response::text("303 See Other", "this agent needs no login")
             .with("Location", "/".into())
             .send(&mut stream)
             .await
-            .map_err(io);
+            .map_err(FrontError::from);
     };
     if !head.same_origin() {
         tracing::warn!(%peer, "refused a login posted from another origin");
         return Response::text("403 Forbidden", "the form's origin is not this agent")
             .send(&mut stream)
             .await
-            .map_err(io);
+            .map_err(FrontError::from);
     }
     let body = match tokio::time::timeout(HEAD_TIMEOUT, read_body(&mut stream, &head, rest)).await {
         Ok(Ok(b)) => b,
         Ok(Err(e)) => {
-            return Response::text("400 Bad Request", &e)
+            return Response::text("400 Bad Request", &e.to_string())
                 .send(&mut stream)
                 .await
-                .map_err(io);
+                .map_err(FrontError::from);
         }
         Err(_) => return Err("no login body within 10 s".into()),
     };
@@ -60,7 +59,7 @@ where
                 .with("Set-Cookie", session::set_cookie(&token))
                 .send(&mut stream)
                 .await
-                .map_err(io)
+                .map_err(FrontError::from)
         }
         Err(e) => {
             // Not the name: a password typed into the name field must not reach the log.
@@ -73,7 +72,7 @@ where
             Response::new(status, "text/html; charset=utf-8", page.as_bytes())
                 .send(&mut stream)
                 .await
-                .map_err(io)
+                .map_err(FrontError::from)
         }
     }
 }

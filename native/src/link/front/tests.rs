@@ -11,6 +11,11 @@ fn request_heads_parse_and_odd_ones_are_refused() {
     assert!(parse_head(b"GET /\r\n").is_err());
     assert!(parse_head(b"GET / SPDY/3").is_err());
     assert!(parse_head(b"GET / HTTP/1.1\r\nno colon").is_err());
+    // More headers than any browser sends, and a value that is not text.
+    let many: String = (0..=MAX_HEADERS).map(|k| format!("\r\nX-{k}: v")).collect();
+    assert!(parse_head(format!("GET / HTTP/1.1{many}").as_bytes()).is_err());
+    assert!(parse_head(b"GET / HTTP/1.1\r\nX: \xff\xfe").is_err());
+    assert!(matches!(parse_head(b"\x00\x01"), Err(FrontError::Request(_))));
 }
 
 #[test]

@@ -2,7 +2,6 @@
 //! library), on a Stretch over ROS 2, or the page's cloud test.
 
 use super::*;
-use crate::clock::unix_ns;
 use crate::device::select;
 use crate::experiment::{Profile, ProfileName};
 use crate::link::Link;
@@ -16,7 +15,7 @@ use saner_shared::learn::{self as learn, ContinualLearner, DemoStore, LearnerCon
 use saner_shared::model::AbipVariant;
 use saner_shared::rng::Rng;
 use saner_shared::wire::keys::Stream;
-use saner_shared::wire::messages::{CloudFrame, CloudMeta, CloudSource, EpisodeStatus, TrainingProgress};
+use saner_shared::wire::messages::{CloudFrame, CloudMeta, EpisodeStatus, TrainingProgress};
 use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -327,16 +326,8 @@ pub(super) fn cloud_test(points: usize, link: &Link, control: &Control) -> anyho
         }
         let frame = CloudFrame::build(
             CloudMeta {
-                source: CloudSource::Live,
-                sequence,
-                stamp_ns: unix_ns(),
-                sent_unix_ns: unix_ns(),
-                frame_id: "base_link".into(),
                 mrp: Some([1.0, 0.0, 0.5]),
-                target: None,
-                gripper: 0.0,
-                completion: 0.0,
-                thumbnail: None,
+                ..live_meta(sequence)
             },
             &positions,
             &colours,

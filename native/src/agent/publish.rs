@@ -203,16 +203,11 @@ impl Policy for PublishingPolicy<'_> {
         let sequence = self.sequence.fetch_add(1, Ordering::Relaxed);
         let frame = CloudFrame::build(
             CloudMeta {
-                source: CloudSource::Live,
-                sequence,
-                stamp_ns: unix_ns(),
-                sent_unix_ns: unix_ns(),
-                frame_id: "base_link".into(),
                 mrp: Some(d.mrp),
                 target,
                 gripper: a.gripper,
                 completion: a.completion,
-                thumbnail: None,
+                ..live_meta(sequence)
             },
             &points,
             &colours,
@@ -248,5 +243,22 @@ impl Policy for PublishingPolicy<'_> {
         };
         self.link.publish(Stream::Episode, &self.episode)?;
         Ok(a)
+    }
+}
+
+/// A live cloud frame's description, stamped now in `base_link`, with no MRP, target or
+/// thumbnail yet.
+pub(super) fn live_meta(sequence: u64) -> CloudMeta {
+    CloudMeta {
+        source: CloudSource::Live,
+        sequence,
+        stamp_ns: unix_ns(),
+        sent_unix_ns: unix_ns(),
+        frame_id: "base_link".into(),
+        mrp: None,
+        target: None,
+        gripper: 0.0,
+        completion: 0.0,
+        thumbnail: None,
     }
 }

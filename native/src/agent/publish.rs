@@ -8,7 +8,7 @@ use crate::robot::Action;
 use crate::robot::episode::Policy;
 use anyhow::bail;
 use saner_shared::demo::{DemoAction, Observation};
-use saner_shared::learn::{ContinualLearner, LearnerRef, ModuleScore};
+use saner_shared::learn::{ContinualLearner, Method, ModuleScore};
 use saner_shared::pipeline::{CloudPipeline, FrameRole};
 use saner_shared::rng::Rng;
 use saner_shared::wire::keys::Stream;
@@ -96,9 +96,11 @@ pub(super) fn modules_status(
     scores: &[ModuleScore],
 ) -> ModulesStatus {
     let score_of = |i: usize| scores.iter().find(|s| s.module == i);
-    let modules = match learner.state() {
-        LearnerRef::Saner(s) => s
-            .modules
+    let views = learner.modules();
+    let modules = match (learner.method(), views.as_slice()) {
+        // One network for every task: shown as one module that is always active.
+        (Method::Clear | Method::Ewc, [one]) => vec![single_policy(one.replay.len())],
+        _ => views
             .iter()
             .enumerate()
             .map(|(i, m)| {
@@ -110,15 +112,12 @@ pub(super) fn modules_status(
                     uncertainty: sc.map(|s| s.uncertainty),
                     lower: sc.map(|s| s.score - s.uncertainty),
                     upper: sc.map(|s| s.score + s.uncertainty),
-                    active: active.or(s.state.active) == Some(i),
+                    active: active.or(learner.active_module()) == Some(i),
                     frozen: m.frozen,
                     buffer_frames: m.replay.len(),
                 }
             })
             .collect(),
-        // One network for every task: shown as one module that is always active.
-        LearnerRef::Clear(c) => vec![single_policy(c.replay.len())],
-        LearnerRef::Ewc(_) => vec![single_policy(0)],
     };
     ModulesStatus {
         method: learner.method().name().to_owned(),
@@ -134,12 +133,12 @@ pub(super) fn task_guess(
     module: usize,
     demo_tasks: &[String],
 ) -> Option<String> {
-    let LearnerRef::Saner(s) = learner.state() else {
+    if learner.method() != Method::Saner {
         // One network for every task: no module to guess from.
         return None;
-    };
+    }
     let mut counts = std::collections::BTreeMap::<&str, usize>::new();
-    for f in s.modules.get(module)?.replay.items() {
+    for f in &learner.modules().get(module)?.replay {
         if let Some(t) = demo_tasks.get(f.demo as usize) {
             *counts.entry(t.as_str()).or_default() += 1;
         }

@@ -9,7 +9,7 @@ use crate::sim::task::Task;
 use crate::store::write_atomically;
 use anyhow::{Context, bail};
 use burn::prelude::*;
-use saner_shared::learn::{ContinualLearner, DemoStore, LearnEvent, LearnerRef};
+use saner_shared::learn::{ContinualLearner, DemoStore, LearnEvent, Method};
 use saner_shared::metrics::average;
 use saner_shared::model::AbipVariant;
 use saner_shared::rng::Rng;
@@ -303,9 +303,9 @@ fn account(
     after: &str,
     evaluations: &[(String, Evaluation)],
 ) -> String {
-    let modules = match learner.state() {
-        LearnerRef::Saner(saner) => saner
-            .modules
+    let modules = if learner.method() == Method::Saner {
+        learner
+            .modules()
             .iter()
             .enumerate()
             .map(|(i, m)| {
@@ -317,8 +317,9 @@ fn account(
                 format!("{i} ({state}, {origin})")
             })
             .collect::<Vec<_>>()
-            .join(", "),
-        _ => "one network".to_owned(),
+            .join(", ")
+    } else {
+        "one network".to_owned()
     };
     let mut lines = vec![format!("    {method} after {after}: modules {modules}")];
     for (_, e) in evaluations.iter().filter(|(a, _)| a == after) {

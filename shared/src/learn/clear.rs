@@ -108,6 +108,15 @@ impl ContinualLearner for Clear {
         1
     }
 
+    fn modules(&self) -> Vec<super::ModuleView> {
+        vec![super::ModuleView {
+            frozen: false,
+            source: None,
+            created_at: 0,
+            replay: self.replay.items().copied().collect(),
+        }]
+    }
+
     fn train(
         &mut self,
         store: &DemoStore,

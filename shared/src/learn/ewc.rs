@@ -267,6 +267,15 @@ impl ContinualLearner for Ewc {
         1
     }
 
+    fn modules(&self) -> Vec<super::ModuleView> {
+        vec![super::ModuleView {
+            frozen: false,
+            source: None,
+            created_at: 0,
+            replay: Vec::new(),
+        }]
+    }
+
     fn train(
         &mut self,
         store: &DemoStore,

@@ -228,12 +228,34 @@ pub enum LearnerRef<'a> {
     Saner(&'a Saner),
 }
 
+/// One of a learner's policies as a caller sees it, whichever learner holds it (CLEAR and
+/// EWC hold one, which is never frozen).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModuleView {
+    pub frozen: bool,
+    /// The module it was created from, on drift; `None` for the first.
+    pub source: Option<usize>,
+    /// The timestep it was created at.
+    pub created_at: u64,
+    /// The frames its replay holds (none for EWC, which keeps no replay).
+    pub replay: Vec<FrameRef>,
+}
+
 /// A learner fed one stream of demonstrated transitions, with no task label.
 pub trait ContinualLearner {
     fn method(&self) -> Method;
 
-    /// The learner's whole state.
+    /// The learner's whole state, for the one place that stores it (the skill library's
+    /// generations); everything else reads [`ContinualLearner::modules`].
     fn state(&self) -> LearnerRef<'_>;
+
+    /// Its policies, in order.
+    fn modules(&self) -> Vec<ModuleView>;
+
+    /// The module that acts now, where the learner chooses one (SANER).
+    fn active_module(&self) -> Option<usize> {
+        None
+    }
 
     /// Frames of the stream trained on so far.
     fn timesteps(&self) -> u64;

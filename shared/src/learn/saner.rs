@@ -590,6 +590,22 @@ impl ContinualLearner for Saner {
         self.modules.len()
     }
 
+    fn modules(&self) -> Vec<super::ModuleView> {
+        self.modules
+            .iter()
+            .map(|m| super::ModuleView {
+                frozen: m.frozen,
+                source: m.source,
+                created_at: m.created_at,
+                replay: m.replay.items().copied().collect(),
+            })
+            .collect()
+    }
+
+    fn active_module(&self) -> Option<usize> {
+        self.state.active
+    }
+
     fn train(
         &mut self,
         store: &DemoStore,

@@ -200,6 +200,16 @@ fn saner_creates_a_module_at_the_switch_and_freezes_the_first_skill_while_clear_
     assert_eq!(source, 0);
     assert!(saner.modules[0].frozen && !saner.modules[1].frozen);
     assert_eq!(saner.modules[1].source, Some(0));
+    // What callers read, without naming SANER, says the same.
+    let views = saner.modules();
+    assert_eq!(views.len(), 2);
+    assert!(views[0].frozen && !views[1].frozen);
+    assert_eq!((views[0].source, views[1].source), (None, Some(0)));
+    assert_eq!(views[1].created_at, saner.modules[1].created_at);
+    assert_eq!(
+        views[1].replay,
+        saner.modules[1].replay.items().copied().collect::<Vec<_>>()
+    );
     // Frozen: the first module's outputs on task A are exactly what they were when it was
     // frozen, after 80 more steps of task B; they are its anchor's.
     let frozen_at = at_creation.unwrap();
@@ -466,4 +476,12 @@ fn train_task_draws_to_the_task_length_and_stops_when_told() {
     .unwrap();
     assert_eq!(drawn, 8, "the caller ended the task after two updates");
     assert_eq!(learner.timesteps(), 20);
+    let LearnerRef::Clear(clear) = learner.state() else {
+        panic!("a CLEAR configuration built {:?}", learner.method());
+    };
+    let views = learner.modules();
+    assert_eq!(views.len(), 1);
+    assert!(!views[0].frozen && views[0].source.is_none());
+    assert_eq!(views[0].replay, clear.replay.items().copied().collect::<Vec<_>>());
+    assert!(!views[0].replay.is_empty());
 }

@@ -188,6 +188,7 @@ pub(crate) fn parse(yaml: &str) -> Result<BagMetadata, String> {
     };
     match value("storage_identifier")?.as_deref() {
         Some("mcap") => {}
+        Some("sqlite3") => return Err(SQLITE3_HINT.into()),
         Some(other) => {
             return Err(format!(
                 "storage {other:?} is not supported; Saner reads MCAP bags"
@@ -241,6 +242,13 @@ pub(crate) fn parse(yaml: &str) -> Result<BagMetadata, String> {
 /// the bag cannot be read; for checking metadata without a recording folder (fuzzing).
 ///
 /// [`read_recording`]: crate::store::recording::read_recording
+/// Why a bag in Humble's default storage is refused, and the two commands that fix it (from
+/// rosbag2's Humble documentation: `ros2 bag record -s`, and `ros2 bag convert`, whose `-o`
+/// file lists the output bags).
+const SQLITE3_HINT: &str = "storage \"sqlite3\" (rosbag2's default on Humble) is not supported; Saner reads MCAP bags. \
+Convert this one with `ros2 bag convert -i BAG -o out.yaml`, where out.yaml holds \
+`output_bags: [{uri: BAG_mcap, storage_id: mcap}]`, or record the next with `ros2 bag record -s mcap ...`";
+
 pub fn bag_file_names(yaml: &str) -> Result<Vec<String>, String> {
     parse(yaml).map(|meta| meta.files)
 }
@@ -286,10 +294,16 @@ mod tests {
         assert!(parse(base).is_ok());
         assert!(parse("").is_err());
         assert!(parse("rosbag2_bagfile_information:\n").is_err());
+        let sqlite = parse(&base.replace("mcap\n  rel", "sqlite3\n  rel")).unwrap_err();
+        assert!(sqlite.contains("sqlite3"), "{sqlite}");
         assert!(
-            parse(&base.replace("mcap\n  rel", "sqlite3\n  rel"))
+            sqlite.contains("ros2 bag convert") && sqlite.contains("ros2 bag record -s mcap"),
+            "the refusal names both fixes: {sqlite}"
+        );
+        assert!(
+            parse(&base.replace("mcap\n  rel", "rosbag_v2\n  rel"))
                 .unwrap_err()
-                .contains("sqlite3")
+                .contains("rosbag_v2")
         );
         assert!(parse(&format!("{base}  compression_mode: FILE\n")).is_err());
         assert!(parse(&base.replace("    - a.mcap\n", "")).is_err());

@@ -88,6 +88,48 @@ fn code_only(source: &str) -> String {
                     }
                 }
             }
+            // A character literal ('"', '\'', 'x'), not a lifetime: kept out of the string
+            // reader, whose quote it would otherwise open.
+            '\'' if chars.peek() == Some(&'\\') => {
+                for c in chars.by_ref() {
+                    if c == '\'' {
+                        break;
+                    }
+                }
+                out.push_str("' '");
+            }
+            '\'' if chars.clone().nth(1) == Some('\'') => {
+                chars.nth(1);
+                out.push_str("' '");
+            }
+            // A raw string, r"..." or r#"..."#: no escapes, ends at the quote and its hashes.
+            'r' if matches!(chars.peek(), Some('"' | '#'))
+                && !out.ends_with(|p: char| p.is_alphanumeric() || p == '_') =>
+            {
+                let mut hashes = 0;
+                while chars.peek() == Some(&'#') {
+                    chars.next();
+                    hashes += 1;
+                }
+                if chars.peek() != Some(&'"') {
+                    out.push('r');
+                    out.push_str(&"#".repeat(hashes));
+                    continue;
+                }
+                chars.next();
+                let closing: String = std::iter::once('"')
+                    .chain(std::iter::repeat_n('#', hashes))
+                    .collect();
+                let mut body = String::new();
+                for c in chars.by_ref() {
+                    body.push(c);
+                    if body.ends_with(&closing) {
+                        break;
+                    }
+                }
+                out.extend(body.chars().filter(|&c| c == '\n'));
+                out.push_str("\"\"");
+            }
             '"' => {
                 let mut escaped = false;
                 for c in chars.by_ref() {
@@ -169,6 +211,15 @@ fn the_reference_reader_finds_paths_and_groups_and_skips_comments_and_strings() 
          // crate::cli in a comment\nlet s = \"crate::link in a string\";\nx = saner_crate::ros2::y;\n",
     );
     assert_eq!(crate_references(&code), ["sim", "agent", "store", "robot"]);
+}
+
+#[test]
+fn character_literals_and_raw_strings_do_not_hide_the_code_after_them() {
+    let code = code_only(
+        "let q = '\"'; use crate::sim::Task;\nlet e = '\\''; use crate::store::x;\n\
+         let j = r#\"{\"crate::cli\": 1}\"#; use crate::robot::Arm;\nfn f<'a>(x: &'a str) { crate::clock::unix_ns(); }\n",
+    );
+    assert_eq!(crate_references(&code), ["sim", "store", "robot", "clock"]);
 }
 
 #[test]

@@ -55,23 +55,23 @@ pub struct AgentConfig {
 
 /// What the page's commands and the agent's loop share.
 #[derive(Debug, Default)]
-pub(super) struct Control {
-    pub(super) paused: AtomicBool,
+struct Control {
+    paused: AtomicBool,
     /// Shared with the ROS 2 bridge, which cancels a motion in progress when it rises.
-    pub(super) stopped: Arc<AtomicBool>,
-    pub(super) quit: AtomicBool,
-    pub(super) activity: Mutex<String>,
+    stopped: Arc<AtomicBool>,
+    quit: AtomicBool,
+    activity: Mutex<String>,
 }
 
 impl Control {
-    pub(super) fn set_activity(&self, what: &str) {
+    fn set_activity(&self, what: &str) {
         if let Ok(mut a) = self.activity.lock() {
             *a = what.to_owned();
         }
     }
 
     /// Wait while paused or stopped; false when the agent is quitting.
-    pub(super) fn hold(&self) -> bool {
+    fn hold(&self) -> bool {
         while (self.paused.load(Ordering::Relaxed) || self.stopped.load(Ordering::Relaxed))
             && !self.quit.load(Ordering::Relaxed)
         {

@@ -97,6 +97,7 @@ pub(super) fn modules_status(
 ) -> ModulesStatus {
     let score_of = |i: usize| scores.iter().find(|s| s.module == i);
     let views = learner.modules();
+    let acting = active.or(learner.active_module());
     let modules = match (learner.method(), views.as_slice()) {
         // One network for every task: shown as one module that is always active.
         (Method::Clear | Method::Ewc, [one]) => vec![single_policy(one.replay.len())],
@@ -112,7 +113,7 @@ pub(super) fn modules_status(
                     uncertainty: sc.map(|s| s.uncertainty),
                     lower: sc.map(|s| s.score - s.uncertainty),
                     upper: sc.map(|s| s.score + s.uncertainty),
-                    active: active.or(learner.active_module()) == Some(i),
+                    active: acting == Some(i),
                     frozen: m.frozen,
                     buffer_frames: m.replay.len(),
                 }

@@ -127,24 +127,23 @@ pub struct EwcArgs {
 
 impl CommonArgs {
     fn profile(&self) -> anyhow::Result<Profile> {
-        let args = self;
-        let mut p = Profile::named(args.profile);
-        if let Some(v) = args.steps_per_task {
+        let mut p = Profile::named(self.profile);
+        if let Some(v) = self.steps_per_task {
             p.steps_per_task = v;
         }
-        if let Some(v) = args.trials {
+        if let Some(v) = self.trials {
             p.trials = v;
         }
-        if let Some(v) = args.current_voxel {
+        if let Some(v) = self.current_voxel {
             p.current_voxel = v;
         }
-        if let Some(v) = args.context_voxel {
+        if let Some(v) = self.context_voxel {
             p.context_voxel = v;
         }
-        if let Some(v) = args.width {
+        if let Some(v) = self.width {
             p.width = v;
         }
-        if let Some(v) = args.mrp_locality_cost {
+        if let Some(v) = self.mrp_locality_cost {
             if !(v.is_finite() && v >= 0.0) {
                 bail!("--mrp-locality-cost must be a finite, non-negative weight, not {v}");
             }

@@ -59,8 +59,7 @@ impl SimFlags {
             urdf: self.urdf.clone(),
             depth_dropout: self.depth_dropout,
             width: self.width,
-            ik_position_tolerance: self.ik.ik_position_tolerance,
-            ik_angle_tolerance: self.ik.ik_angle_tolerance,
+            ik: self.ik.options(),
         }
     }
 }

@@ -32,6 +32,7 @@ use single::{SingleResults, SingleRun, cell};
 use task_training::{TrainLog, keyframes_of, make_learner, ood_settings, regions, train_task};
 
 use crate::device::DeviceChoice;
+use crate::robot::kinematics::IkOptions;
 use crate::robot::urdf::Urdf;
 use crate::sim::SimConfig;
 use crate::sim::episode;
@@ -105,8 +106,7 @@ pub fn prepare_demos(
 ) -> anyhow::Result<(DemoStore, Vec<Vec<u32>>)> {
     // The expert's targets are exactly reachable: record with the simulator's strict IK.
     let sim = SimConfig {
-        ik_position_tolerance: 0.01,
-        ik_angle_tolerance: 0.35,
+        ik: IkOptions::default(),
         ..sim.clone()
     };
     let mut store = DemoStore::new();

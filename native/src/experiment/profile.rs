@@ -2,6 +2,7 @@
 //! learner's configuration derived from them.
 
 use super::MethodChoice;
+use crate::robot::kinematics::IkOptions;
 use crate::sim::SimConfig;
 use clap::ValueEnum;
 use saner_shared::cloud::EndEffectorPrism;
@@ -222,8 +223,11 @@ impl Profile {
             urdf,
             depth_dropout: 0.0,
             width: self.width,
-            ik_position_tolerance: 0.03,
-            ik_angle_tolerance: 0.5,
+            ik: IkOptions {
+                position_tolerance: 0.03,
+                angle_tolerance: 0.5,
+                ..IkOptions::default()
+            },
         }
     }
 }

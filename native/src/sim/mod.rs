@@ -25,36 +25,11 @@ pub struct SimConfig {
     pub depth_dropout: f32,
     /// Image width in pixels; the height follows and the field of view stays the D435i's.
     pub width: usize,
-    /// A target the IK misses by more than this (m) is unreachable.
-    pub ik_position_tolerance: f64,
-    /// The same for the orientation, rad.
-    pub ik_angle_tolerance: f64,
-}
-
-impl Default for SimConfig {
-    /// The real camera's size and the IK tolerances the expert's demonstrations are recorded
-    /// with.
-    fn default() -> Self {
-        Self {
-            urdf: None,
-            depth_dropout: 0.0,
-            width: 640,
-            ik_position_tolerance: 0.01,
-            ik_angle_tolerance: 0.35,
-        }
-    }
+    /// When a target counts as unreachable.
+    pub ik: IkOptions,
 }
 
 impl SimConfig {
-    /// The IK's tolerances, which the real robot's driver shares with the simulator.
-    pub fn ik(&self) -> IkOptions {
-        IkOptions {
-            position_tolerance: self.ik_position_tolerance,
-            angle_tolerance: self.ik_angle_tolerance,
-            ..IkOptions::default()
-        }
-    }
-
     /// The world's options for an episode seeded `seed`; an error names the flag that set a
     /// value out of range.
     pub fn options(&self, seed: u64) -> anyhow::Result<SimOptions> {
@@ -65,8 +40,8 @@ impl SimConfig {
             anyhow::bail!("--width must be between 32 and 1280 pixels, not {}", self.width);
         }
         for (name, value) in [
-            ("--ik-position-tolerance", self.ik_position_tolerance),
-            ("--ik-angle-tolerance", self.ik_angle_tolerance),
+            ("--ik-position-tolerance", self.ik.position_tolerance),
+            ("--ik-angle-tolerance", self.ik.angle_tolerance),
         ] {
             if !(value.is_finite() && value > 0.0) {
                 anyhow::bail!("{name} must be a positive number, not {value}");
@@ -77,7 +52,7 @@ impl SimConfig {
         Ok(SimOptions {
             camera,
             seed,
-            ik: self.ik(),
+            ik: self.ik,
             ..SimOptions::default()
         })
     }

@@ -61,9 +61,14 @@ pub fn parse_head(bytes: &[u8]) -> Result<Head, FrontError> {
     let mut with_end = Vec::with_capacity(bytes.len() + 4);
     with_end.extend_from_slice(bytes);
     with_end.extend_from_slice(b"\r\n\r\n");
+    parse_ended_head(&with_end)
+}
+
+/// [`parse_head`] of a head that still ends in its blank line, as it arrives.
+fn parse_ended_head(with_end: &[u8]) -> Result<Head, FrontError> {
     let mut headers = [httparse::EMPTY_HEADER; MAX_HEADERS];
     let mut request = httparse::Request::new(&mut headers);
-    match request.parse(&with_end) {
+    match request.parse(with_end) {
         Ok(httparse::Status::Complete(_)) => {}
         Ok(httparse::Status::Partial) => {
             return Err(FrontError::Request("an incomplete request head".into()));
@@ -97,7 +102,7 @@ pub(super) async fn read_head<S: AsyncRead + Unpin>(stream: &mut S) -> Result<(H
         buf.extend_from_slice(&chunk[..n]);
         if let Some(end) = buf.windows(4).position(|w| w == b"\r\n\r\n") {
             let rest = buf.split_off(end + 4);
-            return Ok((parse_head(&buf[..end])?, rest));
+            return Ok((parse_ended_head(&buf)?, rest));
         }
         if buf.len() > MAX_REQUEST_HEAD {
             return Err("request head over 16 KiB".into());

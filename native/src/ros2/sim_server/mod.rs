@@ -66,19 +66,16 @@ pub struct SimServerConfig {
     pub dds: DdsConfig,
 }
 
-pub(super) struct Publishers {
-    pub(super) color: Publisher<Ros<Image>>,
-    pub(super) depth: Publisher<Ros<Image>>,
-    pub(super) color_info: Publisher<Ros<CameraInfo>>,
-    pub(super) depth_info: Publisher<Ros<CameraInfo>>,
-    pub(super) joints: Publisher<Ros<JointState>>,
-    pub(super) tf: Publisher<Ros<TFMessage>>,
+struct Publishers {
+    color: Publisher<Ros<Image>>,
+    depth: Publisher<Ros<Image>>,
+    color_info: Publisher<Ros<CameraInfo>>,
+    depth_info: Publisher<Ros<CameraInfo>>,
+    joints: Publisher<Ros<JointState>>,
+    tf: Publisher<Ros<TFMessage>>,
 }
 
-pub(super) fn publisher<M: serde::Serialize>(
-    node: &mut Node,
-    spec: &TopicSpec,
-) -> anyhow::Result<Publisher<Ros<M>>> {
+fn publisher<M: serde::Serialize>(node: &mut Node, spec: &TopicSpec) -> anyhow::Result<Publisher<Ros<M>>> {
     topic_publisher(node, spec).with_context(|| format!("publishing {}", spec.ros_name()))
 }
 

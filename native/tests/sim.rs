@@ -4,7 +4,7 @@
 
 use saner_native::robot::urdf::Urdf;
 use saner_native::robot::{Action, Robot};
-use saner_native::sim::episode::{self, EpisodeEnd, ExpertPolicy, Policy};
+use saner_native::sim::episode::{self, EpisodeEnd, ExpertPolicy, Policy, PolicyStep};
 use saner_native::sim::render::CameraModel;
 use saner_native::sim::scene::{COUNTER_TOP, Distractor, DistractorShape};
 use saner_native::sim::task::{Setting, Task, setting, settings};
@@ -59,14 +59,14 @@ struct Replay {
 }
 
 impl Policy for Replay {
-    fn act(&mut self, _: &Observation, current: &Observation) -> anyhow::Result<Action> {
+    fn act(&mut self, _: &Observation, current: &Observation) -> anyhow::Result<PolicyStep> {
         let action = self
             .actions
             .get(self.next)
             .copied()
             .unwrap_or_else(|| episode::hold_still(current, 1.0));
         self.next += 1;
-        Ok(action)
+        Ok(action.into())
     }
 }
 
@@ -103,8 +103,8 @@ fn a_demonstrations_recorded_actions_replayed_complete_every_task() {
 struct StandStill;
 
 impl Policy for StandStill {
-    fn act(&mut self, _: &Observation, current: &Observation) -> anyhow::Result<Action> {
-        Ok(episode::hold_still(current, 0.0))
+    fn act(&mut self, _: &Observation, current: &Observation) -> anyhow::Result<PolicyStep> {
+        Ok(episode::hold_still(current, 0.0).into())
     }
 }
 
@@ -128,9 +128,9 @@ struct GraspAndDrop {
 }
 
 impl Policy for GraspAndDrop {
-    fn act(&mut self, context: &Observation, current: &Observation) -> anyhow::Result<Action> {
+    fn act(&mut self, context: &Observation, current: &Observation) -> anyhow::Result<PolicyStep> {
         self.step += 1;
-        let mut action = self.expert.act(context, current)?;
+        let mut action = *self.expert.act(context, current)?.action();
         if self.step == 5 {
             // In place of the carry: let go above the counter.
             action = Action {
@@ -138,7 +138,7 @@ impl Policy for GraspAndDrop {
                 ..episode::hold_still(current, 1.0)
             };
         }
-        Ok(action)
+        Ok(action.into())
     }
 }
 

@@ -5,7 +5,7 @@ use super::*;
 use crate::device::select;
 use crate::experiment::{Profile, ProfileName};
 use crate::link::Link;
-use crate::robot::episode::StepError;
+use crate::robot::episode::{LearnerPolicy, StepError, run_watched_steps};
 use crate::sim::episode::{self};
 use crate::sim::task::settings;
 use crate::store::demonstrations::{self};
@@ -20,6 +20,10 @@ use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+
+/// Mixed into the seed of a publisher's draws (which points of the cloud it shows), so
+/// they are not the policy's own.
+const PUBLISHER_SEED: u64 = 0x0b5e_7e2d;
 
 /// The page's episode status before the first step; `n` is the keyframe count of the
 /// stopping rule.
@@ -69,6 +73,12 @@ pub(super) fn agent_loop(args: &AgentConfig, link: &Link, control: &Control) -> 
             None => train_live(args, link, control, &urdf, &profile, &device)?,
         };
     let sequence = AtomicU64::new(0);
+    let outlet = || LiveOutlet {
+        link,
+        control,
+        sequence: &sequence,
+        points: args.points,
+    };
     let mut episode = 0u64;
     loop {
         if control.quit.load(Ordering::Relaxed) || (args.episodes > 0 && episode >= args.episodes) {
@@ -81,20 +91,17 @@ pub(super) fn agent_loop(args: &AgentConfig, link: &Link, control: &Control) -> 
         control.set_activity(&format!("episode {episode}: {task} in {}", setting.name));
         let mut world = episode::simulate(&urdf, &setting, args.sim.options(setting.seed)?)?;
         let n = keyframes.max(2);
-        let mut policy = PublishingPolicy {
-            learner: &mut *learner,
-            link,
-            control,
-            rng: Rng::seed_from_u64(args.seed ^ setting.seed),
-            module: None,
-            scores: Vec::new(),
-            episode: starting_episode(episode, format!("{task} {}", setting.name), n),
-            points: args.points,
-            sequence: &sequence,
-            demo_tasks: &demo_tasks,
-        };
-        let report = episode::run_episode(&mut world, &setting, keyframes, &mut policy);
-        let mut status = policy.episode.clone();
+        let mut publisher = LivePublisher::new(
+            outlet(),
+            &*learner,
+            &demo_tasks,
+            starting_episode(episode, format!("{task} {}", setting.name), n),
+            Rng::seed_from_u64(args.seed ^ setting.seed ^ PUBLISHER_SEED),
+        );
+        let mut policy = LearnerPolicy::new(&mut *learner, Rng::seed_from_u64(args.seed ^ setting.seed));
+        let report =
+            episode::run_watched_episode(&mut world, &setting, keyframes, &mut policy, &mut publisher);
+        let mut status = publisher.episode.clone();
         match report {
             Ok(r) => {
                 status.score = Some(r.score);
@@ -143,6 +150,12 @@ pub(super) fn ros2_loop(
         crate::ros2::bridge::Ros2Robot::connect(dds, &urdf, bridge.clone(), control.stopped.clone())?
             .with_ik(args.ik);
     let sequence = AtomicU64::new(0);
+    let outlet = || LiveOutlet {
+        link,
+        control,
+        sequence: &sequence,
+        points: args.points,
+    };
     let mut episode = 0u64;
     while !(control.quit.load(Ordering::Relaxed) || (args.episodes > 0 && episode >= args.episodes)) {
         if episode > 0 && robot.sim_reset() {
@@ -150,20 +163,16 @@ pub(super) fn ros2_loop(
         }
         control.set_activity(&format!("episode {episode} on the robot"));
         let n = keyframes.max(2);
-        let mut policy = PublishingPolicy {
-            learner: &mut *learner,
-            link,
-            control,
-            rng: Rng::seed_from_u64(args.seed ^ episode),
-            module: None,
-            scores: Vec::new(),
-            episode: starting_episode(episode, "live".into(), n),
-            points: args.points,
-            sequence: &sequence,
-            demo_tasks: &demo_tasks,
-        };
-        let outcome = crate::robot::episode::run_steps(&mut robot, keyframes, &mut policy);
-        let mut status = policy.episode.clone();
+        let mut publisher = LivePublisher::new(
+            outlet(),
+            &*learner,
+            &demo_tasks,
+            starting_episode(episode, "live".into(), n),
+            Rng::seed_from_u64(args.seed ^ episode ^ PUBLISHER_SEED),
+        );
+        let mut policy = LearnerPolicy::new(&mut *learner, Rng::seed_from_u64(args.seed ^ episode));
+        let outcome = run_watched_steps(&mut robot, keyframes, &mut policy, &mut publisher);
+        let mut status = publisher.episode.clone();
         if let Err(StepError::Robot(
             e @ (crate::robot::RobotError::Stale(_) | crate::robot::RobotError::Observation(_)),
         )) = &outcome

@@ -1,14 +1,16 @@
-//! What the page sees of the agent: the display cloud, thumbnails, the modules, and the
-//! policy that publishes every step it takes.
+//! What the page sees of the agent: the display cloud of a recording, thumbnails, the
+//! modules, and the observer that publishes every step of an episode from what the policy
+//! computed.
 
 use super::*;
 use crate::clock::unix_ns;
 use crate::link::Link;
-use crate::robot::Action;
-use crate::robot::episode::Policy;
+use crate::robot::episode::{EpisodeObserver, EpisodeStart, PolicyStep};
 use anyhow::bail;
+use saner_shared::cloud::PointKind;
 use saner_shared::demo::{DemoAction, Observation};
 use saner_shared::learn::{ContinualLearner, Method, ModuleScore};
+use saner_shared::model::Decision;
 use saner_shared::pipeline::{CloudPipeline, FrameRole};
 use saner_shared::rng::Rng;
 use saner_shared::wire::keys::Stream;
@@ -37,9 +39,21 @@ pub(super) fn display_cloud(
         FrameRole::Current,
         rng,
     )?;
-    let mut positions = cloud.positions().to_vec();
-    let mut colours = cloud.colors().to_vec();
-    // A partial Fisher-Yates shuffle keeps a uniform subset.
+    Ok(uniform_subset(
+        cloud.positions().to_vec(),
+        cloud.colors().to_vec(),
+        max_points,
+        rng,
+    ))
+}
+
+/// At most `max_points` of the points, drawn uniformly (a partial Fisher-Yates shuffle).
+fn uniform_subset(
+    mut positions: Vec<[f32; 3]>,
+    mut colours: Vec<[u8; 3]>,
+    max_points: usize,
+    rng: &mut Rng,
+) -> DisplayCloud {
     if positions.len() > max_points {
         for i in 0..max_points {
             let j = i + (rng.next_u64() % (positions.len() - i) as u64) as usize;
@@ -49,7 +63,7 @@ pub(super) fn display_cloud(
         positions.truncate(max_points);
         colours.truncate(max_points);
     }
-    Ok((positions, colours))
+    (positions, colours)
 }
 
 /// A `width`-pixel-wide colour thumbnail of an observation (nearest pixel).
@@ -95,28 +109,35 @@ pub(super) fn modules_status(
     active: Option<usize>,
     scores: &[ModuleScore],
 ) -> ModulesStatus {
-    let score_of = |i: usize| scores.iter().find(|s| s.module == i);
+    let mut status = module_list(learner);
+    mark_choice(
+        &mut status,
+        learner.method(),
+        active.or(learner.active_module()),
+        scores,
+    );
+    status
+}
+
+/// Every module of the learner, none of them chosen yet.
+fn module_list(learner: &dyn ContinualLearner) -> ModulesStatus {
     let views = learner.modules();
-    let acting = active.or(learner.active_module());
     let modules = match (learner.method(), views.as_slice()) {
         // One network for every task: shown as one module that is always active.
         (Method::Clear | Method::Ewc, [one]) => vec![single_policy(one.replay.len())],
         _ => views
             .iter()
             .enumerate()
-            .map(|(i, m)| {
-                let sc = score_of(i);
-                ModuleStatus {
-                    index: i,
-                    name: format!("module-{i}"),
-                    score: sc.map(|s| s.score),
-                    uncertainty: sc.map(|s| s.uncertainty),
-                    lower: sc.map(|s| s.score - s.uncertainty),
-                    upper: sc.map(|s| s.score + s.uncertainty),
-                    active: acting == Some(i),
-                    frozen: m.frozen,
-                    buffer_frames: m.replay.len(),
-                }
+            .map(|(i, m)| ModuleStatus {
+                index: i,
+                name: format!("module-{i}"),
+                score: None,
+                uncertainty: None,
+                lower: None,
+                upper: None,
+                active: false,
+                frozen: m.frozen,
+                buffer_frames: m.replay.len(),
             })
             .collect(),
     };
@@ -124,6 +145,22 @@ pub(super) fn modules_status(
         method: learner.method().name().to_owned(),
         timesteps: learner.timesteps(),
         modules,
+    }
+}
+
+/// Marks the `acting` module and each module's critic score; a learner with one network for
+/// every task keeps it always active, with no score.
+fn mark_choice(status: &mut ModulesStatus, method: Method, acting: Option<usize>, scores: &[ModuleScore]) {
+    if method != Method::Saner && status.modules.len() == 1 {
+        return;
+    }
+    for m in &mut status.modules {
+        let score = scores.iter().find(|s| s.module == m.index);
+        m.active = acting == Some(m.index);
+        m.score = score.map(|s| s.score);
+        m.uncertainty = score.map(|s| s.uncertainty);
+        m.lower = score.map(|s| s.score - s.uncertainty);
+        m.upper = score.map(|s| s.score + s.uncertainty);
     }
 }
 
@@ -150,71 +187,139 @@ pub(super) fn task_guess(
         .map(|(t, _)| t.to_owned())
 }
 
-/// The learner acting in an episode, publishing every step.
-pub(super) struct PublishingPolicy<'a> {
-    pub(super) learner: &'a mut dyn ContinualLearner,
-    pub(super) link: &'a Link,
-    pub(super) control: &'a Control,
-    pub(super) rng: Rng,
-    pub(super) module: Option<usize>,
-    pub(super) scores: Vec<ModuleScore>,
-    pub(super) episode: EpisodeStatus,
-    pub(super) points: usize,
-    pub(super) sequence: &'a AtomicU64,
-    pub(super) demo_tasks: &'a [String],
+/// How far a point of the page's cloud takes the attention of its nearest attended point:
+/// the streams attend over their reduced clouds (every few centimetres at the agent's voxel
+/// sizes), and each point the page draws takes the weight of the reduced point nearest it.
+const ATTENTION_REACH_M: f32 = 0.08;
+
+/// The page's frame of one decision: the cloud the policy's action stream saw, its current
+/// view and the gripper's lattice (its context points, the scene as the episode began, are
+/// left out: once something moves they would show it twice), at most `max_points` of it,
+/// coloured by both streams' attention, with the MRP, the target and the action.
+pub(super) fn live_frame(
+    decision: &Decision,
+    sequence: u64,
+    max_points: usize,
+    rng: &mut Rng,
+) -> anyhow::Result<CloudFrame> {
+    let cloud = &decision.action_cloud;
+    let (positions, colours): (Vec<[f32; 3]>, Vec<[u8; 3]>) = cloud
+        .positions()
+        .iter()
+        .zip(cloud.colors())
+        .zip(cloud.kinds())
+        .filter(|(_, kind)| **kind != PointKind::Context)
+        .map(|((p, c), _)| (*p, *c))
+        .unzip();
+    let (points, colours) = uniform_subset(positions, colours, max_points, rng);
+    let mrp_attention = (!decision.mrp_attention.is_empty())
+        .then(|| spread_attention(&points, &decision.mrp_attention, ATTENTION_REACH_M));
+    let action_attention = spread_attention(&points, &decision.action_attention, ATTENTION_REACH_M);
+    let a: DemoAction = decision.action;
+    let target = crate::robot::action_pose(&a).ok().map(|pose| {
+        // The gripper approaches along its z axis.
+        let z = pose.rotation * nalgebra::Vector3::z();
+        Target {
+            position: a.position,
+            direction: [z.x as f32, z.y as f32, z.z as f32],
+        }
+    });
+    Ok(CloudFrame::build(
+        CloudMeta {
+            mrp: Some(decision.mrp),
+            target,
+            gripper: a.gripper,
+            completion: a.completion,
+            ..live_meta(sequence)
+        },
+        &points,
+        &colours,
+        mrp_attention.as_deref(),
+        Some(&action_attention),
+    )?)
 }
 
-impl Policy for PublishingPolicy<'_> {
-    /// The learner's module for the episode, chosen on its first observation and shown.
-    fn begin(&mut self, context: &Observation) -> anyhow::Result<()> {
-        let (module, scores) = self.learner.begin_episode(context, &mut self.rng)?;
-        self.module = Some(module);
-        self.scores = scores;
+/// What the page is shown of an episode as it runs, as an observer of the episode loop: the
+/// module the policy chose, then at each step the policy's own clouds, attention, MRP and
+/// action, and the episode's progress. Between steps it holds the robot while the supervisor
+/// pauses, and ends the episode when the agent quits.
+pub(super) struct LivePublisher<'a> {
+    link: &'a Link,
+    control: &'a Control,
+    sequence: &'a AtomicU64,
+    rng: Rng,
+    points: usize,
+    method: Method,
+    /// The learner's modules as the episode began; acting changes none of them.
+    modules: ModulesStatus,
+    /// Each module's task guess, by module index.
+    task_guesses: Vec<Option<String>>,
+    /// The episode as the page sees it, step by step.
+    pub(super) episode: EpisodeStatus,
+}
+
+/// Where a live publisher sends and what it counts with.
+pub(super) struct LiveOutlet<'a> {
+    pub(super) link: &'a Link,
+    pub(super) control: &'a Control,
+    /// The live frames' sequence numbers, shared across episodes.
+    pub(super) sequence: &'a AtomicU64,
+    /// At most this many points in a published cloud.
+    pub(super) points: usize,
+}
+
+impl<'a> LivePublisher<'a> {
+    /// A publisher for the next episode of `learner`, whose demonstrations are of `demo_tasks`.
+    pub(super) fn new(
+        outlet: LiveOutlet<'a>,
+        learner: &dyn ContinualLearner,
+        demo_tasks: &[String],
+        episode: EpisodeStatus,
+        rng: Rng,
+    ) -> Self {
+        let modules = module_list(learner);
+        let task_guesses = (0..modules.modules.len())
+            .map(|i| task_guess(learner, i, demo_tasks))
+            .collect();
+        Self {
+            link: outlet.link,
+            control: outlet.control,
+            sequence: outlet.sequence,
+            rng,
+            points: outlet.points,
+            method: learner.method(),
+            modules,
+            task_guesses,
+            episode,
+        }
+    }
+}
+
+impl EpisodeObserver for LivePublisher<'_> {
+    fn began(&mut self, _context: &Observation, start: &EpisodeStart) -> anyhow::Result<()> {
+        let module = start.module.unwrap_or(0);
         self.episode.module = module;
-        self.episode.task_guess = task_guess(&*self.learner, module, self.demo_tasks);
-        let status = modules_status(&*self.learner, Some(module), &self.scores);
+        self.episode.task_guess = self.task_guesses.get(module).cloned().flatten();
+        let mut status = self.modules.clone();
+        mark_choice(&mut status, self.method, Some(module), &start.scores);
         self.link.publish(Stream::Modules, &status)?;
         Ok(())
     }
 
-    fn act(&mut self, context: &Observation, current: &Observation) -> anyhow::Result<Action> {
+    fn stepped(&mut self, step: usize, _current: &Observation, decided: &PolicyStep) -> anyhow::Result<()> {
         if !self.control.hold() {
             bail!("the agent is shutting down");
         }
-        if self.module.is_none() {
-            bail!("the episode was not begun: no module is chosen");
-        }
-        let decision = self.learner.act(context, current, &mut self.rng)?;
-        let d = &decision.decision;
-        let (points, colours) = display_cloud(current, self.points, &mut self.rng)?;
-        let radius = 0.03;
-        let mrp_attention =
-            (!d.mrp_attention.is_empty()).then(|| spread_attention(&points, &d.mrp_attention, radius));
-        let action_attention = spread_attention(&points, &d.action_attention, radius);
-        let a: DemoAction = d.action;
-        let target = crate::robot::action_pose(&a).ok().map(|pose| {
-            // The gripper approaches along its z axis.
-            let z = pose.rotation * nalgebra::Vector3::z();
-            Target {
-                position: a.position,
-                direction: [z.x as f32, z.y as f32, z.z as f32],
-            }
-        });
         let sequence = self.sequence.fetch_add(1, Ordering::Relaxed);
-        let frame = CloudFrame::build(
-            CloudMeta {
-                mrp: Some(d.mrp),
-                target,
-                gripper: a.gripper,
-                completion: a.completion,
-                ..live_meta(sequence)
-            },
-            &points,
-            &colours,
-            mrp_attention.as_deref(),
-            Some(&action_attention),
-        )?;
-        self.link.publish_cloud(Stream::Cloud, &frame)?;
+        let (a, module) = match decided {
+            PolicyStep::Learned { decision, module } => {
+                let frame = live_frame(decision, sequence, self.points, &mut self.rng)?;
+                self.link.publish_cloud(Stream::Cloud, &frame)?;
+                (decision.action, module.unwrap_or(self.episode.module))
+            }
+            // Nothing behind the action to draw: the page keeps its last cloud.
+            PolicyStep::Planned(action) => (*action, self.episode.module),
+        };
         let finite = a
             .position
             .iter()
@@ -227,7 +332,7 @@ impl Policy for PublishingPolicy<'_> {
                 Stream::Action,
                 &saner_shared::wire::messages::ActionMessage {
                     sequence,
-                    module: decision.module,
+                    module,
                     position: a.position,
                     quaternion: a.quaternion,
                     gripper: a.gripper,
@@ -235,14 +340,14 @@ impl Policy for PublishingPolicy<'_> {
                 },
             )?;
         }
-        self.episode.step += 1;
+        self.episode.step = step;
         self.episode.completion = if a.completion.is_finite() {
             a.completion
         } else {
             0.0
         };
         self.link.publish(Stream::Episode, &self.episode)?;
-        Ok(a)
+        Ok(())
     }
 }
 
@@ -260,5 +365,85 @@ pub(super) fn live_meta(sequence: u64) -> CloudMeta {
         gripper: 0.0,
         completion: 0.0,
         thumbnail: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use saner_shared::camera::ImageOrientation;
+    use saner_shared::model::batch::SamplingPlan;
+    use saner_shared::model::{AbipConfig, AbipVariant, act};
+    use saner_shared::synthetic::{Moment, SyntheticKitchen};
+
+    /// An untrained ABIP's decision on a synthetic kitchen whose gripper has moved.
+    fn decision() -> Decision {
+        let device = crate::device::ndarray();
+        let kitchen = SyntheticKitchen::new(4);
+        let context = kitchen.render(Moment::Start, ImageOrientation::RotatedClockwise);
+        let current = kitchen.render(Moment::Now, ImageOrientation::RotatedClockwise);
+        let pipeline = CloudPipeline {
+            current_voxel: 0.03,
+            context_voxel: 0.05,
+            ..CloudPipeline::default()
+        };
+        let policy = AbipConfig::new().init(AbipVariant::Full, &device);
+        act(
+            &policy,
+            &pipeline,
+            &SamplingPlan::default(),
+            &context,
+            &current,
+            &mut Rng::seed_from_u64(1),
+            &device,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_live_frame_is_the_policys_own_view_with_its_attention_mrp_and_action() {
+        let d = decision();
+        let cloud = &d.action_cloud;
+        let shown: Vec<([f32; 3], [u8; 3])> = (0..cloud.len())
+            .filter(|&i| cloud.kinds()[i] != PointKind::Context)
+            .map(|i| (cloud.positions()[i], cloud.colors()[i]))
+            .collect();
+        assert!(
+            shown.len() < cloud.len(),
+            "the context frame's points are left out"
+        );
+        let frame = live_frame(&d, 9, usize::MAX, &mut Rng::seed_from_u64(2)).unwrap();
+        assert_eq!(frame.len(), shown.len());
+        for i in 0..frame.len() {
+            let p = frame.position(i);
+            // Quantised to 16 bits in the frame's box: well under a millimetre here.
+            let same = shown
+                .iter()
+                .any(|(q, c)| *c == frame.colours[i] && (0..3).all(|a| (p[a] - q[a]).abs() < 1e-3));
+            assert!(same, "point {i} at {p:?} is not one the policy saw");
+        }
+        assert_eq!(frame.mrp, Some(d.mrp));
+        assert_eq!(frame.target.map(|t| t.position), Some(d.action.position));
+        assert_eq!(
+            (frame.gripper, frame.completion),
+            (d.action.gripper, d.action.completion)
+        );
+        assert_eq!(frame.sequence, 9);
+        for (weights, attended) in [
+            (&frame.mrp_attention, &d.mrp_attention),
+            (&frame.action_attention, &d.action_attention),
+        ] {
+            assert_eq!(weights.len(), frame.len());
+            assert!(
+                weights.contains(&255),
+                "the largest weight shown is scaled to 255"
+            );
+            assert!(!attended.is_empty());
+        }
+        let most = d.action_attention.iter().map(|(_, w)| *w).fold(0.0, f32::max);
+        assert!(frame.action_attention_max > 0.0 && frame.action_attention_max <= most);
+
+        let capped = live_frame(&d, 10, 50, &mut Rng::seed_from_u64(2)).unwrap();
+        assert_eq!(capped.len(), 50, "at most --points points");
     }
 }

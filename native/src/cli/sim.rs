@@ -2,10 +2,9 @@
 
 use super::flags::{DdsFlags, SimFlags};
 use crate::device::{DeviceChoice, select};
-use crate::robot::Action;
 use crate::ros2::sim_server::SimServerConfig;
 use crate::sim::SimConfig;
-use crate::sim::episode::{self, EpisodeReport, ExpertPolicy, Policy};
+use crate::sim::episode::{self, EpisodeReport, ExpertPolicy, Policy, PolicyStep};
 use crate::sim::task::{Setting, Task, setting, settings};
 use crate::store::checkpoint::load_module;
 use crate::store::demonstrations::write_recorded;
@@ -304,7 +303,7 @@ struct AbipPolicy {
 }
 
 impl Policy for AbipPolicy {
-    fn act(&mut self, context: &Observation, current: &Observation) -> anyhow::Result<Action> {
+    fn act(&mut self, context: &Observation, current: &Observation) -> anyhow::Result<PolicyStep> {
         let decision = act(
             &self.policy,
             &self.pipeline,
@@ -314,7 +313,10 @@ impl Policy for AbipPolicy {
             &mut self.rng,
             &self.device,
         )?;
-        Ok(decision.action)
+        Ok(PolicyStep::Learned {
+            decision: Box::new(decision),
+            module: None,
+        })
     }
 }
 

@@ -1,13 +1,12 @@
 //! Scoring a learner in the simulator: episodes on chosen settings, each scored with the
 //! paper's rubric, and which module acted.
 
-use crate::robot::Action;
+use crate::robot::episode::LearnerPolicy;
 use crate::robot::urdf::Urdf;
 use crate::sim::SimConfig;
-use crate::sim::episode::{self, Policy};
+use crate::sim::episode;
 use crate::sim::task::{Setting, Task};
 use anyhow::Context;
-use saner_shared::demo::Observation;
 use saner_shared::learn::{ContinualLearner, ModuleScore};
 use saner_shared::rng::Rng;
 use serde::{Deserialize, Serialize};
@@ -47,33 +46,6 @@ pub(super) fn mean_std(v: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
-/// A learner acting in the simulator: it picks its module on the episode's first observation.
-struct LearnerPolicy<'a> {
-    learner: &'a mut dyn ContinualLearner,
-    rng: Rng,
-    module: Option<usize>,
-    scores: Vec<ModuleScore>,
-}
-
-impl Policy for LearnerPolicy<'_> {
-    /// The module that acts for the whole episode, chosen by the critics on its first
-    /// observation.
-    fn begin(&mut self, context: &Observation) -> anyhow::Result<()> {
-        let (module, scores) = self.learner.begin_episode(context, &mut self.rng)?;
-        self.module = Some(module);
-        self.scores = scores;
-        Ok(())
-    }
-
-    fn act(&mut self, context: &Observation, current: &Observation) -> anyhow::Result<Action> {
-        anyhow::ensure!(
-            self.module.is_some(),
-            "the episode was not begun: no module is chosen"
-        );
-        Ok(self.learner.act(context, current, &mut self.rng)?.decision.action)
-    }
-}
-
 /// Scores learners in the simulator: `trials` episodes per setting.
 #[derive(Debug)]
 pub struct Evaluator<'a> {
@@ -100,23 +72,19 @@ impl Evaluator<'_> {
                 let s = s.trial(trial);
                 let started = Instant::now();
                 let mut world = episode::simulate(self.urdf, &s, self.sim.options(s.seed)?)?;
-                let mut policy = LearnerPolicy {
-                    learner: &mut *learner,
-                    rng: Rng::seed_from_u64(self.seed ^ s.seed),
-                    module: None,
-                    scores: Vec::new(),
-                };
+                let mut policy = LearnerPolicy::new(&mut *learner, Rng::seed_from_u64(self.seed ^ s.seed));
                 let report = episode::run_episode(&mut world, &s, keyframes, &mut policy)
                     .with_context(|| format!("evaluating {task} in {} (trial {trial})", s.name))?;
                 let wall_seconds = started.elapsed().as_secs_f64();
+                let start = policy.start().cloned().unwrap_or_default();
                 episodes.push(EvalRecord {
                     setting: s.name.to_owned(),
                     trial,
                     score: report.score,
                     steps: report.steps,
                     end: format!("{:?}", report.end),
-                    module: if modular { policy.module } else { None },
-                    scores: policy.scores,
+                    module: if modular { start.module } else { None },
+                    scores: start.scores,
                     wall_seconds,
                 });
             }

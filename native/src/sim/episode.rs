@@ -5,9 +5,11 @@ use super::expert::{self, ExpertError, ExpertPlan};
 use super::task::{Setting, Task};
 use super::world::{SimError, SimKitchen, SimOptions};
 use crate::robot::episode::StepError;
-pub use crate::robot::episode::{EpisodeEnd, Policy, hold_still, run_steps};
+pub use crate::robot::episode::{
+    EpisodeEnd, EpisodeObserver, Policy, PolicyStep, Unwatched, hold_still, run_steps, run_watched_steps,
+};
 use crate::robot::urdf::Urdf;
-use crate::robot::{Act, Action, Robot, RobotError};
+use crate::robot::{Act, Robot, RobotError};
 use saner_shared::demo::{Demonstration, Keyframe, Observation};
 
 /// What an episode did.
@@ -33,6 +35,8 @@ pub enum EpisodeError {
     Robot(#[from] RobotError),
     #[error("the policy failed: {0}")]
     Policy(anyhow::Error),
+    #[error("the episode's observer stopped it: {0}")]
+    Observer(anyhow::Error),
 }
 
 impl From<StepError> for EpisodeError {
@@ -40,6 +44,7 @@ impl From<StepError> for EpisodeError {
         match e {
             StepError::Robot(e) => Self::Robot(e),
             StepError::Policy(e) => Self::Policy(e),
+            StepError::Observer(e) => Self::Observer(e),
         }
     }
 }
@@ -68,8 +73,19 @@ pub fn run_episode(
     keyframes: usize,
     policy: &mut dyn Policy,
 ) -> Result<EpisodeReport, EpisodeError> {
+    run_watched_episode(sim, setting, keyframes, policy, &mut Unwatched)
+}
+
+/// Run one episode of `policy` in `sim`, watched by `observer`, and score it.
+pub fn run_watched_episode(
+    sim: &mut SimKitchen,
+    setting: &Setting,
+    keyframes: usize,
+    policy: &mut dyn Policy,
+    observer: &mut dyn EpisodeObserver,
+) -> Result<EpisodeReport, EpisodeError> {
     let started = sim.time();
-    let (steps, end) = run_steps(sim, keyframes, policy)?;
+    let (steps, end) = run_watched_steps(sim, keyframes, policy, observer)?;
     // A second for anything still falling or rolling to come to rest before scoring.
     sim.step(500);
     Ok(EpisodeReport {
@@ -106,14 +122,14 @@ impl ExpertPolicy {
 }
 
 impl Policy for ExpertPolicy {
-    fn act(&mut self, _context: &Observation, current: &Observation) -> anyhow::Result<Action> {
+    fn act(&mut self, _context: &Observation, current: &Observation) -> anyhow::Result<PolicyStep> {
         let action = match self.plan.action(self.next) {
             Some(action) => action,
             // Past the plan: hold still and say the task is done.
             None => hold_still(current, 1.0),
         };
         self.next += 1;
-        Ok(action)
+        Ok(PolicyStep::Planned(action))
     }
 }
 

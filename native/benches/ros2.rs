@@ -139,10 +139,10 @@ fn bench(c: &mut Criterion) {
         .collect();
     let rgb: Vec<u8> = (0..WIDTH * HEIGHT * 3).map(|i| (i % 251) as u8).collect();
     let camera = Camera {
-        color: topic_publisher(&mut node, &topics::COLOR).expect("colour"),
-        depth: topic_publisher(&mut node, &topics::DEPTH).expect("depth"),
-        info: topic_publisher(&mut node, &topics::COLOR_INFO).expect("info"),
-        joints: topic_publisher(&mut node, &topics::JOINT_STATES).expect("joints"),
+        color: topic_publisher(&mut node, &dds, &topics::COLOR).expect("colour"),
+        depth: topic_publisher(&mut node, &dds, &topics::DEPTH).expect("depth"),
+        info: topic_publisher(&mut node, &dds, &topics::COLOR_INFO).expect("info"),
+        joints: topic_publisher(&mut node, &dds, &topics::JOINT_STATES).expect("joints"),
         rgb,
         depth_mm,
     };

@@ -851,3 +851,29 @@ fn results_md_is_what_metrics_recomputes_from_the_committed_results() {
         );
     }
 }
+
+#[test]
+fn bad_namespaces_and_remappings_are_refused_before_anything_joins_dds() {
+    let unknown = saner(&[
+        "robot",
+        "--check",
+        "--remap",
+        "/camera/colour/image_raw:=/my/camera",
+    ]);
+    assert!(!unknown.status.success());
+    let text = stderr(&unknown);
+    assert!(
+        text.contains("/camera/colour/image_raw") && text.contains("/camera/color/image_raw"),
+        "the unknown name and the known ones:\n{text}"
+    );
+    let malformed = saner(&["sim", "serve", "--remap", "/tf=/robot/tf"]);
+    assert_eq!(malformed.status.code(), Some(2), "{}", stderr(&malformed));
+    assert!(stderr(&malformed).contains("FROM:=TO"));
+    let namespace = saner(&["robot", "--check", "--namespace", "/my robot"]);
+    assert!(!namespace.status.success());
+    assert!(
+        stderr(&namespace).contains("only letters"),
+        "{}",
+        stderr(&namespace)
+    );
+}

@@ -172,3 +172,154 @@ fn a_cyclone_dds_peer_and_the_bridge_understand_each_other() {
     let status = peer.0.wait().expect("the peer ends");
     assert!(status.success(), "{status}");
 }
+
+/// `saner serve --ros2-publish` under a namespace, one remapped name: an independent
+/// Cyclone DDS reader gets the agent's cloud with both attentions, its markers and its
+/// status, on the names the namespace and the remapping give them, and reads them with
+/// values that agree with each other.
+#[test]
+fn a_cyclone_dds_reader_sees_the_agents_state_under_its_namespace_and_remapping() {
+    let pythonpath = std::env::var("SANER_PYTHONPATH")
+        .unwrap_or_else(|_| repo().join(".deps/pytools").display().to_string());
+    let domain = 72;
+    let work = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("dds-state");
+    let _ = std::fs::remove_dir_all(&work);
+    std::fs::create_dir_all(&work).expect("a folder");
+    let received = work.join("state.json");
+    let config = repo().join("tests/dds/cyclonedds-loopback.xml");
+    let mut watcher = Peer(
+        Command::new("python3")
+            .arg(repo().join("tests/dds/cyclone_state_watcher.py"))
+            .args([&domain.to_string(), &received.display().to_string(), "240"])
+            .args([
+                "/kitchen/saner/cloud",
+                "/kitchen/saner/markers",
+                "/kitchen/agent_status",
+            ])
+            .env("PYTHONPATH", &pythonpath)
+            .env("CYCLONEDDS_URI", format!("file://{}", config.display()))
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("python3 runs the Cyclone reader"),
+    );
+    let port = saner_native::link::free_loopback_port().expect("a port");
+    let points = 500;
+    let _agent = Peer(
+        Command::new(env!("CARGO_BIN_EXE_saner"))
+            .args(["serve", "--robot", "dds-state", "--tasks", "bottle-to-sink"])
+            .args(["--train-steps", "8", "--width", "160", "--device", "ndarray"])
+            .args([
+                "--points",
+                &points.to_string(),
+                "--episodes",
+                "3",
+                "--ros2-publish",
+            ])
+            .args(["--domain-id", &domain.to_string(), "--namespace", "kitchen"])
+            .args(["--remap", "/saner/status:=agent_status"])
+            .arg("--http")
+            .arg(format!("127.0.0.1:{port}"))
+            .arg("--demos")
+            .arg(work.join("demos"))
+            .arg("--www")
+            .arg(work.join("no-page"))
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("saner serve starts"),
+    );
+    let status = watcher.0.wait().expect("the reader ends");
+    assert!(status.success(), "the Cyclone reader got no state ({status})");
+    let state: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&received).expect("what the reader wrote")).expect("JSON");
+
+    let cloud = &state["cloud"];
+    assert_eq!(cloud["frame"], "base_link");
+    let names: Vec<&str> = cloud["fields"]
+        .as_array()
+        .expect("fields")
+        .iter()
+        .map(|f| {
+            assert_eq!(
+                (f["datatype"].as_u64(), f["count"].as_u64()),
+                (Some(7), Some(1)),
+                "{f}"
+            );
+            f["name"].as_str().expect("a name")
+        })
+        .collect();
+    assert_eq!(names, ["x", "y", "z", "rgb", "mrp_attention", "action_attention"]);
+    let width = cloud["width"].as_u64().expect("a width");
+    assert!(width > 0 && width <= points, "{width} points");
+    assert_eq!(cloud["bytes"].as_u64(), Some(width * 24));
+    let cloud_points = cloud["points"].as_array().expect("points");
+    let coordinate = |p: &serde_json::Value, axis: &str| p[axis].as_f64().expect("a coordinate");
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in cloud_points {
+        for (a, axis) in ["x", "y", "z"].iter().enumerate() {
+            let v = coordinate(p, axis);
+            assert!(v.is_finite() && v.abs() < 5.0, "{p}");
+            lo[a] = lo[a].min(v);
+            hi[a] = hi[a].max(v);
+        }
+    }
+    for field in ["mrp_attention", "action_attention"] {
+        let weights: Vec<f64> = cloud_points
+            .iter()
+            .map(|p| p[field].as_f64().expect("a weight"))
+            .collect();
+        assert!(weights.iter().all(|w| (0.0..=1.0).contains(w)), "{field}");
+        assert!(weights.iter().any(|w| *w > 0.0), "{field} is all zero");
+    }
+    assert!(
+        cloud_points.iter().any(|p| p["rgb"].as_u64() != Some(0)),
+        "the colours are all black"
+    );
+
+    let markers = state["markers"].as_array().expect("markers");
+    let kinds: Vec<(i64, i64)> = markers
+        .iter()
+        .map(|m| (m["id"].as_i64().expect("id"), m["type"].as_i64().expect("type")))
+        .collect();
+    assert_eq!(kinds[0], (0, 2), "the MRP's sphere first: {kinds:?}");
+    assert!(
+        markers
+            .iter()
+            .all(|m| m["ns"] == "saner" && m["frame"] == "base_link")
+    );
+    // The MRP is an attention-weighted mean of points the policy saw: inside their box.
+    let mrp = &markers[0]["position"];
+    for a in 0..3 {
+        let v = mrp[a].as_f64().expect("a coordinate");
+        assert!(
+            v >= lo[a] - 0.1 && v <= hi[a] + 0.1,
+            "MRP {mrp} outside {lo:?}..{hi:?}"
+        );
+    }
+    if markers[1]["action"] == 0 {
+        assert_eq!(kinds[1..], [(1, 0), (2, 9)]);
+        assert_eq!(markers[1]["points"].as_array().map(Vec::len), Some(2));
+        assert!(
+            markers[2]["text"]
+                .as_str()
+                .unwrap_or_default()
+                .starts_with("gripper ")
+        );
+    }
+
+    let status: serde_json::Value =
+        serde_json::from_str(state["status"].as_str().expect("the status text")).expect("the status JSON");
+    assert_eq!(status["version"], 1);
+    assert_eq!(status["modules"]["method"], "SANER");
+    let module = status["episode"]["module"]
+        .as_u64()
+        .expect("the episode's module");
+    let active: Vec<u64> = status["modules"]["modules"]
+        .as_array()
+        .expect("modules")
+        .iter()
+        .filter(|m| m["active"] == true)
+        .map(|m| m["index"].as_u64().expect("an index"))
+        .collect();
+    assert_eq!(active, [module], "the active module is the episode's");
+}

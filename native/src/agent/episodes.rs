@@ -6,6 +6,7 @@ use crate::device::select;
 use crate::experiment::{Profile, ProfileName};
 use crate::link::Link;
 use crate::robot::episode::{LearnerPolicy, StepError, run_watched_steps};
+use crate::ros2::state::StatePublisher;
 use crate::sim::episode::{self};
 use crate::sim::task::settings;
 use crate::store::demonstrations::{self};
@@ -20,6 +21,14 @@ use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+
+/// The agent's state on ROS 2, when the configuration asks for it.
+fn state_publisher(args: &AgentConfig) -> anyhow::Result<Option<StatePublisher>> {
+    args.ros2_state
+        .as_ref()
+        .map(|dds| StatePublisher::start(dds).context("publishing the agent's state on ROS 2"))
+        .transpose()
+}
 
 /// Mixed into the seed of a publisher's draws (which points of the cloud it shows), so
 /// they are not the policy's own.
@@ -72,12 +81,14 @@ pub(super) fn agent_loop(args: &AgentConfig, link: &Link, control: &Control) -> 
             Some(dir) => load_skills(dir, &device, control)?,
             None => train_live(args, link, control, &urdf, &profile, &device)?,
         };
+    let ros = state_publisher(args)?;
     let sequence = AtomicU64::new(0);
     let outlet = || LiveOutlet {
         link,
         control,
         sequence: &sequence,
         points: args.points,
+        ros: ros.as_ref(),
     };
     let mut episode = 0u64;
     loop {
@@ -119,7 +130,7 @@ pub(super) fn agent_loop(args: &AgentConfig, link: &Link, control: &Control) -> 
             }
             Err(e) => return Err(anyhow::Error::new(e).context(format!("episode {episode}"))),
         }
-        link.publish(Stream::Episode, &status)?;
+        publisher.ended(status)?;
         episode += 1;
     }
     control.set_activity("finished");
@@ -149,12 +160,14 @@ pub(super) fn ros2_loop(
     let mut robot =
         crate::ros2::bridge::Ros2Robot::connect(dds, &urdf, bridge.clone(), control.stopped.clone())?
             .with_ik(args.ik);
+    let ros = state_publisher(args)?;
     let sequence = AtomicU64::new(0);
     let outlet = || LiveOutlet {
         link,
         control,
         sequence: &sequence,
         points: args.points,
+        ros: ros.as_ref(),
     };
     let mut episode = 0u64;
     while !(control.quit.load(Ordering::Relaxed) || (args.episodes > 0 && episode >= args.episodes)) {
@@ -208,7 +221,7 @@ pub(super) fn ros2_loop(
                 status.end = Some(format!("error: {e}"));
             }
         }
-        link.publish(Stream::Episode, &status)?;
+        publisher.ended(status)?;
         episode += 1;
     }
     control.set_activity("finished");

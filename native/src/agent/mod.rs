@@ -51,6 +51,9 @@ pub struct AgentConfig {
     pub ik: IkOptions,
     pub device: DeviceChoice,
     pub seed: u64,
+    /// Where to publish the agent's state on ROS 2 ([`crate::ros2::state`]); `None` for
+    /// nowhere.
+    pub ros2_state: Option<crate::ros2::DdsConfig>,
 }
 
 /// What the page's commands and the agent's loop share.

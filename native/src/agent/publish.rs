@@ -6,6 +6,7 @@ use super::*;
 use crate::clock::unix_ns;
 use crate::link::Link;
 use crate::robot::episode::{EpisodeObserver, EpisodeStart, PolicyStep};
+use crate::ros2::state::{StatePublisher, StepView};
 use anyhow::bail;
 use saner_shared::cloud::PointKind;
 use saner_shared::demo::{DemoAction, Observation};
@@ -192,16 +193,34 @@ pub(super) fn task_guess(
 /// sizes), and each point the page draws takes the weight of the reduced point nearest it.
 const ATTENTION_REACH_M: f32 = 0.08;
 
-/// The page's frame of one decision: the cloud the policy's action stream saw, its current
+/// What is shown of one decision: the cloud the policy's action stream saw, its current
 /// view and the gripper's lattice (its context points, the scene as the episode began, are
 /// left out: once something moves they would show it twice), at most `max_points` of it,
-/// coloured by both streams' attention, with the MRP, the target and the action.
-pub(super) fn live_frame(
-    decision: &Decision,
-    sequence: u64,
-    max_points: usize,
-    rng: &mut Rng,
-) -> anyhow::Result<CloudFrame> {
+/// with both streams' attention spread over it.
+pub(super) struct LiveCloud {
+    pub(super) points: Vec<[f32; 3]>,
+    pub(super) colours: Vec<[u8; 3]>,
+    /// `None` for a policy without an MRP stream.
+    pub(super) mrp_attention: Option<Vec<f32>>,
+    pub(super) action_attention: Vec<f32>,
+}
+
+impl LiveCloud {
+    /// The ROS 2 view of this cloud with `decision`'s MRP and action.
+    fn view<'a>(&'a self, decision: &'a Decision, stamp_ns: u64) -> StepView<'a> {
+        StepView {
+            stamp_ns,
+            points: &self.points,
+            colours: &self.colours,
+            mrp_attention: self.mrp_attention.as_deref(),
+            action_attention: &self.action_attention,
+            mrp: decision.mrp,
+            action: &decision.action,
+        }
+    }
+}
+
+pub(super) fn live_cloud(decision: &Decision, max_points: usize, rng: &mut Rng) -> LiveCloud {
     let cloud = &decision.action_cloud;
     let (positions, colours): (Vec<[f32; 3]>, Vec<[u8; 3]>) = cloud
         .positions()
@@ -215,6 +234,21 @@ pub(super) fn live_frame(
     let mrp_attention = (!decision.mrp_attention.is_empty())
         .then(|| spread_attention(&points, &decision.mrp_attention, ATTENTION_REACH_M));
     let action_attention = spread_attention(&points, &decision.action_attention, ATTENTION_REACH_M);
+    LiveCloud {
+        points,
+        colours,
+        mrp_attention,
+        action_attention,
+    }
+}
+
+/// The page's frame of one decision: its [`LiveCloud`] coloured by both streams' attention,
+/// with the MRP, the target and the action.
+pub(super) fn live_frame(
+    decision: &Decision,
+    cloud: &LiveCloud,
+    sequence: u64,
+) -> anyhow::Result<CloudFrame> {
     let a: DemoAction = decision.action;
     let target = crate::robot::action_pose(&a).ok().map(|pose| {
         // The gripper approaches along its z axis.
@@ -232,19 +266,20 @@ pub(super) fn live_frame(
             completion: a.completion,
             ..live_meta(sequence)
         },
-        &points,
-        &colours,
-        mrp_attention.as_deref(),
-        Some(&action_attention),
+        &cloud.points,
+        &cloud.colours,
+        cloud.mrp_attention.as_deref(),
+        Some(&cloud.action_attention),
     )?)
 }
 
-/// What the page is shown of an episode as it runs, as an observer of the episode loop: the
-/// module the policy chose, then at each step the policy's own clouds, attention, MRP and
-/// action, and the episode's progress. Between steps it holds the robot while the supervisor
-/// pauses, and ends the episode when the agent quits.
+/// What the page (and, when asked, ROS 2) is shown of an episode as it runs, as an observer
+/// of the episode loop: the module the policy chose, then at each step the policy's own
+/// clouds, attention, MRP and action, and the episode's progress. Between steps it holds the
+/// robot while the supervisor pauses, and ends the episode when the agent quits.
 pub(super) struct LivePublisher<'a> {
     link: &'a Link,
+    ros: Option<&'a StatePublisher>,
     control: &'a Control,
     sequence: &'a AtomicU64,
     rng: Rng,
@@ -252,6 +287,8 @@ pub(super) struct LivePublisher<'a> {
     method: Method,
     /// The learner's modules as the episode began; acting changes none of them.
     modules: ModulesStatus,
+    /// The same, with the episode's choice marked.
+    chosen: ModulesStatus,
     /// Each module's task guess, by module index.
     task_guesses: Vec<Option<String>>,
     /// The episode as the page sees it, step by step.
@@ -266,6 +303,8 @@ pub(super) struct LiveOutlet<'a> {
     pub(super) sequence: &'a AtomicU64,
     /// At most this many points in a published cloud.
     pub(super) points: usize,
+    /// The agent's state on ROS 2 too, when asked.
+    pub(super) ros: Option<&'a StatePublisher>,
 }
 
 impl<'a> LivePublisher<'a> {
@@ -283,6 +322,8 @@ impl<'a> LivePublisher<'a> {
             .collect();
         Self {
             link: outlet.link,
+            ros: outlet.ros,
+            chosen: modules.clone(),
             control: outlet.control,
             sequence: outlet.sequence,
             rng,
@@ -303,6 +344,8 @@ impl EpisodeObserver for LivePublisher<'_> {
         let mut status = self.modules.clone();
         mark_choice(&mut status, self.method, Some(module), &start.scores);
         self.link.publish(Stream::Modules, &status)?;
+        self.chosen = status;
+        self.publish_ros_status();
         Ok(())
     }
 
@@ -313,8 +356,14 @@ impl EpisodeObserver for LivePublisher<'_> {
         let sequence = self.sequence.fetch_add(1, Ordering::Relaxed);
         let (a, module) = match decided {
             PolicyStep::Learned { decision, module } => {
-                let frame = live_frame(decision, sequence, self.points, &mut self.rng)?;
+                let cloud = live_cloud(decision, self.points, &mut self.rng);
+                let frame = live_frame(decision, &cloud, sequence)?;
                 self.link.publish_cloud(Stream::Cloud, &frame)?;
+                if let Some(ros) = self.ros
+                    && let Err(e) = ros.publish_step(&cloud.view(decision, frame.stamp_ns))
+                {
+                    tracing::warn!("the agent's state on ROS 2: {e}");
+                }
                 (decision.action, module.unwrap_or(self.episode.module))
             }
             // Nothing behind the action to draw: the page keeps its last cloud.
@@ -347,7 +396,28 @@ impl EpisodeObserver for LivePublisher<'_> {
             0.0
         };
         self.link.publish(Stream::Episode, &self.episode)?;
+        self.publish_ros_status();
         Ok(())
+    }
+}
+
+impl LivePublisher<'_> {
+    /// The episode as it ended (its score and why), to the page and ROS 2.
+    pub(super) fn ended(&mut self, status: EpisodeStatus) -> anyhow::Result<()> {
+        self.episode = status;
+        self.link.publish(Stream::Episode, &self.episode)?;
+        self.publish_ros_status();
+        Ok(())
+    }
+
+    /// A lost ROS 2 message is logged, not an end of the episode: the page is the
+    /// supervisor's, ROS 2 only a view of it.
+    fn publish_ros_status(&self) {
+        if let Some(ros) = self.ros
+            && let Err(e) = ros.publish_status(&self.chosen, &self.episode)
+        {
+            tracing::warn!("the agent's state on ROS 2: {e}");
+        }
     }
 }
 
@@ -412,7 +482,7 @@ mod tests {
             shown.len() < cloud.len(),
             "the context frame's points are left out"
         );
-        let frame = live_frame(&d, 9, usize::MAX, &mut Rng::seed_from_u64(2)).unwrap();
+        let frame = live_frame(&d, &live_cloud(&d, usize::MAX, &mut Rng::seed_from_u64(2)), 9).unwrap();
         assert_eq!(frame.len(), shown.len());
         for i in 0..frame.len() {
             let p = frame.position(i);
@@ -443,7 +513,7 @@ mod tests {
         let most = d.action_attention.iter().map(|(_, w)| *w).fold(0.0, f32::max);
         assert!(frame.action_attention_max > 0.0 && frame.action_attention_max <= most);
 
-        let capped = live_frame(&d, 10, 50, &mut Rng::seed_from_u64(2)).unwrap();
+        let capped = live_frame(&d, &live_cloud(&d, 50, &mut Rng::seed_from_u64(2)), 10).unwrap();
         assert_eq!(capped.len(), 50, "at most --points points");
     }
 }

@@ -3,7 +3,10 @@
 use crate::robot::kinematics::IkOptions;
 use crate::ros2::DdsConfig;
 use crate::ros2::bridge::{ArmJointName, BridgeOptions, ServiceLayout};
+use crate::ros2::names::{Remap, RosNames};
+use crate::ros2::topics;
 use crate::sim::SimConfig;
+use anyhow::Context;
 use clap::Args;
 use std::net::IpAddr;
 use std::path::PathBuf;
@@ -76,14 +79,29 @@ pub struct DdsFlags {
     /// address of this machine to reach a robot elsewhere.
     #[arg(long = "dds-interface", value_name = "IP", default_values_t = [IpAddr::from([127, 0, 0, 1])])]
     pub interfaces: Vec<IpAddr>,
+
+    /// Put every ROS 2 name Saner reads or writes under this namespace, as for a robot
+    /// launched under one (`/kitchen`: `/kitchen/camera/color/image_raw`,
+    /// `/kitchen/saner/cloud`). Default: the root, the Stretch's own names.
+    #[arg(long = "namespace", value_name = "NS", default_value = "/")]
+    pub namespace: String,
+
+    /// Remap a name, ROS-style, e.g. `/camera/color/image_raw:=/my/camera` (repeatable).
+    /// FROM is a name as the Stretch and Saner use it (an unknown one is refused, listing
+    /// them); an absolute TO is used as it is, a relative one goes under --namespace.
+    #[arg(long = "remap", value_name = "FROM:=TO")]
+    pub remaps: Vec<Remap>,
 }
 
 impl DdsFlags {
-    pub fn config(&self) -> DdsConfig {
-        DdsConfig {
+    pub fn config(&self) -> anyhow::Result<DdsConfig> {
+        let names = RosNames::new(&self.namespace, self.remaps.clone(), &topics::known_names())
+            .context("--namespace / --remap")?;
+        Ok(DdsConfig {
             domain_id: self.domain_id,
             interfaces: self.interfaces.clone(),
-        }
+            names,
+        })
     }
 }
 

@@ -1,6 +1,6 @@
 //! `saner robot`: the agent on a Stretch over ROS 2, and the check of what a robot publishes.
 
-use super::flags::{BridgeFlags, DdsFlags};
+use super::flags::BridgeFlags;
 use super::serve::ServeArgs;
 use crate::agent::Backend;
 use clap::Args;
@@ -23,9 +23,6 @@ pub struct RobotArgs {
     pub seconds: f64,
 
     #[command(flatten)]
-    pub dds: DdsFlags,
-
-    #[command(flatten)]
     pub bridge: BridgeFlags,
 
     #[command(flatten)]
@@ -34,17 +31,21 @@ pub struct RobotArgs {
 
 pub fn run(args: &RobotArgs) -> anyhow::Result<()> {
     if args.check {
-        let (report, _listener) = crate::ros2::check::check(&args.dds.config(), args.seconds)?;
+        let (report, _listener) = crate::ros2::check::check(&args.agent.dds.config()?, args.seconds)?;
         print!("{}", report.render());
         use std::io::Write;
         let _ = std::io::stdout().flush();
         // Exits with the listener still joined (see `check`).
         std::process::exit(if report.ready() { 0 } else { 1 });
     }
+    let mut agent = args.agent.config()?;
+    let dds = args.agent.dds.config()?;
+    // Connected over ROS 2, the agent always shows its state there.
+    agent.ros2_state = Some(dds.clone());
     crate::agent::run(
-        &args.agent.config()?,
+        &agent,
         &Backend::Ros2 {
-            dds: args.dds.config(),
+            dds,
             bridge: args.bridge.options(),
         },
     )

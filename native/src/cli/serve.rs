@@ -1,6 +1,6 @@
 //! `saner serve`: the agent with its supervisor page, in the simulated kitchen.
 
-use super::flags::SimFlags;
+use super::flags::{DdsFlags, SimFlags};
 use crate::agent::{AgentConfig, Backend};
 use crate::device::DeviceChoice;
 use crate::experiment::NetworkSize;
@@ -86,6 +86,17 @@ pub struct ServeArgs {
     #[arg(long, value_name = "POINTS")]
     pub cloud_test: Option<usize>,
 
+    /// Also publish the agent's state on ROS 2, so RViz2, Foxglove and `ros2 bag record`
+    /// see what the page shows: /saner/cloud (the policy's cloud with both streams'
+    /// attention), /saner/markers (the MRP, the predicted end-effector pose, the gripper
+    /// opening), /saner/status (modules and episode as JSON). `saner robot --ros2` always
+    /// does.
+    #[arg(long)]
+    pub ros2_publish: bool,
+
+    #[command(flatten)]
+    pub dds: DdsFlags,
+
     #[command(flatten)]
     pub sim: SimFlags,
 
@@ -126,6 +137,11 @@ impl ServeArgs {
             ik: self.sim.ik.options(),
             device: self.device,
             seed: self.seed,
+            ros2_state: if self.ros2_publish {
+                Some(self.dds.config()?)
+            } else {
+                None
+            },
         })
     }
 }

@@ -185,7 +185,7 @@ pub fn run(command: &SimCommand) -> anyhow::Result<()> {
         }
         SimCommand::Eval(args) => eval(args),
         SimCommand::Show(args) => show(args),
-        SimCommand::Serve(args) => crate::ros2::sim_server::run(&args.config()),
+        SimCommand::Serve(args) => crate::ros2::sim_server::run(&args.config()?),
         SimCommand::Run(args) => {
             // The expert's demonstrations are the same every run: a rerun replaces them.
             write_demos(&args.out, &Task::ALL, &[], &args.sim.config(), true)?;
@@ -494,15 +494,15 @@ pub struct SimServeArgs {
 }
 
 impl SimServeArgs {
-    fn config(&self) -> SimServerConfig {
-        SimServerConfig {
+    fn config(&self) -> anyhow::Result<SimServerConfig> {
+        Ok(SimServerConfig {
             task: self.task,
             setting: self.setting.clone(),
             camera_hz: self.camera_hz,
             joint_hz: self.joint_hz,
             speed: self.speed,
             sim: self.sim.config(),
-            dds: self.dds.config(),
-        }
+            dds: self.dds.config()?,
+        })
     }
 }

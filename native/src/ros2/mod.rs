@@ -4,11 +4,15 @@
 //!
 //! Everything speaks DDS through `ros2-client` (RustDDS; no ROS install): the messages are
 //! saner-shared's `ros` structs, in Humble's field order, wrapped in [`Ros`] for ros2-client.
-//! Names, types and QoS of every topic are in [`topics`], one table for all three sides.
+//! Names, types and QoS of every topic are in [`topics`], one table for all three sides;
+//! each name goes through the namespace and remappings of [`names::RosNames`]. The agent's
+//! own state (what the page shows) is published by [`state`].
 
 pub mod bridge;
 pub mod check;
+pub mod names;
 pub mod sim_server;
+pub mod state;
 
 /// ros2-client itself, for tests and benchmarks that stand up their own nodes.
 pub use ros2_client;
@@ -54,6 +58,9 @@ pub struct DdsConfig {
     /// default: the agent runs on the robot's own computer. Give the robot network's
     /// address of this machine to reach a robot elsewhere.
     pub interfaces: Vec<IpAddr>,
+
+    /// The namespace and remappings every topic, service and action name goes through.
+    pub names: names::RosNames,
 }
 
 /// `$ROS_DOMAIN_ID` when it holds a domain, else 0, as ROS 2 itself chooses.
@@ -69,6 +76,7 @@ impl Default for DdsConfig {
         Self {
             domain_id: 0,
             interfaces: vec![IpAddr::from([127, 0, 0, 1])],
+            names: names::RosNames::default(),
         }
     }
 }
@@ -83,6 +91,16 @@ impl DdsConfig {
             .build()
             .map_err(Ros2Error::dds)?;
         Context::from_domain_participant(participant).map_err(Ros2Error::dds)
+    }
+
+    /// A name of Saner's tables (`namespace` and `base`) as it is on this robot.
+    pub fn name(&self, namespace: &str, base: &str) -> Result<Name, Ros2Error> {
+        self.names.name(namespace, base)
+    }
+
+    /// `spec`'s topic name on this robot.
+    pub fn topic_name(&self, spec: &topics::TopicSpec) -> Result<Name, Ros2Error> {
+        self.names.name(spec.namespace, spec.base)
     }
 
     /// A node named `name` in the root namespace.
@@ -120,7 +138,8 @@ pub mod topics {
     }
 
     impl TopicSpec {
-        /// The ROS name, `/camera/color/image_raw`.
+        /// The ROS name as Saner's table gives it, `/camera/color/image_raw` (before
+        /// [`names::RosNames`] moves it).
         pub fn ros_name(&self) -> String {
             if self.namespace == "/" {
                 format!("/{}", self.base)
@@ -137,10 +156,6 @@ pub mod topics {
         /// The DDS type name, `sensor_msgs::msg::dds_::Image_`.
         pub fn dds_type(&self) -> String {
             format!("{}::msg::dds_::{}_", self.package, self.type_name)
-        }
-
-        pub fn name(&self) -> Result<Name, Ros2Error> {
-            ros_name(self.namespace, self.base)
         }
 
         pub fn qos(&self) -> QosProfile {
@@ -221,6 +236,39 @@ pub mod topics {
     /// Every topic the agent reads, in the order `saner robot --check` lists them.
     pub const OBSERVED: [TopicSpec; 7] = [COLOR, DEPTH, COLOR_INFO, DEPTH_INFO, JOINT_STATES, TF, TF_STATIC];
 
+    /// The agent's state, as the page shows it: the cloud the policy saw with both streams'
+    /// attention, in `base_link`.
+    pub const AGENT_CLOUD: TopicSpec = TopicSpec {
+        namespace: "/saner",
+        base: "cloud",
+        package: "sensor_msgs",
+        type_name: "PointCloud2",
+        sensor: false,
+        required: false,
+        expected_hz: 1.0,
+    };
+    /// The MRP, the predicted end-effector pose and the gripper opening.
+    pub const AGENT_MARKERS: TopicSpec = TopicSpec {
+        namespace: "/saner",
+        base: "markers",
+        package: "visualization_msgs",
+        type_name: "MarkerArray",
+        sensor: false,
+        required: false,
+        expected_hz: 1.0,
+    };
+    /// The modules and the episode, as versioned JSON.
+    pub const AGENT_STATUS: TopicSpec = TopicSpec {
+        namespace: "/saner",
+        base: "status",
+        package: "std_msgs",
+        type_name: "String",
+        sensor: false,
+        required: false,
+        expected_hz: 0.0,
+    };
+    pub const AGENT_STATE: [TopicSpec; 3] = [AGENT_CLOUD, AGENT_MARKERS, AGENT_STATUS];
+
     /// The driver's trajectory action.
     pub const TRAJECTORY_ACTION: (&str, &str) = ("/stretch_controller", "follow_joint_trajectory");
     /// The driver's mode switches and stop (`std_srvs/Trigger`).
@@ -236,6 +284,23 @@ pub mod topics {
     /// Fault injection: the simulated camera stops, or starts again, publishing.
     pub const SIM_CAMERA_OFF: &str = "camera_off";
     pub const SIM_CAMERA_ON: &str = "camera_on";
+
+    /// Every name Saner reads or writes, as its tables give them: what `--remap` may name.
+    pub fn known_names() -> Vec<String> {
+        let mut names: Vec<String> = OBSERVED
+            .iter()
+            .chain(&AGENT_STATE)
+            .map(TopicSpec::ros_name)
+            .collect();
+        names.push(format!("{}/{}", TRAJECTORY_ACTION.0, TRAJECTORY_ACTION.1));
+        for service in [POSITION_MODE, NAVIGATION_MODE, TRAJECTORY_MODE, STOP_THE_ROBOT] {
+            names.push(format!("/{service}"));
+        }
+        for service in [SIM_EPISODE, SIM_RESET, SIM_CAMERA_OFF, SIM_CAMERA_ON] {
+            names.push(format!("{SIM_NAMESPACE}/{service}"));
+        }
+        names
+    }
 
     /// The QoS of a camera stream: best effort, the latest sample only. A best-effort reader
     /// matches both best-effort and reliable writers.
@@ -267,15 +332,25 @@ pub mod topics {
 /// A publisher of a saner-shared message on one of [`topics`].
 pub type TopicPublisher<T> = ros2_client::Publisher<Ros<T>>;
 
-/// Publish `T` on `spec`'s topic with its QoS.
+/// Publish `T` on `spec`'s topic, as `dds` names it, with its QoS.
 pub fn topic_publisher<T: Serialize>(
     node: &mut Node,
+    dds: &DdsConfig,
     spec: &topics::TopicSpec,
 ) -> Result<TopicPublisher<T>, Ros2Error> {
-    let qos = spec.qos();
+    topic_publisher_with(node, dds, spec, spec.qos())
+}
+
+/// [`topic_publisher`] with another QoS.
+pub fn topic_publisher_with<T: Serialize>(
+    node: &mut Node,
+    dds: &DdsConfig,
+    spec: &topics::TopicSpec,
+    qos: QosProfile,
+) -> Result<TopicPublisher<T>, Ros2Error> {
     let topic = node
         .create_topic(
-            &spec.name()?,
+            &dds.topic_name(spec)?,
             ros2_client::MessageTypeName::new(spec.package, spec.type_name),
             &qos,
         )

@@ -81,18 +81,19 @@ fn mcap_and_rosbags_read_what_was_written() {
 }
 
 /// A bag written by rosbags' own rosbag2 writer (an independent MCAP writer, metadata
-/// version 8) reads back with the TF chain composed.
-#[test]
-fn a_bag_written_by_rosbags_reads_back() {
+/// version 8), with raw images or (`compressed`) image_transport's compressed ones, reads
+/// back with the TF chain composed and the same pixels.
+fn check_rosbags_bag(mode: &str) {
     use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
     let root = tempdir();
-    let dir = root.join("from-rosbags");
+    let dir = root.join(format!("from-rosbags-{mode}"));
     let pythonpath = std::env::var("SANER_PYTHONPATH")
         .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../.deps/pytools").to_owned());
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/recording/rosbags_bag.py");
     let output = Command::new("python3")
         .arg(&script)
         .arg(&dir)
+        .arg(mode)
         .env("PYTHONPATH", &pythonpath)
         .output()
         .unwrap_or_else(|e| panic!("cannot run python3 ({e}); run scripts/setup"));
@@ -147,4 +148,14 @@ fn a_bag_written_by_rosbags_reads_back() {
     let summary = saner_native::store::recording::summarize(&dir).unwrap();
     assert_eq!((summary.frame_count, summary.keyframe_marks.len()), (2, 1));
     std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn a_bag_written_by_rosbags_reads_back() {
+    check_rosbags_bag("raw");
+}
+
+#[test]
+fn a_bag_of_compressed_images_written_by_rosbags_reads_back_the_same_frames() {
+    check_rosbags_bag("compressed");
 }

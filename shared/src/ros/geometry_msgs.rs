@@ -84,3 +84,30 @@ ros_message!(
     "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n",
     [Vector3]
 );
+
+/// `geometry_msgs/msg/Point`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Point {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+ros_message!(
+    Point,
+    "geometry_msgs/msg/Point",
+    "float64 x\nfloat64 y\nfloat64 z\n",
+    []
+);
+
+/// `geometry_msgs/msg/Pose`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose {
+    pub position: Point,
+    pub orientation: Quaternion,
+}
+ros_message!(
+    Pose,
+    "geometry_msgs/msg/Pose",
+    "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n",
+    [Point, Quaternion]
+);

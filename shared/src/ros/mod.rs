@@ -27,6 +27,7 @@ pub mod std_msgs;
 pub mod std_srvs;
 pub mod tf2_msgs;
 pub mod trajectory_msgs;
+pub mod visualization_msgs;
 
 pub use cdr::{CDR_BE, CDR_LE, CdrError, decode, encode};
 pub use schema::{MessageSchema, RosMessage};

@@ -138,3 +138,19 @@ ros_message!(
     "std_msgs/Header header\nuint32 height\nuint32 width\nsensor_msgs/PointField[] fields\nbool is_bigendian\nuint32 point_step\nuint32 row_step\nuint8[] data\nbool is_dense\n",
     [Header, PointField]
 );
+
+/// `sensor_msgs/msg/CompressedImage`: `format` names the codec (`jpeg`, `png`, or
+/// image_transport's `16UC1; compressedDepth png`), `data` is the compressed bytes.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct CompressedImage {
+    pub header: Header,
+    pub format: String,
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+}
+ros_message!(
+    CompressedImage,
+    "sensor_msgs/msg/CompressedImage",
+    "std_msgs/Header header\nstring format\nuint8[] data\n",
+    [Header]
+);

@@ -171,9 +171,77 @@ fn joint_trajectory_matches_rosbags() {
     check(&trajectory, data::JOINT_TRAJECTORY_LE, None);
 }
 
+#[test]
+fn compressed_image_and_string_match_rosbags() {
+    use saner_shared::ros::sensor_msgs::CompressedImage;
+    use saner_shared::ros::std_msgs::StringMessage;
+    let compressed = CompressedImage {
+        header: header(3, 4, camera_frame()),
+        format: "jpeg".into(),
+        data: vec![0xFF, 0xD8, 0xFF, 0xD9],
+    };
+    check(&compressed, data::COMPRESSED_IMAGE_LE, None);
+    let status = StringMessage {
+        data: r#"{"version":1,"module":2}"#.into(),
+    };
+    check(&status, data::STRING_LE, None);
+}
+
+#[test]
+fn marker_array_matches_rosbags() {
+    use saner_shared::ros::geometry_msgs::{Point, Pose};
+    use saner_shared::ros::std_msgs::ColorRGBA;
+    use saner_shared::ros::visualization_msgs::{Marker, MarkerArray};
+    let colour = |r, g, b, a| ColorRGBA { r, g, b, a };
+    let point = |x, y, z| Point { x, y, z };
+    let marker = |id, kind, pose, scale: [f64; 3], color| Marker {
+        header: header(11, 12, "base_link"),
+        ns: "saner".into(),
+        id,
+        kind,
+        action: Marker::ADD,
+        pose,
+        scale: Vector3 {
+            x: scale[0],
+            y: scale[1],
+            z: scale[2],
+        },
+        color,
+        ..Marker::default()
+    };
+    let markers = MarkerArray {
+        markers: vec![
+            marker(
+                0,
+                Marker::SPHERE,
+                Pose {
+                    position: point(0.5, -0.25, 0.75),
+                    orientation: Quaternion::default(),
+                },
+                [0.04, 0.04, 0.04],
+                colour(0.0, 1.0, 0.5, 1.0),
+            ),
+            Marker {
+                points: vec![point(0.1, 0.2, 0.3), point(0.4, 0.5, 0.625)],
+                colors: vec![colour(0.5, 0.25, 0.125, 1.0)],
+                text: "gripper 0.25".into(),
+                ..marker(
+                    1,
+                    Marker::ARROW,
+                    Pose::default(),
+                    [0.01, 0.02, 0.0],
+                    colour(1.0, 0.0, 0.0, 0.75),
+                )
+            },
+        ],
+    };
+    check(&markers, data::MARKER_ARRAY_LE, Some(data::MARKER_ARRAY_BE));
+}
+
 /// `RosMessage::definition` for a type name, for every type rosbags knows.
 fn definition_of(type_name: &str) -> Option<String> {
     use saner_shared::ros::{builtin_interfaces as bi, geometry_msgs as gm, sensor_msgs as sm};
+    use saner_shared::ros::{std_msgs as std, visualization_msgs as vm};
     use saner_shared::ros::{tf2_msgs as tf2, trajectory_msgs as tm};
     macro_rules! by_name {
         ($($t:ty),*) => {
@@ -199,14 +267,23 @@ fn definition_of(type_name: &str) -> Option<String> {
         tm::JointTrajectoryPoint,
         tm::JointTrajectory,
         tm::MultiDOFJointTrajectoryPoint,
-        tm::MultiDOFJointTrajectory
+        tm::MultiDOFJointTrajectory,
+        gm::Point,
+        gm::Pose,
+        std::ColorRGBA,
+        std::StringMessage,
+        sm::CompressedImage,
+        vm::UVCoordinate,
+        vm::MeshFile,
+        vm::Marker,
+        vm::MarkerArray
     );
     None
 }
 
 #[test]
 fn definitions_match_rosbags_text() {
-    assert_eq!(data::DEFINITIONS.len(), 19);
+    assert_eq!(data::DEFINITIONS.len(), 28);
     for (type_name, expected, _md5) in data::DEFINITIONS {
         let ours = definition_of(type_name).unwrap_or_else(|| panic!("no Rust type for {type_name}"));
         assert_eq!(&ours, expected, "definition of {type_name}");

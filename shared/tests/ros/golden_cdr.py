@@ -32,6 +32,15 @@ TransformStamped = T['geometry_msgs/msg/TransformStamped']
 TFMessage = T['tf2_msgs/msg/TFMessage']
 JointTrajectory = T['trajectory_msgs/msg/JointTrajectory']
 JointTrajectoryPoint = T['trajectory_msgs/msg/JointTrajectoryPoint']
+Point = T['geometry_msgs/msg/Point']
+Pose = T['geometry_msgs/msg/Pose']
+ColorRGBA = T['std_msgs/msg/ColorRGBA']
+String = T['std_msgs/msg/String']
+CompressedImage = T['sensor_msgs/msg/CompressedImage']
+Marker = T['visualization_msgs/msg/Marker']
+MarkerArray = T['visualization_msgs/msg/MarkerArray']
+MeshFile = T['visualization_msgs/msg/MeshFile']
+UVCoordinate = T['visualization_msgs/msg/UVCoordinate']
 
 
 def f64(values):
@@ -96,6 +105,40 @@ trajectory = JointTrajectory(
     ],
 )
 
+compressed = CompressedImage(
+    header=Header(stamp=Time(sec=3, nanosec=4), frame_id='camera_color_optical_frame'),
+    format='jpeg', data=np.array([0xFF, 0xD8, 0xFF, 0xD9], dtype=np.uint8),
+)
+
+status = String(data='{"version":1,"module":2}')
+
+
+def marker(id_, type_, pose, scale, color, points=(), colors=(), text=''):
+    return Marker(
+        header=Header(stamp=Time(sec=11, nanosec=12), frame_id='base_link'),
+        ns='saner', id=id_, type=type_, action=0, pose=pose,
+        scale=Vector3(x=scale[0], y=scale[1], z=scale[2]),
+        color=ColorRGBA(r=color[0], g=color[1], b=color[2], a=color[3]),
+        lifetime=Duration(sec=0, nanosec=0), frame_locked=False,
+        points=list(points), colors=list(colors), texture_resource='',
+        texture=CompressedImage(header=Header(stamp=Time(sec=0, nanosec=0), frame_id=''), format='',
+                                data=np.array([], dtype=np.uint8)),
+        uv_coordinates=[], text=text, mesh_resource='',
+        mesh_file=MeshFile(filename='', data=np.array([], dtype=np.uint8)),
+        mesh_use_embedded_materials=False,
+    )
+
+
+markers = MarkerArray(markers=[
+    marker(0, 2, Pose(position=Point(x=0.5, y=-0.25, z=0.75),
+                      orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+           (0.04, 0.04, 0.04), (0.0, 1.0, 0.5, 1.0)),
+    marker(1, 0, Pose(position=Point(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+           (0.01, 0.02, 0.0), (1.0, 0.0, 0.0, 0.75),
+           points=[Point(x=0.1, y=0.2, z=0.3), Point(x=0.4, y=0.5, z=0.625)],
+           colors=[ColorRGBA(r=0.5, g=0.25, b=0.125, a=1.0)], text='gripper 0.25'),
+])
+
 CASES = [
     ('HEADER', header, 'std_msgs/msg/Header'),
     ('IMAGE', image, 'sensor_msgs/msg/Image'),
@@ -103,8 +146,11 @@ CASES = [
     ('JOINT_STATE', joint_state, 'sensor_msgs/msg/JointState'),
     ('TF_MESSAGE', tf, 'tf2_msgs/msg/TFMessage'),
     ('JOINT_TRAJECTORY', trajectory, 'trajectory_msgs/msg/JointTrajectory'),
+    ('COMPRESSED_IMAGE', compressed, 'sensor_msgs/msg/CompressedImage'),
+    ('STRING', status, 'std_msgs/msg/String'),
+    ('MARKER_ARRAY', markers, 'visualization_msgs/msg/MarkerArray'),
 ]
-BIG_ENDIAN = {'HEADER', 'JOINT_STATE', 'CAMERA_INFO'}
+BIG_ENDIAN = {'HEADER', 'JOINT_STATE', 'CAMERA_INFO', 'MARKER_ARRAY'}
 
 # Every type the Rust crate defines that rosbags' Humble store has (it has no services or
 # actions, so std_srvs and control_msgs are not here).
@@ -117,6 +163,10 @@ DEFINED = [
     'trajectory_msgs/msg/JointTrajectoryPoint', 'trajectory_msgs/msg/JointTrajectory',
     'trajectory_msgs/msg/MultiDOFJointTrajectoryPoint',
     'trajectory_msgs/msg/MultiDOFJointTrajectory',
+    'geometry_msgs/msg/Point', 'geometry_msgs/msg/Pose', 'std_msgs/msg/ColorRGBA',
+    'std_msgs/msg/String', 'sensor_msgs/msg/CompressedImage', 'visualization_msgs/msg/UVCoordinate',
+    'visualization_msgs/msg/MeshFile', 'visualization_msgs/msg/Marker',
+    'visualization_msgs/msg/MarkerArray',
 ]
 
 

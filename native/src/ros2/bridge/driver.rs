@@ -7,7 +7,7 @@ use crate::robot::safety::SafeCommand;
 use crate::robot::urdf::Urdf;
 use crate::robot::{Arm, JointDriver, Motion, Robot, RobotError};
 use crate::ros2::topics::{self};
-use crate::ros2::{DdsConfig, Ros, Ros2Error, ros_name};
+use crate::ros2::{DdsConfig, Ros, Ros2Error};
 use ros2_client::action::ActionClientQosPolicies;
 use ros2_client::action_msgs::GoalStatusEnum;
 use ros2_client::{ActionTypeName, Node, ServiceTypeName};
@@ -70,7 +70,8 @@ impl Ros2Robot {
         let action: TrajectoryClient = node
             .create_action_client(
                 mapping,
-                &ros_name(topics::TRAJECTORY_ACTION.0, topics::TRAJECTORY_ACTION.1).map_err(from_ros2)?,
+                &dds.name(topics::TRAJECTORY_ACTION.0, topics::TRAJECTORY_ACTION.1)
+                    .map_err(from_ros2)?,
                 &ActionTypeName::new("control_msgs", "FollowJointTrajectory"),
                 ActionClientQosPolicies {
                     goal_service: qos.clone(),
@@ -85,7 +86,7 @@ impl Ros2Robot {
             let qos = topics::reliable_qos(10);
             node.create_client(
                 mapping,
-                &ros_name(namespace, base).map_err(from_ros2)?,
+                &dds.name(namespace, base).map_err(from_ros2)?,
                 &ServiceTypeName::new("std_srvs", "Trigger"),
                 qos.clone(),
                 qos,

@@ -296,7 +296,7 @@ impl Listener {
             }
         });
         let shared = Arc::new(Shared::default());
-        let loops = subscribe_all(&mut node, &shared)?;
+        let loops = subscribe_all(&mut node, dds, &shared)?;
         let (stop_reading, stopped) = futures::channel::oneshot::channel::<()>();
         std::thread::Builder::new()
             .name("saner-ros2-read".into())
@@ -445,9 +445,14 @@ impl Listener {
 /// not `Send`, so they cannot move between a multi-threaded runtime's workers).
 pub(super) type ReadLoop = Box<dyn FnOnce() -> futures::future::LocalBoxFuture<'static, ()> + Send>;
 
-pub(super) fn subscribe_all(node: &mut Node, shared: &Arc<Shared>) -> Result<Vec<ReadLoop>, RobotError> {
+pub(super) fn subscribe_all(
+    node: &mut Node,
+    dds: &DdsConfig,
+    shared: &Arc<Shared>,
+) -> Result<Vec<ReadLoop>, RobotError> {
     fn read_loop<M, F>(
         node: &mut Node,
+        dds: &DdsConfig,
         spec: TopicSpec,
         qos: ros2_client::QosProfile,
         shared: &Arc<Shared>,
@@ -459,7 +464,7 @@ pub(super) fn subscribe_all(node: &mut Node, shared: &Arc<Shared>) -> Result<Vec
     {
         let topic = node
             .create_topic(
-                &spec.name().map_err(from_ros2)?,
+                &dds.topic_name(&spec).map_err(from_ros2)?,
                 ros2_client::MessageTypeName::new(spec.package, spec.type_name),
                 &qos,
             )
@@ -485,12 +490,20 @@ pub(super) fn subscribe_all(node: &mut Node, shared: &Arc<Shared>) -> Result<Vec
         }))
     }
     Ok(vec![
-        read_loop::<Image, _>(node, topics::COLOR, topics::sensor_qos(), shared, on_color)?,
-        read_loop::<Image, _>(node, topics::DEPTH, topics::sensor_qos(), shared, on_depth)?,
-        read_loop::<CameraInfo, _>(node, topics::COLOR_INFO, topics::sensor_qos(), shared, on_info)?,
+        read_loop::<Image, _>(node, dds, topics::COLOR, topics::sensor_qos(), shared, on_color)?,
+        read_loop::<Image, _>(node, dds, topics::DEPTH, topics::sensor_qos(), shared, on_depth)?,
+        read_loop::<CameraInfo, _>(
+            node,
+            dds,
+            topics::COLOR_INFO,
+            topics::sensor_qos(),
+            shared,
+            on_info,
+        )?,
         // Only counted, for the check: the aligned depth image shares the colour image's K.
         read_loop::<CameraInfo, _>(
             node,
+            dds,
             topics::DEPTH_INFO,
             topics::sensor_qos(),
             shared,
@@ -502,16 +515,23 @@ pub(super) fn subscribe_all(node: &mut Node, shared: &Arc<Shared>) -> Result<Vec
         // Best effort matches the driver's reliable writer too, and a late state is useless.
         read_loop::<JointState, _>(
             node,
+            dds,
             topics::JOINT_STATES,
             topics::sensor_qos(),
             shared,
             on_joints,
         )?,
-        read_loop::<TFMessage, _>(node, topics::TF, topics::reliable_qos(100), shared, |s, m| {
-            on_tf(s, &topics::TF, m, false)
-        })?,
         read_loop::<TFMessage, _>(
             node,
+            dds,
+            topics::TF,
+            topics::reliable_qos(100),
+            shared,
+            |s, m| on_tf(s, &topics::TF, m, false),
+        )?,
+        read_loop::<TFMessage, _>(
+            node,
+            dds,
             topics::TF_STATIC,
             topics::static_qos(100),
             shared,

@@ -75,8 +75,12 @@ struct Publishers {
     tf: Publisher<Ros<TFMessage>>,
 }
 
-fn publisher<M: serde::Serialize>(node: &mut Node, spec: &TopicSpec) -> anyhow::Result<Publisher<Ros<M>>> {
-    topic_publisher(node, spec).with_context(|| format!("publishing {}", spec.ros_name()))
+fn publisher<M: serde::Serialize>(
+    node: &mut Node,
+    dds: &DdsConfig,
+    spec: &TopicSpec,
+) -> anyhow::Result<Publisher<Ros<M>>> {
+    topic_publisher(node, dds, spec).with_context(|| format!("publishing {}", spec.ros_name()))
 }
 
 /// Serve the simulated robot until Ctrl-C (or `quit` is raised).
@@ -130,15 +134,15 @@ pub fn serve(args: &SimServerConfig, quit: &AtomicBool) -> anyhow::Result<()> {
         }
     });
     let publishers = Publishers {
-        color: publisher(&mut node, &topics::COLOR)?,
-        depth: publisher(&mut node, &topics::DEPTH)?,
-        color_info: publisher(&mut node, &topics::COLOR_INFO)?,
-        depth_info: publisher(&mut node, &topics::DEPTH_INFO)?,
-        joints: publisher(&mut node, &topics::JOINT_STATES)?,
-        tf: publisher(&mut node, &topics::TF)?,
+        color: publisher(&mut node, &args.dds, &topics::COLOR)?,
+        depth: publisher(&mut node, &args.dds, &topics::DEPTH)?,
+        color_info: publisher(&mut node, &args.dds, &topics::COLOR_INFO)?,
+        depth_info: publisher(&mut node, &args.dds, &topics::DEPTH_INFO)?,
+        joints: publisher(&mut node, &args.dds, &topics::JOINT_STATES)?,
+        tf: publisher(&mut node, &args.dds, &topics::TF)?,
     };
     let (work_tx, work_rx) = mpsc::channel::<Work>();
-    serve_action(&runtime, &mut node, work_tx.clone())?;
+    serve_action(&runtime, &mut node, &args.dds, work_tx.clone())?;
     for (namespace, service, make) in [
         (
             "/",
@@ -161,7 +165,15 @@ pub fn serve(args: &SimServerConfig, quit: &AtomicBool) -> anyhow::Result<()> {
             Work::Camera(true, tx)
         }),
     ] {
-        serve_trigger(&runtime, &mut node, namespace, service, make, work_tx.clone())?;
+        serve_trigger(
+            &runtime,
+            &mut node,
+            &args.dds,
+            namespace,
+            service,
+            make,
+            work_tx.clone(),
+        )?;
     }
     drop(work_tx);
     println!(

@@ -3,7 +3,7 @@
 
 use super::*;
 use crate::ros2::topics::{self};
-use crate::ros2::{Ros, ros_name};
+use crate::ros2::{DdsConfig, Ros};
 use crate::sim::world::SimMotion;
 use ros2_client::action::{ActionServerQosPolicies, AsyncActionServer, GoalEndStatus, GoalId};
 use ros2_client::{ActionTypeName, Node, ServiceMapping, ServiceTypeName};
@@ -57,6 +57,7 @@ pub(super) type TriggerServer = ros2_client::service::Server<Ros<TriggerRequest>
 pub(super) fn serve_trigger(
     runtime: &tokio::runtime::Runtime,
     node: &mut Node,
+    dds: &DdsConfig,
     namespace: &str,
     service: &str,
     make: fn(oneshot::Sender<TriggerResponse>) -> Work,
@@ -66,7 +67,7 @@ pub(super) fn serve_trigger(
     let server: TriggerServer = node
         .create_server(
             ServiceMapping::Enhanced,
-            &ros_name(namespace, service)?,
+            &dds.name(namespace, service)?,
             &ServiceTypeName::new("std_srvs", "Trigger"),
             qos.clone(),
             qos,
@@ -106,13 +107,14 @@ pub(super) type TrajectoryServer = AsyncActionServer<
 pub(super) fn serve_action(
     runtime: &tokio::runtime::Runtime,
     node: &mut Node,
+    dds: &DdsConfig,
     work: mpsc::Sender<Work>,
 ) -> anyhow::Result<()> {
     let qos = topics::reliable_qos(10);
     let server = node
         .create_action_server(
             ServiceMapping::Enhanced,
-            &ros_name(topics::TRAJECTORY_ACTION.0, topics::TRAJECTORY_ACTION.1)?,
+            &dds.name(topics::TRAJECTORY_ACTION.0, topics::TRAJECTORY_ACTION.1)?,
             &ActionTypeName::new("control_msgs", "FollowJointTrajectory"),
             ActionServerQosPolicies {
                 goal_service: qos.clone(),

@@ -33,11 +33,15 @@
 //!
 //! The reader also takes recordings other tools made on these topics (see [`read_recording`]
 //! for how frames are assembled): TF chains over several messages and `/tf_static`, bgr8
-//! colour, 32FC1 depth in metres, padded rows.
+//! colour, 32FC1 depth in metres, padded rows, and image_transport's compressed images
+//! (`/camera/color/image_raw/compressed`, jpeg or png, and
+//! `/camera/aligned_depth_to_color/image_raw/compressedDepth`, see [`compressed`]) when the
+//! raw topic is not in the recording.
 //!
 //! A recording appears under its name only when complete ([`RecordingWriter`]), and reading
 //! never writes anything.
 
+pub mod compressed;
 pub mod convert;
 mod error;
 mod metadata;

@@ -4,7 +4,7 @@ use mcap::sans_io::LinearReaderOptions;
 use saner_shared::camera::{ImageOrientation, Intrinsics};
 use saner_shared::demo::Observation;
 use saner_shared::ros::builtin_interfaces::Time;
-use saner_shared::ros::sensor_msgs::{CameraInfo, Image, JointState};
+use saner_shared::ros::sensor_msgs::{CameraInfo, CompressedImage, Image, JointState};
 use saner_shared::ros::std_msgs::Header;
 use saner_shared::ros::tf2_msgs::TFMessage;
 use saner_shared::ros::{RosMessage, decode};
@@ -15,13 +15,14 @@ use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use crate::store::recording::compressed;
 use crate::store::recording::error::{RecordingError, io_error};
 use crate::store::recording::metadata;
 use crate::store::recording::summary::read_summary;
 use crate::store::recording::tf::{TfBuffer, frame_name, pose_from_transform};
 use crate::store::recording::topics::{
-    BASE_FRAME, CAMERA_FRAME, CAMERA_INFO, COLOR_IMAGE, DEPTH_IMAGE, END_EFFECTOR_FRAME, GRIPPER_JOINT,
-    JOINT_STATES, KEYFRAME, TF, TF_STATIC,
+    BASE_FRAME, CAMERA_FRAME, CAMERA_INFO, COLOR_COMPRESSED, COLOR_IMAGE, DEPTH_COMPRESSED, DEPTH_IMAGE,
+    END_EFFECTOR_FRAME, GRIPPER_JOINT, JOINT_STATES, KEYFRAME, TF, TF_STATIC,
 };
 use saner_shared::ros::image::{ImageError, depth_units, rgb_pixels};
 
@@ -109,6 +110,8 @@ pub(crate) fn strict_message_reader(file: File) -> mcap::io::MessageReader<BufRe
 pub(crate) enum Kind {
     Color,
     Depth,
+    ColorCompressed,
+    DepthCompressed,
     Info,
     Joints,
     Tf,
@@ -122,6 +125,8 @@ impl Kind {
         match topic {
             COLOR_IMAGE => Self::Color,
             DEPTH_IMAGE => Self::Depth,
+            COLOR_COMPRESSED => Self::ColorCompressed,
+            DEPTH_COMPRESSED => Self::DepthCompressed,
             CAMERA_INFO => Self::Info,
             JOINT_STATES => Self::Joints,
             TF => Self::Tf,
@@ -134,6 +139,7 @@ impl Kind {
     fn type_name(self) -> &'static str {
         match self {
             Self::Color | Self::Depth => Image::TYPE,
+            Self::ColorCompressed | Self::DepthCompressed => CompressedImage::TYPE,
             Self::Info => CameraInfo::TYPE,
             Self::Joints => JointState::TYPE,
             Self::Tf | Self::TfStatic => TFMessage::TYPE,
@@ -216,12 +222,27 @@ struct Stamped<T> {
 struct Collected {
     colors: Vec<Stamped<Image>>,
     depths: Vec<Stamped<Image>>,
+    /// Decoded from the compressed topics; used only when the raw topic has no image.
+    compressed_colors: Vec<Stamped<Image>>,
+    compressed_depths: Vec<Stamped<Image>>,
     infos: Vec<Stamped<(Intrinsics, u32, u32)>>,
     joints: Vec<Stamped<Vec<(String, f32)>>>,
     tf: TfBuffer,
     marks: Vec<Stamped<()>>,
     seen: [bool; 4],
     seen_tf: bool,
+}
+
+/// Which of the four required topics a channel of `kind` stands for: a compressed image
+/// stands for its raw topic.
+fn seen_slot(kind: Kind) -> Option<usize> {
+    match kind {
+        Kind::Color | Kind::ColorCompressed => Some(0),
+        Kind::Depth | Kind::DepthCompressed => Some(1),
+        Kind::Info => Some(2),
+        Kind::Joints => Some(3),
+        _ => None,
+    }
 }
 
 fn collect_file(path: &Path, file_index: usize, c: &mut Collected) -> Result<(), RecordingError> {
@@ -272,6 +293,31 @@ fn collect_file(path: &Path, file_index: usize, c: &mut Collected) -> Result<(),
                     c.colors.push(entry);
                 } else {
                     c.depths.push(entry);
+                }
+            }
+            Kind::ColorCompressed | Kind::DepthCompressed => {
+                let compressed: CompressedImage = decode_message(path, &message)?;
+                let stamp = stamp_of(path, topic, log_time, &compressed.header.stamp)?;
+                let decoded = if kind == Kind::ColorCompressed {
+                    compressed::decode_color(&compressed)
+                } else {
+                    compressed::decode_depth(&compressed)
+                };
+                let image = decoded.map_err(|message| RecordingError::BadMessage {
+                    path: path.to_owned(),
+                    topic: topic.to_owned(),
+                    stamp_ns: stamp,
+                    message,
+                })?;
+                let entry = Stamped {
+                    stamp,
+                    file: file_index,
+                    value: image,
+                };
+                if kind == Kind::ColorCompressed {
+                    c.compressed_colors.push(entry);
+                } else {
+                    c.compressed_depths.push(entry);
                 }
             }
             Kind::Info => {
@@ -366,20 +412,14 @@ fn collect_file(path: &Path, file_index: usize, c: &mut Collected) -> Result<(),
                 });
             }
         }
-        if let Some(i) = [Kind::Color, Kind::Depth, Kind::Info, Kind::Joints]
-            .iter()
-            .position(|&k| k == kind)
-        {
+        if let Some(i) = seen_slot(kind) {
             c.seen[i] = true;
         }
     }
     // Channels without messages count as present too.
     for kind in kinds.values() {
         c.seen_tf |= matches!(kind, Kind::Tf | Kind::TfStatic);
-        if let Some(i) = [Kind::Color, Kind::Depth, Kind::Info, Kind::Joints]
-            .iter()
-            .position(|k| k == kind)
-        {
+        if let Some(i) = seen_slot(*kind) {
             c.seen[i] = true;
         }
     }
@@ -425,6 +465,13 @@ pub fn read_recording(dir: &Path) -> Result<Recording, RecordingError> {
             path: whole,
             topic: TF,
         });
+    }
+    // A bag with both keeps the raw images; the compressed ones stand in only for none.
+    if c.colors.is_empty() {
+        c.colors = std::mem::take(&mut c.compressed_colors);
+    }
+    if c.depths.is_empty() {
+        c.depths = std::mem::take(&mut c.compressed_depths);
     }
     c.colors.sort_by_key(|s| s.stamp);
     c.depths.sort_by_key(|s| s.stamp);

@@ -14,7 +14,7 @@ use crate::store::recording::error::{RecordingError, io_error};
 use crate::store::recording::reader::{
     Kind, RECORD_LIMIT, bag_files, check_channel, decode_message, open_mcap, stamp_of, strict_message_reader,
 };
-use crate::store::recording::topics::{COLOR_IMAGE, KEYFRAME};
+use crate::store::recording::topics::{COLOR_COMPRESSED, COLOR_IMAGE, KEYFRAME};
 
 /// One topic of a recording.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -76,7 +76,13 @@ pub fn summarize(dir: &Path) -> Result<RecordingSummary, RecordingError> {
     }
     tally.marks.sort_unstable();
     tally.marks.dedup();
-    let frame_count = tally.topics.get(COLOR_IMAGE).map_or(0, |(_, n)| *n);
+    // A frame per colour image; the compressed ones count when there are no raw ones, as the
+    // reader reads them.
+    let count = |topic| tally.topics.get(topic).map_or(0, |(_, n)| *n);
+    let frame_count = match count(COLOR_IMAGE) {
+        0 => count(COLOR_COMPRESSED),
+        raw => raw,
+    };
     Ok(RecordingSummary {
         dir: dir.to_owned(),
         topics: tally

@@ -5,6 +5,12 @@
 pub const COLOR_IMAGE: &str = "/camera/color/image_raw";
 /// `sensor_msgs/msg/Image`, 16UC1 in millimetres, aligned to the colour image.
 pub const DEPTH_IMAGE: &str = "/camera/aligned_depth_to_color/image_raw";
+/// `sensor_msgs/msg/CompressedImage`: image_transport's jpeg or png of the colour image
+/// (read, never written).
+pub const COLOR_COMPRESSED: &str = "/camera/color/image_raw/compressed";
+/// `sensor_msgs/msg/CompressedImage`: compressed_depth_image_transport's PNG of the depth
+/// image (read, never written).
+pub const DEPTH_COMPRESSED: &str = "/camera/aligned_depth_to_color/image_raw/compressedDepth";
 /// `sensor_msgs/msg/CameraInfo` of the colour image.
 pub const CAMERA_INFO: &str = "/camera/color/camera_info";
 /// `sensor_msgs/msg/JointState` from the Stretch driver.

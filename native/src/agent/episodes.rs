@@ -22,12 +22,35 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-/// The agent's state on ROS 2, when the configuration asks for it.
-fn state_publisher(args: &AgentConfig) -> anyhow::Result<Option<StatePublisher>> {
-    args.ros2_state
-        .as_ref()
-        .map(|dds| StatePublisher::start(dds).context("publishing the agent's state on ROS 2"))
-        .transpose()
+/// What every episode's publisher shares: the live frames' sequence and, when the
+/// configuration asks for it, the agent's state on ROS 2.
+struct LiveOutputs {
+    sequence: AtomicU64,
+    ros: Option<StatePublisher>,
+}
+
+impl LiveOutputs {
+    fn start(args: &AgentConfig) -> anyhow::Result<Self> {
+        let ros = args
+            .ros2_state
+            .as_ref()
+            .map(|dds| StatePublisher::start(dds).context("publishing the agent's state on ROS 2"))
+            .transpose()?;
+        Ok(Self {
+            sequence: AtomicU64::new(0),
+            ros,
+        })
+    }
+
+    fn outlet<'a>(&'a self, args: &AgentConfig, link: &'a Link, control: &'a Control) -> LiveOutlet<'a> {
+        LiveOutlet {
+            link,
+            control,
+            sequence: &self.sequence,
+            points: args.points,
+            ros: self.ros.as_ref(),
+        }
+    }
 }
 
 /// Mixed into the seed of a publisher's draws (which points of the cloud it shows), so
@@ -81,15 +104,7 @@ pub(super) fn agent_loop(args: &AgentConfig, link: &Link, control: &Control) -> 
             Some(dir) => load_skills(dir, &device, control)?,
             None => train_live(args, link, control, &urdf, &profile, &device)?,
         };
-    let ros = state_publisher(args)?;
-    let sequence = AtomicU64::new(0);
-    let outlet = || LiveOutlet {
-        link,
-        control,
-        sequence: &sequence,
-        points: args.points,
-        ros: ros.as_ref(),
-    };
+    let live = LiveOutputs::start(args)?;
     let mut episode = 0u64;
     loop {
         if control.quit.load(Ordering::Relaxed) || (args.episodes > 0 && episode >= args.episodes) {
@@ -103,7 +118,7 @@ pub(super) fn agent_loop(args: &AgentConfig, link: &Link, control: &Control) -> 
         let mut world = episode::simulate(&urdf, &setting, args.sim.options(setting.seed)?)?;
         let n = keyframes.max(2);
         let mut publisher = LivePublisher::new(
-            outlet(),
+            live.outlet(args, link, control),
             &*learner,
             &demo_tasks,
             starting_episode(episode, format!("{task} {}", setting.name), n),
@@ -160,15 +175,7 @@ pub(super) fn ros2_loop(
     let mut robot =
         crate::ros2::bridge::Ros2Robot::connect(dds, &urdf, bridge.clone(), control.stopped.clone())?
             .with_ik(args.ik);
-    let ros = state_publisher(args)?;
-    let sequence = AtomicU64::new(0);
-    let outlet = || LiveOutlet {
-        link,
-        control,
-        sequence: &sequence,
-        points: args.points,
-        ros: ros.as_ref(),
-    };
+    let live = LiveOutputs::start(args)?;
     let mut episode = 0u64;
     while !(control.quit.load(Ordering::Relaxed) || (args.episodes > 0 && episode >= args.episodes)) {
         if episode > 0 && robot.sim_reset() {
@@ -177,7 +184,7 @@ pub(super) fn ros2_loop(
         control.set_activity(&format!("episode {episode} on the robot"));
         let n = keyframes.max(2);
         let mut publisher = LivePublisher::new(
-            outlet(),
+            live.outlet(args, link, control),
             &*learner,
             &demo_tasks,
             starting_episode(episode, "live".into(), n),

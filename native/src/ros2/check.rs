@@ -4,6 +4,7 @@
 
 use super::DdsConfig;
 use super::bridge::{Endpoint, Listener, TopicCounts};
+use super::names::RosNames;
 use super::topics::{self, TopicSpec};
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -99,10 +100,12 @@ impl CheckReport {
     }
 }
 
-/// The verdicts for what arrived (`counts`, by ROS name) and what discovery saw in other
-/// participants (`remote`) over `seconds`.
+/// The verdicts for what arrived (`counts`, by Saner's name of each topic) and what
+/// discovery saw in other participants (`remote`) over `seconds`; each name as `names` puts
+/// it on this robot.
 pub fn assess(
     expected: &[TopicSpec],
+    names: &RosNames,
     counts: &BTreeMap<String, TopicCounts>,
     remote: &[Endpoint],
     seconds: f64,
@@ -111,9 +114,11 @@ pub fn assess(
     for spec in expected {
         let c = counts.get(&spec.ros_name()).cloned().unwrap_or_default();
         let rate = c.rate_hz();
+        let on_robot = names.resolve(&spec.ros_name());
+        let dds_topic = format!("rt{on_robot}");
         let writers: Vec<&Endpoint> = remote
             .iter()
-            .filter(|e| e.writer && e.topic == spec.dds_name())
+            .filter(|e| e.writer && e.topic == dds_topic)
             .collect();
         let wrong_type = writers.iter().find(|w| w.type_name != spec.dds_type());
         let verdict = match (wrong_type, c.received, c.dropped) {
@@ -139,14 +144,19 @@ pub fn assess(
             _ => Verdict::Ok,
         };
         lines.push(CheckLine {
-            what: spec.ros_name(),
+            what: on_robot,
             kind: format!("{}/{}", spec.package, spec.type_name),
             rate_hz: rate,
             verdict,
         });
     }
     // A server reads its requests: a reader of the request topic in another participant.
-    let action = format!("{}/{}", topics::TRAJECTORY_ACTION.0, topics::TRAJECTORY_ACTION.1);
+    let action = names.resolve(&format!(
+        "{}/{}",
+        topics::TRAJECTORY_ACTION.0,
+        topics::TRAJECTORY_ACTION.1
+    ));
+    let position_mode = names.resolve(&format!("/{}", topics::POSITION_MODE));
     for (what, kind, request_topic) in [
         (
             action.clone(),
@@ -154,9 +164,9 @@ pub fn assess(
             format!("rq{action}/_action/send_goalRequest"),
         ),
         (
-            format!("/{}", topics::POSITION_MODE),
+            position_mode.clone(),
             "std_srvs/Trigger",
-            format!("rq/{}Request", topics::POSITION_MODE),
+            format!("rq{position_mode}Request"),
         ),
     ] {
         let served = remote.iter().any(|e| !e.writer && e.topic == request_topic);
@@ -186,6 +196,7 @@ pub fn check(dds: &DdsConfig, seconds: f64) -> anyhow::Result<(CheckReport, List
     std::thread::sleep(listen);
     let report = assess(
         &topics::OBSERVED,
+        &dds.names,
         &listener.stats().all(),
         &listener.remote_endpoints(),
         seconds,
@@ -241,7 +252,7 @@ mod tests {
             // Another client of the service is not a server.
             endpoint("rq/switch_to_position_modeRequest".to_owned(), "x", true),
         ];
-        let report = assess(&topics::OBSERVED, &counts, &remote, 3.0);
+        let report = assess(&topics::OBSERVED, &RosNames::default(), &counts, &remote, 3.0);
         let verdict = |what: &str| {
             report
                 .lines
@@ -286,5 +297,52 @@ mod tests {
         let text = report.render();
         assert!(text.contains("MISSING"), "{text}");
         assert!(text.contains("cannot run"), "{text}");
+    }
+
+    #[test]
+    fn under_a_namespace_the_check_looks_for_and_names_the_robots_own_names() {
+        let names = RosNames::new(
+            "/kitchen",
+            vec!["/camera/color/image_raw:=/my/camera".parse().unwrap()],
+            &topics::known_names(),
+        )
+        .unwrap();
+        let endpoint = |topic: &str, type_name: &str, writer| Endpoint {
+            topic: topic.to_owned(),
+            type_name: type_name.to_owned(),
+            writer,
+        };
+        let remote = vec![
+            endpoint(
+                "rt/kitchen/stretch/joint_states",
+                "std_msgs::msg::dds_::String_",
+                true,
+            ),
+            endpoint("rt/my/camera", &topics::COLOR.dds_type(), true),
+            endpoint("rq/kitchen/switch_to_position_modeRequest", "x", false),
+        ];
+        let report = assess(&topics::OBSERVED, &names, &BTreeMap::new(), &remote, 3.0);
+        let verdict = |what: &str| {
+            report
+                .lines
+                .iter()
+                .find(|l| l.what == what)
+                .map(|l| l.verdict.clone())
+                .unwrap_or_else(|| panic!("no line for {what}"))
+        };
+        assert!(matches!(
+            verdict("/kitchen/stretch/joint_states"),
+            Verdict::WrongType { .. }
+        ));
+        assert_eq!(
+            verdict("/my/camera"),
+            Verdict::Silent,
+            "a writer there, nothing received"
+        );
+        assert_eq!(verdict("/kitchen/switch_to_position_mode"), Verdict::Ok);
+        assert_eq!(
+            verdict("/kitchen/stretch_controller/follow_joint_trajectory"),
+            Verdict::Missing { required: true }
+        );
     }
 }

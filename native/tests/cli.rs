@@ -499,10 +499,130 @@ fn sim_names_a_missing_urdf_and_how_to_get_one() {
     );
 }
 
+/// `--record`'s episode: one recording that `demos list` counts and `demos show` reads as
+/// a labelled recording, with the agent's topics at every step and the episode's score.
+fn check_recorded_episode(recorded: &str, task_setting: &str, episode: &serde_json::Value, learned: bool) {
+    let folders: Vec<_> = std::fs::read_dir(recorded)
+        .expect("the recordings folder")
+        .map(|e| e.expect("an entry").path())
+        .collect();
+    assert_eq!(
+        folders.len(),
+        1,
+        "one episode, one recording, nothing half-written: {folders:?}"
+    );
+    let name = folders[0]
+        .to_string_lossy()
+        .rsplit('/')
+        .next()
+        .unwrap_or_default()
+        .to_owned();
+    assert!(name.starts_with(&format!("{task_setting}-trial0-")), "{name}");
+    let listed = saner(&["demos", "list", recorded]);
+    assert!(listed.status.success(), "{}", stderr(&listed));
+    assert!(
+        stdout(&listed).contains("1 demonstrations"),
+        "{}",
+        stdout(&listed)
+    );
+    let shown = saner(&["demos", "show", &folders[0].to_string_lossy()]);
+    assert!(shown.status.success(), "{}", stderr(&shown));
+    let text = stdout(&shown);
+    let steps = episode["steps"].as_u64().expect("steps");
+    let count = |topic: &str| {
+        text.lines()
+            .find(|l| l.trim_start().starts_with(&format!("{topic} [")))
+            .and_then(|l| l.rsplit(": ").next())
+            .and_then(|n| n.trim_end_matches(" messages").parse::<u64>().ok())
+            .unwrap_or(0)
+    };
+    assert_eq!(count("/saner/action"), steps, "one action a step:\n{text}");
+    // The expert's plan has no cloud or attention behind it.
+    let drawn = if learned { steps } else { 0 };
+    assert_eq!(count("/saner/cloud"), drawn, "{text}");
+    assert_eq!(count("/saner/markers"), drawn);
+    assert_eq!(count("/camera/color/image_raw"), steps, "a frame a step");
+    // One status as the episode begins, one a step, one at its end.
+    assert_eq!(count("/saner/status"), steps + 2);
+    let task = task_setting.rsplit_once("-demo").map_or(task_setting, |(t, _)| t);
+    assert!(text.contains(&format!("task: {task}")), "{text}");
+    assert!(text.contains("verdict: pending"), "{text}");
+    let score = episode["score"].as_f64().expect("a score");
+    assert!(
+        text.contains(&format!("recorded episode: score {score:.2}")),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_recorded_episode_is_labelled_and_trained_on_like_a_demonstration() {
+    let dir = fresh_dir("recorded-episode");
+    let (recorded, report) = (dir.join("episodes"), dir.join("report.json"));
+    let (recorded, report) = (recorded.to_str().unwrap(), report.to_str().unwrap());
+    let out = saner(&[
+        "sim",
+        "eval",
+        "--policy",
+        "expert",
+        "--task",
+        "open-oven",
+        "--setting",
+        "demo-0",
+        "--trials",
+        "1",
+        "--width",
+        "160",
+        "--report",
+        report,
+        "--record",
+        recorded,
+    ]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let episodes: serde_json::Value = serde_json::from_slice(&std::fs::read(report).unwrap()).unwrap();
+    check_recorded_episode(recorded, "open-oven-demo-0", &episodes[0], false);
+    let steps = episodes[0]["steps"].as_u64().unwrap();
+    assert!(
+        steps >= 2,
+        "the expert's episode has several frames: {}",
+        episodes[0]
+    );
+    let folder = std::fs::read_dir(recorded)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let accepted = saner(&["demos", "label", folder.to_str().unwrap(), "--accept"]);
+    assert!(accepted.status.success(), "{}", stderr(&accepted));
+    let trained_dir = dir.join("trained");
+    let trained = saner(&[
+        "train-policy",
+        "--demos",
+        recorded,
+        "--out",
+        trained_dir.to_str().unwrap(),
+        "--steps",
+        "1",
+        "--current-voxel",
+        "0.05",
+        "--context-voxel",
+        "0.08",
+        "--device",
+        "ndarray",
+    ]);
+    assert!(trained.status.success(), "{}", stderr(&trained));
+    // Every frame a keyframe: one transition between each two.
+    let transitions = format!("over the {} demonstrated transitions", steps - 1);
+    assert!(stdout(&trained).contains(&transitions), "{}", stdout(&trained));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn a_policy_trained_on_the_simulators_demonstrations_runs_scored_episodes() {
     let dir = fresh_dir("sim-train");
     let (demos, run, report) = (dir.join("demos"), dir.join("run"), dir.join("report.json"));
+    let recorded = dir.join("episodes");
+    let recorded = recorded.to_str().unwrap();
     let (demos, run, report) = (
         demos.to_str().unwrap(),
         run.to_str().unwrap(),
@@ -548,13 +668,14 @@ fn a_policy_trained_on_the_simulators_demonstrations_runs_scored_episodes() {
                 "--trials",
                 "1",
             ][..],
-            &["--device", "ndarray", "--report", report],
+            &["--device", "ndarray", "--report", report, "--record", recorded],
             &small,
         ]
         .concat(),
     );
     assert!(out.status.success(), "stderr:\n{}", stderr(&out));
     let episodes: serde_json::Value = serde_json::from_slice(&std::fs::read(report).unwrap()).unwrap();
+    check_recorded_episode(recorded, "bottle-to-sink-demo-0", &episodes[0], true);
     let episode = &episodes[0];
     assert_eq!(episode["task"], "bottle-to-sink");
     let score = episode["score"].as_f64().unwrap();
@@ -876,4 +997,12 @@ fn bad_namespaces_and_remappings_are_refused_before_anything_joins_dds() {
         "{}",
         stderr(&namespace)
     );
+}
+
+#[test]
+fn experiment_ewc_refuses_to_record_episodes_it_does_not_run() {
+    let out = saner(&["experiment", "ewc", "--record", "/nonexistent/episodes"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("runs no episodes"), "{}", stderr(&out));
+    assert!(!std::path::Path::new("/nonexistent/episodes").exists());
 }

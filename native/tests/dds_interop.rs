@@ -204,7 +204,7 @@ fn a_cyclone_dds_reader_sees_the_agents_state_under_its_namespace_and_remapping(
     );
     let port = saner_native::link::free_loopback_port().expect("a port");
     let points = 500;
-    let _agent = Peer(
+    let mut agent = Peer(
         Command::new(env!("CARGO_BIN_EXE_saner"))
             .args(["serve", "--robot", "dds-state", "--tasks", "bottle-to-sink"])
             .args(["--train-steps", "8", "--width", "160", "--device", "ndarray"])
@@ -217,6 +217,8 @@ fn a_cyclone_dds_reader_sees_the_agents_state_under_its_namespace_and_remapping(
             ])
             .args(["--domain-id", &domain.to_string(), "--namespace", "kitchen"])
             .args(["--remap", "/saner/status:=agent_status"])
+            .arg("--record")
+            .arg(work.join("episodes"))
             .arg("--http")
             .arg(format!("127.0.0.1:{port}"))
             .arg("--demos")
@@ -322,4 +324,40 @@ fn a_cyclone_dds_reader_sees_the_agents_state_under_its_namespace_and_remapping(
         .map(|m| m["index"].as_u64().expect("an index"))
         .collect();
     assert_eq!(active, [module], "the active module is the episode's");
+
+    // `--record`: the three episodes, each a recording with the agent's topics in it.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while agent.0.try_wait().expect("the agent's status").is_none() {
+        assert!(
+            Instant::now() < deadline,
+            "the agent did not finish its 3 episodes"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let mut recordings: Vec<PathBuf> = std::fs::read_dir(work.join("episodes"))
+        .expect("the episodes folder")
+        .map(|e| e.expect("an entry").path())
+        .collect();
+    recordings.sort();
+    assert_eq!(recordings.len(), 3, "{recordings:?}");
+    for dir in &recordings {
+        let summary = saner_native::store::recording::summarize(dir).expect("a whole recording");
+        let count = |topic: &str| {
+            summary
+                .topics
+                .iter()
+                .find(|t| t.name == topic)
+                .map_or(0, |t| t.message_count)
+        };
+        assert!(summary.frame_count >= 1, "{}", dir.display());
+        for topic in ["/saner/cloud", "/saner/markers", "/saner/action"] {
+            assert_eq!(
+                count(topic),
+                summary.frame_count.max(1),
+                "{topic} in {}",
+                dir.display()
+            );
+        }
+        assert_eq!(count("/saner/status"), summary.frame_count + 2);
+    }
 }

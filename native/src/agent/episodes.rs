@@ -5,11 +5,12 @@ use super::*;
 use crate::device::select;
 use crate::experiment::{Profile, ProfileName};
 use crate::link::Link;
-use crate::robot::episode::{LearnerPolicy, StepError, run_watched_steps};
+use crate::robot::episode::{Both, EpisodeObserver, LearnerPolicy, StepError, Unwatched, run_watched_steps};
 use crate::ros2::state::StatePublisher;
 use crate::sim::episode::{self};
 use crate::sim::task::settings;
 use crate::store::demonstrations::{self};
+use crate::store::episode_recorder::{EpisodeRecorder, episode_folder};
 use crate::store::library;
 use anyhow::{Context, bail};
 use saner_shared::learn::{self as learn, ContinualLearner, DemoStore, LearnerConfig, TaskStream};
@@ -21,6 +22,34 @@ use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+
+/// The episode's recorder, when `--record` asks for one: a new recording under it named by
+/// `parts`.
+fn recorder(
+    args: &AgentConfig,
+    parts: &[&str],
+    task: Option<&str>,
+    status: &EpisodeStatus,
+    seed: u64,
+) -> anyhow::Result<Option<EpisodeRecorder>> {
+    args.record
+        .as_ref()
+        .map(|root| {
+            let dir = episode_folder(root, parts);
+            EpisodeRecorder::create(&dir, task, status.clone(), args.points, seed)
+                .with_context(|| format!("recording the episode into {}", dir.display()))
+        })
+        .transpose()
+}
+
+/// End an episode's recording with its score and end.
+fn finish_recording(recorder: Option<EpisodeRecorder>, status: &EpisodeStatus) -> anyhow::Result<()> {
+    if let Some(r) = recorder {
+        let dir = r.finish(status.score, status.end.as_deref().unwrap_or("ended"))?;
+        tracing::info!(recording = %dir.display(), "episode recorded");
+    }
+    Ok(())
+}
 
 /// What every episode's publisher shares: the live frames' sequence and, when the
 /// configuration asks for it, the agent's state on ROS 2.
@@ -124,9 +153,26 @@ pub(super) fn agent_loop(args: &AgentConfig, link: &Link, control: &Control) -> 
             starting_episode(episode, format!("{task} {}", setting.name), n),
             Rng::seed_from_u64(args.seed ^ setting.seed ^ PUBLISHER_SEED),
         );
+        let mut recorder = recorder(
+            args,
+            &[task.name(), setting.name],
+            Some(task.name()),
+            &publisher.episode,
+            setting.seed,
+        )?;
         let mut policy = LearnerPolicy::new(&mut *learner, Rng::seed_from_u64(args.seed ^ setting.seed));
-        let report =
-            episode::run_watched_episode(&mut world, &setting, keyframes, &mut policy, &mut publisher);
+        let mut unwatched = Unwatched;
+        let second: &mut dyn EpisodeObserver = match recorder.as_mut() {
+            Some(r) => r,
+            None => &mut unwatched,
+        };
+        let report = episode::run_watched_episode(
+            &mut world,
+            &setting,
+            keyframes,
+            &mut policy,
+            &mut Both(&mut publisher, second),
+        );
         let mut status = publisher.episode.clone();
         match report {
             Ok(r) => {
@@ -143,8 +189,13 @@ pub(super) fn agent_loop(args: &AgentConfig, link: &Link, control: &Control) -> 
                 tracing::info!("episode {episode} ended by Ctrl-C: {e}");
                 status.end = Some("stopped".into());
             }
-            Err(e) => return Err(anyhow::Error::new(e).context(format!("episode {episode}"))),
+            Err(e) => {
+                status.end = Some(format!("error: {e}"));
+                finish_recording(recorder, &status)?;
+                return Err(anyhow::Error::new(e).context(format!("episode {episode}")));
+            }
         }
+        finish_recording(recorder, &status)?;
         publisher.ended(status)?;
         episode += 1;
     }
@@ -190,8 +241,19 @@ pub(super) fn ros2_loop(
             starting_episode(episode, "live".into(), n),
             Rng::seed_from_u64(args.seed ^ episode ^ PUBLISHER_SEED),
         );
+        let mut recorder = recorder(args, &["live"], None, &publisher.episode, args.seed ^ episode)?;
         let mut policy = LearnerPolicy::new(&mut *learner, Rng::seed_from_u64(args.seed ^ episode));
-        let outcome = run_watched_steps(&mut robot, keyframes, &mut policy, &mut publisher);
+        let mut unwatched = Unwatched;
+        let second: &mut dyn EpisodeObserver = match recorder.as_mut() {
+            Some(r) => r,
+            None => &mut unwatched,
+        };
+        let outcome = run_watched_steps(
+            &mut robot,
+            keyframes,
+            &mut policy,
+            &mut Both(&mut publisher, second),
+        );
         let mut status = publisher.episode.clone();
         if let Err(StepError::Robot(
             e @ (crate::robot::RobotError::Stale(_) | crate::robot::RobotError::Observation(_)),
@@ -199,6 +261,9 @@ pub(super) fn ros2_loop(
         {
             // No camera, no episode: wait for the robot instead of using the episodes up.
             tracing::warn!("episode {episode} waits for the robot: {e}");
+            if let Some(r) = recorder {
+                r.abandon()?;
+            }
             control.set_activity(&format!("waiting for the robot: {e}"));
             for _ in 0..10 {
                 if control.quit.load(Ordering::Relaxed) {
@@ -228,6 +293,7 @@ pub(super) fn ros2_loop(
                 status.end = Some(format!("error: {e}"));
             }
         }
+        finish_recording(recorder, &status)?;
         publisher.ended(status)?;
         episode += 1;
     }

@@ -54,6 +54,8 @@ pub struct AgentConfig {
     /// Where to publish the agent's state on ROS 2 ([`crate::ros2::state`]); `None` for
     /// nowhere.
     pub ros2_state: Option<crate::ros2::DdsConfig>,
+    /// Record every episode as a ROS 2 bag under this folder.
+    pub record: Option<PathBuf>,
 }
 
 /// What the page's commands and the agent's loop share.

@@ -6,9 +6,9 @@ use super::*;
 use crate::clock::unix_ns;
 use crate::link::Link;
 use crate::robot::episode::{EpisodeObserver, EpisodeStart, PolicyStep};
-use crate::ros2::state::{StatePublisher, StepView};
+use crate::ros2::state::StatePublisher;
+use crate::store::agent_view::{LiveCloud, live_cloud, uniform_subset};
 use anyhow::bail;
-use saner_shared::cloud::PointKind;
 use saner_shared::demo::{DemoAction, Observation};
 use saner_shared::learn::{ContinualLearner, Method, ModuleScore};
 use saner_shared::model::Decision;
@@ -17,7 +17,6 @@ use saner_shared::rng::Rng;
 use saner_shared::wire::keys::Stream;
 use saner_shared::wire::messages::{
     CloudFrame, CloudMeta, CloudSource, EpisodeStatus, ModuleStatus, ModulesStatus, Target, Thumbnail,
-    spread_attention,
 };
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -46,25 +45,6 @@ pub(super) fn display_cloud(
         max_points,
         rng,
     ))
-}
-
-/// At most `max_points` of the points, drawn uniformly (a partial Fisher-Yates shuffle).
-fn uniform_subset(
-    mut positions: Vec<[f32; 3]>,
-    mut colours: Vec<[u8; 3]>,
-    max_points: usize,
-    rng: &mut Rng,
-) -> DisplayCloud {
-    if positions.len() > max_points {
-        for i in 0..max_points {
-            let j = i + (rng.next_u64() % (positions.len() - i) as u64) as usize;
-            positions.swap(i, j);
-            colours.swap(i, j);
-        }
-        positions.truncate(max_points);
-        colours.truncate(max_points);
-    }
-    (positions, colours)
 }
 
 /// A `width`-pixel-wide colour thumbnail of an observation (nearest pixel).
@@ -186,60 +166,6 @@ pub(super) fn task_guess(
         .into_iter()
         .max_by_key(|(_, n)| *n)
         .map(|(t, _)| t.to_owned())
-}
-
-/// How far a point of the page's cloud takes the attention of its nearest attended point:
-/// the streams attend over their reduced clouds (every few centimetres at the agent's voxel
-/// sizes), and each point the page draws takes the weight of the reduced point nearest it.
-const ATTENTION_REACH_M: f32 = 0.08;
-
-/// What is shown of one decision: the cloud the policy's action stream saw, its current
-/// view and the gripper's lattice (its context points, the scene as the episode began, are
-/// left out: once something moves they would show it twice), at most `max_points` of it,
-/// with both streams' attention spread over it.
-pub(super) struct LiveCloud {
-    pub(super) points: Vec<[f32; 3]>,
-    pub(super) colours: Vec<[u8; 3]>,
-    /// `None` for a policy without an MRP stream.
-    pub(super) mrp_attention: Option<Vec<f32>>,
-    pub(super) action_attention: Vec<f32>,
-}
-
-impl LiveCloud {
-    /// The ROS 2 view of this cloud with `decision`'s MRP and action.
-    fn view<'a>(&'a self, decision: &'a Decision, stamp_ns: u64) -> StepView<'a> {
-        StepView {
-            stamp_ns,
-            points: &self.points,
-            colours: &self.colours,
-            mrp_attention: self.mrp_attention.as_deref(),
-            action_attention: &self.action_attention,
-            mrp: decision.mrp,
-            action: &decision.action,
-        }
-    }
-}
-
-pub(super) fn live_cloud(decision: &Decision, max_points: usize, rng: &mut Rng) -> LiveCloud {
-    let cloud = &decision.action_cloud;
-    let (positions, colours): (Vec<[f32; 3]>, Vec<[u8; 3]>) = cloud
-        .positions()
-        .iter()
-        .zip(cloud.colors())
-        .zip(cloud.kinds())
-        .filter(|(_, kind)| **kind != PointKind::Context)
-        .map(|((p, c), _)| (*p, *c))
-        .unzip();
-    let (points, colours) = uniform_subset(positions, colours, max_points, rng);
-    let mrp_attention = (!decision.mrp_attention.is_empty())
-        .then(|| spread_attention(&points, &decision.mrp_attention, ATTENTION_REACH_M));
-    let action_attention = spread_attention(&points, &decision.action_attention, ATTENTION_REACH_M);
-    LiveCloud {
-        points,
-        colours,
-        mrp_attention,
-        action_attention,
-    }
 }
 
 /// The page's frame of one decision: its [`LiveCloud`] coloured by both streams' attention,
@@ -442,6 +368,7 @@ pub(super) fn live_meta(sequence: u64) -> CloudMeta {
 mod tests {
     use super::*;
     use saner_shared::camera::ImageOrientation;
+    use saner_shared::cloud::PointKind;
     use saner_shared::model::batch::SamplingPlan;
     use saner_shared::model::{AbipConfig, AbipVariant, act};
     use saner_shared::synthetic::{Moment, SyntheticKitchen};

@@ -71,6 +71,13 @@ pub struct CommonArgs {
     /// The results folder. Default: saner-results/<experiment>-<time>. It must not exist yet.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+
+    /// Record every evaluation episode as a ROS 2 bag under DIR, one folder each
+    /// (<method>-<task>-<setting>-trial<k>-<ms>): the frames, the agent's /saner/cloud,
+    /// /saner/markers, /saner/status and each /saner/action, and labels.json with the score.
+    /// Hundreds of episodes: an expert's 9-step episode at 320 px takes about 150 kB.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -173,6 +180,7 @@ impl CommonArgs {
             device: self.device,
             seed: self.seed,
             out: self.out.clone(),
+            record: self.record.clone(),
         })
     }
 }
@@ -192,10 +200,17 @@ pub fn run(command: &ExperimentCommand) -> anyhow::Result<()> {
             tasks: args.tasks.clone(),
         }),
         ExperimentCommand::Ablations(args) => experiment::ablations::run(&args.settings()?),
-        ExperimentCommand::Ewc(args) => experiment::ewc::run(&EwcSettings {
-            common: args.common.settings()?,
-            lambdas: args.lambdas.clone(),
-            eval_every: args.eval_every,
-        }),
+        ExperimentCommand::Ewc(args) => {
+            if args.common.record.is_some() {
+                anyhow::bail!(
+                    "experiment ewc measures errors on the demonstrations and runs no episodes: --record has nothing to record"
+                );
+            }
+            experiment::ewc::run(&EwcSettings {
+                common: args.common.settings()?,
+                lambdas: args.lambdas.clone(),
+                eval_every: args.eval_every,
+            })
+        }
     }
 }

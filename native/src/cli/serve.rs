@@ -86,6 +86,13 @@ pub struct ServeArgs {
     #[arg(long, value_name = "POINTS")]
     pub cloud_test: Option<usize>,
 
+    /// Record every episode as a ROS 2 bag (MCAP) under DIR, one folder each: the frames the
+    /// policy saw, /saner/cloud, /saner/markers, /saner/status and /saner/action at every
+    /// step, and labels.json with the task, every frame as a keyframe (pending) and the score.
+    /// `saner demos list DIR` lists them; label one and train on it like a demonstration.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+
     /// Also publish the agent's state on ROS 2, so RViz2, Foxglove and `ros2 bag record`
     /// see what the page shows: /saner/cloud (the policy's cloud with both streams'
     /// attention), /saner/markers (the MRP, the predicted end-effector pose, the gripper
@@ -137,6 +144,7 @@ impl ServeArgs {
             ik: self.sim.ik.options(),
             device: self.device,
             seed: self.seed,
+            record: self.record.clone(),
             ros2_state: if self.ros2_publish {
                 Some(self.dds.config()?)
             } else {

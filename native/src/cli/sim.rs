@@ -8,6 +8,7 @@ use crate::sim::episode::{self, EpisodeReport, ExpertPolicy, Policy, PolicyStep}
 use crate::sim::task::{Setting, Task, setting, settings};
 use crate::store::checkpoint::load_module;
 use crate::store::demonstrations::write_recorded;
+use crate::store::episode_recorder::{episode_status, run_recorded};
 use crate::store::training::{PolicySource, Variant};
 use anyhow::Context;
 use clap::{Args, Subcommand};
@@ -144,6 +145,13 @@ pub struct EvalArgs {
     /// Write every episode's report here as JSON.
     #[arg(long, value_name = "FILE")]
     pub report: Option<PathBuf>,
+
+    /// Record every episode as a ROS 2 bag under DIR, one folder each: the frames the policy
+    /// saw, the agent's /saner/cloud, /saner/markers and /saner/status for a learned policy,
+    /// each /saner/action, and labels.json with the task, every frame as a keyframe (pending)
+    /// and the score. `saner demos list DIR` lists them.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
 
     #[command(flatten)]
     pub sim: SimFlags,
@@ -432,13 +440,25 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
             // N of the stopping rule: the keyframes of this setting's demonstration.
             let mut expert = ExpertPolicy::for_sim(&world, s.task)?;
             let keyframes = expert.keyframe_count();
-            let report = match &mut abip {
+            let policy: &mut dyn Policy = match &mut abip {
                 Some(policy) => {
                     policy.rng = Rng::seed_from_u64(trial_setting.seed);
-                    episode::run_episode(&mut world, &trial_setting, keyframes, policy)?
+                    policy
                 }
-                None => episode::run_episode(&mut world, &trial_setting, keyframes, &mut expert)?,
+                None => &mut expert,
             };
+            let trial_name = format!("trial{trial}");
+            let report = run_recorded(
+                args.record.as_deref(),
+                &[s.task.name(), s.name, &trial_name],
+                Some(s.task.name()),
+                episode_status(trial as u64, s.name, keyframes),
+                trial_setting.seed,
+                |observer| {
+                    episode::run_watched_episode(&mut world, &trial_setting, keyframes, policy, observer)
+                },
+                |r| (Some(r.score), format!("{:?}", r.end)),
+            )??;
             print_report(&report);
             scores.push(report.score);
             reports.push(report);

@@ -6,10 +6,12 @@ use crate::robot::urdf::Urdf;
 use crate::sim::SimConfig;
 use crate::sim::episode;
 use crate::sim::task::{Setting, Task};
+use crate::store::episode_recorder::{episode_status, run_recorded};
 use anyhow::Context;
 use saner_shared::learn::{ContinualLearner, ModuleScore};
 use saner_shared::rng::Rng;
 use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
 use std::time::Instant;
 
 /// One scored episode.
@@ -53,6 +55,8 @@ pub struct Evaluator<'a> {
     pub sim: SimConfig,
     pub trials: usize,
     pub seed: u64,
+    /// Record every episode as a ROS 2 bag under this folder.
+    pub record: Option<PathBuf>,
 }
 
 impl Evaluator<'_> {
@@ -73,8 +77,18 @@ impl Evaluator<'_> {
                 let started = Instant::now();
                 let mut world = episode::simulate(self.urdf, &s, self.sim.options(s.seed)?)?;
                 let mut policy = LearnerPolicy::new(&mut *learner, Rng::seed_from_u64(self.seed ^ s.seed));
-                let report = episode::run_episode(&mut world, &s, keyframes, &mut policy)
-                    .with_context(|| format!("evaluating {task} in {} (trial {trial})", s.name))?;
+                let method = policy.method().name();
+                let trial_name = format!("trial{trial}");
+                let report = run_recorded(
+                    self.record.as_deref(),
+                    &[method, task.name(), s.name, &trial_name],
+                    Some(task.name()),
+                    episode_status(trial as u64, s.name, keyframes),
+                    self.seed ^ s.seed,
+                    |observer| episode::run_watched_episode(&mut world, &s, keyframes, &mut policy, observer),
+                    |r| (Some(r.score), format!("{:?}", r.end)),
+                )?
+                .with_context(|| format!("evaluating {task} in {} (trial {trial})", s.name))?;
                 let wall_seconds = started.elapsed().as_secs_f64();
                 let start = policy.start().cloned().unwrap_or_default();
                 episodes.push(EvalRecord {

@@ -63,6 +63,8 @@ pub struct ExperimentSettings {
     pub seed: u64,
     /// The results folder; `None` is `saner-results/<experiment>-<time>`. It must not exist.
     pub out: Option<PathBuf>,
+    /// Record every evaluation episode as a ROS 2 bag under this folder.
+    pub record: Option<PathBuf>,
 }
 
 /// Table 3's run.

@@ -201,6 +201,7 @@ impl SequentialRun<'_> {
             sim: self.sim.clone(),
             trials: profile.trials,
             seed,
+            record: args.common.record.clone(),
         };
         let name = format!("{method:?}").to_uppercase();
         let mut learner = make_learner(

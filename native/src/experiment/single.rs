@@ -104,6 +104,7 @@ impl SingleRun<'_> {
             sim,
             trials: profile.trials,
             seed: common.seed,
+            record: common.record.clone(),
         };
         let mut per_setting = Vec::new();
         for s in settings(task)

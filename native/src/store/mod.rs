@@ -1,8 +1,10 @@
 //! What Saner keeps on disk. Nothing already stored may be lost or left half-written: every
 //! file is written whole to a temporary file beside it, synced, and renamed over the old one.
 
+pub mod agent_view;
 pub mod checkpoint;
 pub mod demonstrations;
+pub mod episode_recorder;
 pub mod keyframe_folder;
 pub mod label_edit;
 pub mod labels;

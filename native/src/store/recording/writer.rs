@@ -68,6 +68,17 @@ pub struct RecordingWriter {
     marks: Vec<u64>,
     first_ns: Option<u64>,
     last_ns: Option<u64>,
+    /// Topics beyond the frame's, added as first written (a recorded episode's agent state).
+    extra: Vec<ExtraTopic>,
+}
+
+/// A topic written with [`RecordingWriter::write_extra`].
+#[derive(Debug)]
+struct ExtraTopic {
+    name: String,
+    type_name: &'static str,
+    channel: u16,
+    count: u64,
 }
 
 impl std::fmt::Debug for RecordingWriter {
@@ -144,7 +155,70 @@ impl RecordingWriter {
             marks: Vec::new(),
             first_ns: None,
             last_ns: None,
+            extra: Vec::new(),
         })
+    }
+
+    /// Record `message` on `topic` (not one of the frame's) at `stamp_ns`: the channel and
+    /// its schema are added the first time a topic is written. The reader passes such topics
+    /// by, so a recording with them still reads as frames.
+    pub fn write_extra<T: RosMessage>(
+        &mut self,
+        topic: &str,
+        stamp_ns: u64,
+        message: &T,
+    ) -> Result<(), RecordingError> {
+        if TOPICS.iter().any(|(name, _)| *name == topic) {
+            return Err(self.invalid_frame(stamp_ns, format!("{topic} is a frame's topic")));
+        }
+        let path = self.mcap_path();
+        let index = match self.extra.iter().position(|t| t.name == topic) {
+            Some(index) => index,
+            None => {
+                let Some(mcap) = self.mcap.as_mut() else {
+                    return Err(self.invalid_frame(stamp_ns, "the writer is finished"));
+                };
+                let mcap_error = |source| RecordingError::Mcap {
+                    path: path.clone(),
+                    source,
+                };
+                let schema = mcap
+                    .add_schema(T::TYPE, "ros2msg", T::definition().as_bytes())
+                    .map_err(mcap_error)?;
+                let metadata = BTreeMap::from([("offered_qos_profiles".to_owned(), String::new())]);
+                let channel = mcap
+                    .add_channel(schema, topic, "cdr", &metadata)
+                    .map_err(mcap_error)?;
+                self.extra.push(ExtraTopic {
+                    name: topic.to_owned(),
+                    type_name: T::TYPE,
+                    channel,
+                    count: 0,
+                });
+                self.extra.len() - 1
+            }
+        };
+        let data = encode(message).map_err(|e| self.invalid_frame(stamp_ns, e.to_string()))?;
+        let topic = &mut self.extra[index];
+        let header = MessageHeader {
+            channel_id: topic.channel,
+            sequence: u32::try_from(topic.count).unwrap_or(u32::MAX),
+            log_time: stamp_ns,
+            publish_time: stamp_ns,
+        };
+        let Some(mcap) = self.mcap.as_mut() else {
+            return Err(RecordingError::InvalidFrame {
+                path: self.dir.clone(),
+                stamp_ns,
+                message: "the writer is finished".into(),
+            });
+        };
+        mcap.write_to_known_channel(&header, &data)
+            .map_err(|source| RecordingError::Mcap { path, source })?;
+        topic.count += 1;
+        self.first_ns = Some(self.first_ns.map_or(stamp_ns, |t| t.min(stamp_ns)));
+        self.last_ns = Some(self.last_ns.map_or(stamp_ns, |t| t.max(stamp_ns)));
+        Ok(())
     }
 
     fn mcap_path(&self) -> PathBuf {
@@ -238,6 +312,13 @@ impl RecordingWriter {
         Ok(())
     }
 
+    /// Give the recording up: its staging folder is removed and nothing appears under its
+    /// name (an episode that never saw a frame).
+    pub fn abandon(mut self) -> Result<(), RecordingError> {
+        drop(self.mcap.take());
+        fs::remove_dir_all(&self.staging).map_err(io_error(&self.staging))
+    }
+
     /// Complete the MCAP file, write `metadata.yaml` and move the recording to its name.
     pub fn finish(self) -> Result<RecordingSummary, RecordingError> {
         self.finish_with(&[])
@@ -274,6 +355,11 @@ impl RecordingWriter {
                 type_name,
                 message_count,
             })
+            .chain(self.extra.iter().map(|t| TopicCount {
+                name: &t.name,
+                type_name: t.type_name,
+                message_count: t.count,
+            }))
             .collect();
         let yaml = metadata::render(&self.file_name, &topics, first, last.saturating_sub(first));
         let yaml_path = self.staging.join("metadata.yaml");
@@ -296,6 +382,11 @@ impl RecordingWriter {
                 type_name: type_name.to_owned(),
                 message_count,
             })
+            .chain(self.extra.iter().map(|t| TopicSummary {
+                name: t.name.clone(),
+                type_name: t.type_name.to_owned(),
+                message_count: t.count,
+            }))
             .collect();
         topics.sort_by(|a, b| a.name.cmp(&b.name));
         Ok(RecordingSummary {

@@ -142,7 +142,7 @@ impl EpisodeRecorder {
             .context("the episode's recording is finished")
     }
 
-    /// A stamp after every one written: the wall clock, or a nanosecond past the last.
+    /// A stamp after every one written: the wall clock, or a microsecond past the last.
     fn next_stamp(&self) -> u64 {
         let last = self.frames.last().copied().unwrap_or(0);
         unix_ns().max(last + 1_000)

@@ -5,12 +5,12 @@ use super::*;
 use crate::device::select;
 use crate::experiment::{Profile, ProfileName};
 use crate::link::Link;
-use crate::robot::episode::{Both, EpisodeObserver, LearnerPolicy, StepError, Unwatched, run_watched_steps};
+use crate::robot::episode::{LearnerPolicy, StepError, run_watched_steps};
 use crate::ros2::state::StatePublisher;
 use crate::sim::episode::{self};
 use crate::sim::task::settings;
 use crate::store::demonstrations::{self};
-use crate::store::episode_recorder::{EpisodeRecorder, episode_folder};
+use crate::store::episode_recorder::EpisodeRecorder;
 use crate::store::library;
 use anyhow::{Context, bail};
 use saner_shared::learn::{self as learn, ContinualLearner, DemoStore, LearnerConfig, TaskStream};
@@ -33,22 +33,9 @@ fn recorder(
     seed: u64,
 ) -> anyhow::Result<Option<EpisodeRecorder>> {
     args.record
-        .as_ref()
-        .map(|root| {
-            let dir = episode_folder(root, parts);
-            EpisodeRecorder::create(&dir, task, status.clone(), args.points, seed)
-                .with_context(|| format!("recording the episode into {}", dir.display()))
-        })
+        .as_deref()
+        .map(|root| EpisodeRecorder::start(root, parts, task, status.clone(), args.points, seed))
         .transpose()
-}
-
-/// End an episode's recording with its score and end.
-fn finish_recording(recorder: Option<EpisodeRecorder>, status: &EpisodeStatus) -> anyhow::Result<()> {
-    if let Some(r) = recorder {
-        let dir = r.finish(status.score, status.end.as_deref().unwrap_or("ended"))?;
-        tracing::info!(recording = %dir.display(), "episode recorded");
-    }
-    Ok(())
 }
 
 /// What every episode's publisher shares: the live frames' sequence and, when the
@@ -146,33 +133,25 @@ pub(super) fn agent_loop(args: &AgentConfig, link: &Link, control: &Control) -> 
         control.set_activity(&format!("episode {episode}: {task} in {}", setting.name));
         let mut world = episode::simulate(&urdf, &setting, args.sim.options(setting.seed)?)?;
         let n = keyframes.max(2);
+        let starting = starting_episode(episode, format!("{task} {}", setting.name), n);
+        let recorder = recorder(
+            args,
+            &[task.name(), setting.name],
+            Some(task.name()),
+            &starting,
+            setting.seed,
+        )?;
         let mut publisher = LivePublisher::new(
             live.outlet(args, link, control),
             &*learner,
             &demo_tasks,
-            starting_episode(episode, format!("{task} {}", setting.name), n),
+            starting,
             Rng::seed_from_u64(args.seed ^ setting.seed ^ PUBLISHER_SEED),
+            recorder,
         );
-        let mut recorder = recorder(
-            args,
-            &[task.name(), setting.name],
-            Some(task.name()),
-            &publisher.episode,
-            setting.seed,
-        )?;
         let mut policy = LearnerPolicy::new(&mut *learner, Rng::seed_from_u64(args.seed ^ setting.seed));
-        let mut unwatched = Unwatched;
-        let second: &mut dyn EpisodeObserver = match recorder.as_mut() {
-            Some(r) => r,
-            None => &mut unwatched,
-        };
-        let report = episode::run_watched_episode(
-            &mut world,
-            &setting,
-            keyframes,
-            &mut policy,
-            &mut Both(&mut publisher, second),
-        );
+        let report =
+            episode::run_watched_episode(&mut world, &setting, keyframes, &mut policy, &mut publisher);
         let mut status = publisher.episode.clone();
         match report {
             Ok(r) => {
@@ -191,11 +170,10 @@ pub(super) fn agent_loop(args: &AgentConfig, link: &Link, control: &Control) -> 
             }
             Err(e) => {
                 status.end = Some(format!("error: {e}"));
-                finish_recording(recorder, &status)?;
+                publisher.finish_recording(&status)?;
                 return Err(anyhow::Error::new(e).context(format!("episode {episode}")));
             }
         }
-        finish_recording(recorder, &status)?;
         publisher.ended(status)?;
         episode += 1;
     }
@@ -234,26 +212,18 @@ pub(super) fn ros2_loop(
         }
         control.set_activity(&format!("episode {episode} on the robot"));
         let n = keyframes.max(2);
+        let starting = starting_episode(episode, "live".into(), n);
+        let recorder = recorder(args, &["live"], None, &starting, args.seed ^ episode)?;
         let mut publisher = LivePublisher::new(
             live.outlet(args, link, control),
             &*learner,
             &demo_tasks,
-            starting_episode(episode, "live".into(), n),
+            starting,
             Rng::seed_from_u64(args.seed ^ episode ^ PUBLISHER_SEED),
+            recorder,
         );
-        let mut recorder = recorder(args, &["live"], None, &publisher.episode, args.seed ^ episode)?;
         let mut policy = LearnerPolicy::new(&mut *learner, Rng::seed_from_u64(args.seed ^ episode));
-        let mut unwatched = Unwatched;
-        let second: &mut dyn EpisodeObserver = match recorder.as_mut() {
-            Some(r) => r,
-            None => &mut unwatched,
-        };
-        let outcome = run_watched_steps(
-            &mut robot,
-            keyframes,
-            &mut policy,
-            &mut Both(&mut publisher, second),
-        );
+        let outcome = run_watched_steps(&mut robot, keyframes, &mut policy, &mut publisher);
         let mut status = publisher.episode.clone();
         if let Err(StepError::Robot(
             e @ (crate::robot::RobotError::Stale(_) | crate::robot::RobotError::Observation(_)),
@@ -261,9 +231,7 @@ pub(super) fn ros2_loop(
         {
             // No camera, no episode: wait for the robot instead of using the episodes up.
             tracing::warn!("episode {episode} waits for the robot: {e}");
-            if let Some(r) = recorder {
-                r.abandon()?;
-            }
+            publisher.end_recording_early(&format!("waiting for the robot: {e}"))?;
             control.set_activity(&format!("waiting for the robot: {e}"));
             for _ in 0..10 {
                 if control.quit.load(Ordering::Relaxed) {
@@ -293,7 +261,6 @@ pub(super) fn ros2_loop(
                 status.end = Some(format!("error: {e}"));
             }
         }
-        finish_recording(recorder, &status)?;
         publisher.ended(status)?;
         episode += 1;
     }

@@ -7,7 +7,8 @@ use crate::clock::unix_ns;
 use crate::link::Link;
 use crate::robot::episode::{EpisodeObserver, EpisodeStart, PolicyStep};
 use crate::ros2::state::StatePublisher;
-use crate::store::agent_view::{LiveCloud, live_cloud, uniform_subset};
+use crate::store::agent_view::{LiveCloud, advance, approach, live_cloud, uniform_subset};
+use crate::store::episode_recorder::EpisodeRecorder;
 use anyhow::bail;
 use saner_shared::demo::{DemoAction, Observation};
 use saner_shared::learn::{ContinualLearner, Method, ModuleScore};
@@ -176,13 +177,9 @@ pub(super) fn live_frame(
     sequence: u64,
 ) -> anyhow::Result<CloudFrame> {
     let a: DemoAction = decision.action;
-    let target = crate::robot::action_pose(&a).ok().map(|pose| {
-        // The gripper approaches along its z axis.
-        let z = pose.rotation * nalgebra::Vector3::z();
-        Target {
-            position: a.position,
-            direction: [z.x as f32, z.y as f32, z.z as f32],
-        }
+    let target = approach(&a).map(|(_, z)| Target {
+        position: a.position,
+        direction: [z.x as f32, z.y as f32, z.z as f32],
     });
     Ok(CloudFrame::build(
         CloudMeta {
@@ -199,22 +196,20 @@ pub(super) fn live_frame(
     )?)
 }
 
-/// What the page (and, when asked, ROS 2) is shown of an episode as it runs, as an observer
-/// of the episode loop: the module the policy chose, then at each step the policy's own
-/// clouds, attention, MRP and action, and the episode's progress. Between steps it holds the
-/// robot while the supervisor pauses, and ends the episode when the agent quits.
+/// What the page (and, when asked, ROS 2 and a recording) is shown of an episode as it runs,
+/// as an observer of the episode loop: the module the policy chose, then at each step the
+/// policy's own clouds, attention, MRP and action, and the episode's progress. Between steps
+/// it holds the robot while the supervisor pauses, and ends the episode when the agent quits.
 pub(super) struct LivePublisher<'a> {
-    link: &'a Link,
-    ros: Option<&'a StatePublisher>,
-    control: &'a Control,
-    sequence: &'a AtomicU64,
+    outlet: LiveOutlet<'a>,
     rng: Rng,
-    points: usize,
     method: Method,
-    /// The learner's modules as the episode began; acting changes none of them.
+    /// The learner's modules as the episode began (acting changes none of them), with the
+    /// episode's choice marked once it is made.
     modules: ModulesStatus,
-    /// The same, with the episode's choice marked.
-    chosen: ModulesStatus,
+    /// The episode's recording, when `--record` asks for one: it is given the cloud the page
+    /// got, computed once.
+    recorder: Option<EpisodeRecorder>,
     /// Each module's task guess, by module index.
     task_guesses: Vec<Option<String>>,
     /// The episode as the page sees it, step by step.
@@ -241,21 +236,18 @@ impl<'a> LivePublisher<'a> {
         demo_tasks: &[String],
         episode: EpisodeStatus,
         rng: Rng,
+        recorder: Option<EpisodeRecorder>,
     ) -> Self {
         let modules = module_list(learner);
         let task_guesses = (0..modules.modules.len())
             .map(|i| task_guess(learner, i, demo_tasks))
             .collect();
         Self {
-            link: outlet.link,
-            ros: outlet.ros,
-            chosen: modules.clone(),
-            control: outlet.control,
-            sequence: outlet.sequence,
+            outlet,
             rng,
-            points: outlet.points,
             method: learner.method(),
             modules,
+            recorder,
             task_guesses,
             episode,
         }
@@ -263,37 +255,42 @@ impl<'a> LivePublisher<'a> {
 }
 
 impl EpisodeObserver for LivePublisher<'_> {
-    fn began(&mut self, _context: &Observation, start: &EpisodeStart) -> anyhow::Result<()> {
+    fn began(&mut self, context: &Observation, start: &EpisodeStart) -> anyhow::Result<()> {
         let module = start.module.unwrap_or(0);
         self.episode.module = module;
         self.episode.task_guess = self.task_guesses.get(module).cloned().flatten();
-        let mut status = self.modules.clone();
-        mark_choice(&mut status, self.method, Some(module), &start.scores);
-        self.link.publish(Stream::Modules, &status)?;
-        self.chosen = status;
+        mark_choice(&mut self.modules, self.method, Some(module), &start.scores);
+        self.outlet.link.publish(Stream::Modules, &self.modules)?;
         self.publish_ros_status();
+        if let Some(recorder) = &mut self.recorder {
+            recorder.began(context, start)?;
+        }
         Ok(())
     }
 
-    fn stepped(&mut self, step: usize, _current: &Observation, decided: &PolicyStep) -> anyhow::Result<()> {
-        if !self.control.hold() {
+    fn stepped(&mut self, step: usize, current: &Observation, decided: &PolicyStep) -> anyhow::Result<()> {
+        if !self.outlet.control.hold() {
             bail!("the agent is shutting down");
         }
-        let sequence = self.sequence.fetch_add(1, Ordering::Relaxed);
-        let (a, module) = match decided {
+        let sequence = self.outlet.sequence.fetch_add(1, Ordering::Relaxed);
+        let (a, module, cloud) = match decided {
             PolicyStep::Learned { decision, module } => {
-                let cloud = live_cloud(decision, self.points, &mut self.rng);
+                let cloud = live_cloud(decision, self.outlet.points, &mut self.rng);
                 let frame = live_frame(decision, &cloud, sequence)?;
-                self.link.publish_cloud(Stream::Cloud, &frame)?;
-                if let Some(ros) = self.ros
+                self.outlet.link.publish_cloud(Stream::Cloud, &frame)?;
+                if let Some(ros) = self.outlet.ros
                     && let Err(e) = ros.publish_step(&cloud.view(decision, frame.stamp_ns))
                 {
                     tracing::warn!("the agent's state on ROS 2: {e}");
                 }
-                (decision.action, module.unwrap_or(self.episode.module))
+                (
+                    decision.action,
+                    module.unwrap_or(self.episode.module),
+                    Some(cloud),
+                )
             }
             // Nothing behind the action to draw: the page keeps its last cloud.
-            PolicyStep::Planned(action) => (*action, self.episode.module),
+            PolicyStep::Planned(action) => (*action, self.episode.module, None),
         };
         let finite = a
             .position
@@ -303,7 +300,7 @@ impl EpisodeObserver for LivePublisher<'_> {
             .all(|v| v.is_finite());
         // JSON has no NaN: a non-finite action is not published (the robot refuses it anyway).
         if finite {
-            self.link.publish(
+            self.outlet.link.publish(
                 Stream::Action,
                 &saner_shared::wire::messages::ActionMessage {
                     sequence,
@@ -315,32 +312,54 @@ impl EpisodeObserver for LivePublisher<'_> {
                 },
             )?;
         }
-        self.episode.step = step;
-        self.episode.completion = if a.completion.is_finite() {
-            a.completion
-        } else {
-            0.0
-        };
-        self.link.publish(Stream::Episode, &self.episode)?;
+        advance(&mut self.episode, step, &a);
+        self.outlet.link.publish(Stream::Episode, &self.episode)?;
         self.publish_ros_status();
+        if let Some(recorder) = &mut self.recorder {
+            recorder.record_step(step, current, decided, cloud.as_ref())?;
+        }
         Ok(())
     }
 }
 
 impl LivePublisher<'_> {
-    /// The episode as it ended (its score and why), to the page and ROS 2.
+    /// The episode as it ended (its score and why), to the page, ROS 2 and its recording.
     pub(super) fn ended(&mut self, status: EpisodeStatus) -> anyhow::Result<()> {
+        self.finish_recording(&status)?;
         self.episode = status;
-        self.link.publish(Stream::Episode, &self.episode)?;
+        self.outlet.link.publish(Stream::Episode, &self.episode)?;
         self.publish_ros_status();
         Ok(())
+    }
+
+    /// End the episode's recording, if it has one, with the score and end of `status`.
+    pub(super) fn finish_recording(&mut self, status: &EpisodeStatus) -> anyhow::Result<()> {
+        if let Some(recorder) = self.recorder.take() {
+            let dir = recorder.finish(status.score, status.end.as_deref().unwrap_or("ended"))?;
+            tracing::info!(recording = %dir.display(), "episode recorded");
+        }
+        Ok(())
+    }
+
+    /// End the recording of an episode the robot cut short before it could be scored
+    /// (`why`): what was recorded is kept, a recording with no frame is given up.
+    pub(super) fn end_recording_early(&mut self, why: &str) -> anyhow::Result<()> {
+        match self.recorder.take() {
+            Some(recorder) if recorder.frames_written() == 0 => recorder.abandon(),
+            Some(recorder) => {
+                let dir = recorder.finish(None, why)?;
+                tracing::info!(recording = %dir.display(), "episode recorded");
+                Ok(())
+            }
+            None => Ok(()),
+        }
     }
 
     /// A lost ROS 2 message is logged, not an end of the episode: the page is the
     /// supervisor's, ROS 2 only a view of it.
     fn publish_ros_status(&self) {
-        if let Some(ros) = self.ros
-            && let Err(e) = ros.publish_status(&self.chosen, &self.episode)
+        if let Some(ros) = self.outlet.ros
+            && let Err(e) = ros.publish_status(&self.modules, &self.episode)
         {
             tracing::warn!("the agent's state on ROS 2: {e}");
         }

@@ -87,28 +87,6 @@ impl EpisodeObserver for Unwatched {
     }
 }
 
-/// Two observers of one episode, told in this order; the first one's error ends the episode
-/// before the second is told.
-pub struct Both<'a>(pub &'a mut dyn EpisodeObserver, pub &'a mut dyn EpisodeObserver);
-
-impl std::fmt::Debug for Both<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("Both(..)")
-    }
-}
-
-impl EpisodeObserver for Both<'_> {
-    fn began(&mut self, context: &Observation, start: &EpisodeStart) -> anyhow::Result<()> {
-        self.0.began(context, start)?;
-        self.1.began(context, start)
-    }
-
-    fn stepped(&mut self, step: usize, current: &Observation, decided: &PolicyStep) -> anyhow::Result<()> {
-        self.0.stepped(step, current, decided)?;
-        self.1.stepped(step, current, decided)
-    }
-}
-
 /// A continual learner acting on a robot: it picks its module on the episode's first
 /// observation and acts with it to the end.
 pub struct LearnerPolicy<'a> {

@@ -182,6 +182,11 @@ fn point(p: [f32; 3]) -> Point {
     }
 }
 
+/// A colour with no transparency.
+const fn opaque(r: f32, g: f32, b: f32) -> ColorRGBA {
+    ColorRGBA { r, g, b, a: 1.0 }
+}
+
 fn marker(stamp_ns: u64, id: i32, kind: i32, color: ColorRGBA) -> Marker {
     Marker {
         header: header(stamp_ns),
@@ -205,12 +210,7 @@ const ARROW_LENGTH_M: f64 = 0.15;
 /// above the target. An action without a valid pose deletes the arrow and the text rather
 /// than leave the last ones standing.
 pub fn markers_message(view: &StepView) -> MarkerArray {
-    let green = ColorRGBA {
-        r: 0.1,
-        g: 0.9,
-        b: 0.4,
-        a: 1.0,
-    };
+    let green = opaque(0.1, 0.9, 0.4);
     let mut mrp = marker(view.stamp_ns, MRP_MARKER, Marker::SPHERE, green);
     mrp.pose = Pose {
         position: point(view.mrp),
@@ -222,7 +222,7 @@ pub fn markers_message(view: &StepView) -> MarkerArray {
         z: 0.04,
     };
     let a = view.action;
-    let Ok(target) = action_pose(a) else {
+    let Some((tip, approach)) = approach(a) else {
         let delete = |id| Marker {
             action: Marker::DELETE,
             ..marker(view.stamp_ns, id, Marker::ARROW, ColorRGBA::default())
@@ -231,15 +231,8 @@ pub fn markers_message(view: &StepView) -> MarkerArray {
             markers: vec![mrp, delete(TARGET_MARKER), delete(GRIPPER_MARKER)],
         };
     };
-    let tip = target.translation.vector;
-    let approach = target.rotation * nalgebra::Vector3::z();
     let tail = tip - approach * ARROW_LENGTH_M;
-    let red = ColorRGBA {
-        r: 0.9,
-        g: 0.1,
-        b: 0.1,
-        a: 1.0,
-    };
+    let red = opaque(0.9, 0.1, 0.1);
     let mut arrow = marker(view.stamp_ns, TARGET_MARKER, Marker::ARROW, red);
     // With two points an arrow runs from the first to the second: scale is the shaft's
     // diameter, the head's diameter and the head's length.
@@ -260,12 +253,7 @@ pub fn markers_message(view: &StepView) -> MarkerArray {
         y: 0.02,
         z: 0.03,
     };
-    let white = ColorRGBA {
-        r: 1.0,
-        g: 1.0,
-        b: 1.0,
-        a: 1.0,
-    };
+    let white = opaque(1.0, 1.0, 1.0);
     let mut text = marker(view.stamp_ns, GRIPPER_MARKER, Marker::TEXT_VIEW_FACING, white);
     text.pose = Pose {
         position: Point {
@@ -294,6 +282,24 @@ pub fn status_message(modules: Option<&ModulesStatus>, episode: &EpisodeStatus) 
     StringMessage {
         data: json.to_string(),
     }
+}
+
+/// Where an action puts the gripper and the way it approaches there (its z axis), in the
+/// base frame; `None` for an action with no valid pose.
+pub fn approach(action: &Action) -> Option<(nalgebra::Vector3<f64>, nalgebra::Vector3<f64>)> {
+    let pose = action_pose(action).ok()?;
+    Some((pose.translation.vector, pose.rotation * nalgebra::Vector3::z()))
+}
+
+/// The episode after step `step` decided `action`: its step count and completion (0 for a
+/// non-finite estimate, which JSON cannot carry).
+pub fn advance(episode: &mut EpisodeStatus, step: usize, action: &Action) {
+    episode.step = step;
+    episode.completion = if action.completion.is_finite() {
+        action.completion
+    } else {
+        0.0
+    };
 }
 
 /// An action as versioned JSON: `{"version", "module", "position", "quaternion", "gripper",

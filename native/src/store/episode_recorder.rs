@@ -12,8 +12,8 @@
 use crate::clock::unix_ns;
 use crate::robot::episode::{EpisodeObserver, EpisodeStart, PolicyStep};
 use crate::store::agent_view::{
-    ACTION_TOPIC, CLOUD_TOPIC, MARKERS_TOPIC, STATUS_TOPIC, action_message, cloud_message, live_cloud,
-    markers_message, status_message,
+    ACTION_TOPIC, CLOUD_TOPIC, LiveCloud, MARKERS_TOPIC, STATUS_TOPIC, action_message, advance,
+    cloud_message, live_cloud, markers_message, status_message,
 };
 use crate::store::labels::{LABELS_FILE, current_user, now_utc};
 use crate::store::recording::{RecordingError, RecordingWriter};
@@ -79,9 +79,7 @@ pub fn run_recorded<R, E: std::fmt::Display>(
     let Some(root) = root else {
         return Ok(run(&mut crate::robot::episode::Unwatched));
     };
-    let dir = episode_folder(root, parts);
-    let mut recorder = EpisodeRecorder::create(&dir, task, status, RECORDED_POINTS, seed)
-        .with_context(|| format!("recording the episode into {}", dir.display()))?;
+    let mut recorder = EpisodeRecorder::start(root, parts, task, status, RECORDED_POINTS, seed)?;
     let result = run(&mut recorder);
     let (score, end) = match &result {
         Ok(r) => outcome(r),
@@ -136,6 +134,20 @@ impl EpisodeRecorder {
         })
     }
 
+    /// [`Self::create`] in a new folder under `root` named by `parts` ([`episode_folder`]).
+    pub fn start(
+        root: &Path,
+        parts: &[&str],
+        task: Option<&str>,
+        status: EpisodeStatus,
+        points: usize,
+        seed: u64,
+    ) -> anyhow::Result<Self> {
+        let dir = episode_folder(root, parts);
+        Self::create(&dir, task, status, points, seed)
+            .with_context(|| format!("recording the episode into {}", dir.display()))
+    }
+
     fn writer(&mut self) -> anyhow::Result<&mut RecordingWriter> {
         self.writer
             .as_mut()
@@ -154,6 +166,11 @@ impl EpisodeRecorder {
         Ok(())
     }
 
+    /// How many frames are recorded so far.
+    pub fn frames_written(&self) -> usize {
+        self.frames.len()
+    }
+
     /// End the recording of an episode that never began (no frame): nothing is kept.
     pub fn abandon(mut self) -> anyhow::Result<()> {
         if let Some(writer) = self.writer.take() {
@@ -165,15 +182,13 @@ impl EpisodeRecorder {
     /// End the recording: the episode's score (when it was scored) and how it ended go into
     /// the last status and the labels' history, and the recording moves to its name.
     pub fn finish(mut self, score: Option<f32>, end: &str) -> anyhow::Result<PathBuf> {
-        if self.frames.is_empty() {
+        let Some(&last) = self.frames.last() else {
             self.abandon()?;
             anyhow::bail!("the episode ended ({end}) before its first observation: nothing recorded");
-        }
+        };
         self.status.score = score;
         self.status.end = Some(end.to_owned());
-        if let Some(&last) = self.frames.last() {
-            self.write_status(last + 1)?;
-        }
+        self.write_status(last + 1)?;
         let by = current_user();
         let at = now_utc();
         let mut labels = Labels::new(self.task.clone(), self.frames.clone(), &by, &at)
@@ -204,6 +219,24 @@ impl EpisodeObserver for EpisodeRecorder {
     }
 
     fn stepped(&mut self, step: usize, current: &Observation, decided: &PolicyStep) -> anyhow::Result<()> {
+        let cloud = match decided {
+            PolicyStep::Learned { decision, .. } => Some(live_cloud(decision, self.points, &mut self.rng)),
+            PolicyStep::Planned(_) => None,
+        };
+        self.record_step(step, current, decided, cloud.as_ref())
+    }
+}
+
+impl EpisodeRecorder {
+    /// Record step `step`, whose learned decision (if it is one) is shown as `cloud`: the
+    /// agent hands over the cloud its page got, so that the two are one.
+    pub fn record_step(
+        &mut self,
+        step: usize,
+        current: &Observation,
+        decided: &PolicyStep,
+        cloud: Option<&LiveCloud>,
+    ) -> anyhow::Result<()> {
         // The first step acts on the context frame, already written.
         let stamp = if step > 1 {
             let stamp = self.next_stamp();
@@ -214,9 +247,8 @@ impl EpisodeObserver for EpisodeRecorder {
         } else {
             self.frames.last().copied().context("the episode was not begun")?
         };
-        let module = match decided {
-            PolicyStep::Learned { decision, module } => {
-                let cloud = live_cloud(decision, self.points, &mut self.rng);
+        let module = match (decided, cloud) {
+            (PolicyStep::Learned { decision, module }, Some(cloud)) => {
                 let view = cloud.view(decision, stamp);
                 let (cloud_msg, markers) = (cloud_message(&view), markers_message(&view));
                 let writer = self.writer()?;
@@ -224,17 +256,13 @@ impl EpisodeObserver for EpisodeRecorder {
                 writer.write_extra(MARKERS_TOPIC, stamp, &markers)?;
                 *module
             }
-            PolicyStep::Planned(_) => None,
+            (PolicyStep::Learned { module, .. }, None) => *module,
+            (PolicyStep::Planned(_), _) => None,
         };
         let action = *decided.action();
         self.writer()?
             .write_extra(ACTION_TOPIC, stamp, &action_message(&action, module))?;
-        self.status.step = step;
-        self.status.completion = if action.completion.is_finite() {
-            action.completion
-        } else {
-            0.0
-        };
+        advance(&mut self.status, step, &action);
         self.write_status(stamp)
     }
 }

@@ -20,8 +20,9 @@ use saner_shared::ros::sensor_msgs::{CompressedImage, Image};
 
 /// The configuration header before a compressedDepth PNG.
 const DEPTH_HEADER_BYTES: usize = 12;
-/// Far beyond any camera's frame (the D435i's largest is 1920 x 1080).
-const MAX_PIXELS: usize = 8192 * 8192;
+/// A JPEG side no camera comes near (the D435i's largest frame is 1920 x 1080), as the PNG
+/// reader's pixel limit.
+const MAX_SIDE: usize = 8192;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Codec {
@@ -96,8 +97,8 @@ fn decode_jpeg(data: &[u8]) -> Result<(usize, usize, Vec<u8>), String> {
     use zune_jpeg::zune_core::options::DecoderOptions;
     let options = DecoderOptions::default()
         .jpeg_set_out_colorspace(ColorSpace::RGB)
-        .set_max_width(8192)
-        .set_max_height(8192);
+        .set_max_width(MAX_SIDE)
+        .set_max_height(MAX_SIDE);
     let mut decoder = JpegDecoder::new_with_options(ZCursor::new(data), options);
     decoder
         .decode_headers()
@@ -122,12 +123,8 @@ fn decode_png_color(data: &[u8]) -> Result<(usize, usize, Vec<u8>), String> {
     if png.depth != BitDepth::Eight {
         return Err(format!("a colour PNG must be 8-bit, not {:?}", png.depth));
     }
+    // `decode_png_bytes` has refused a header claiming more pixels than any camera has.
     let n = png.width * png.height;
-    if n > MAX_PIXELS {
-        return Err(format!(
-            "the PNG image has {n} pixels; at most {MAX_PIXELS} are accepted"
-        ));
-    }
     let rgb: Vec<u8> = match png.color {
         ColorType::Rgb => png.bytes,
         ColorType::Rgba => png

@@ -48,6 +48,12 @@ fn definitions() -> [String; 6] {
     ]
 }
 
+/// A channel's metadata: rosbag2 (Humble) keeps each topic's QoS there; an empty string
+/// means "the default" to `ros2 bag play`.
+fn channel_metadata() -> BTreeMap<String, String> {
+    BTreeMap::from([("offered_qos_profiles".to_owned(), String::new())])
+}
+
 /// Writes one recording (a ROS 2 bag) frame by frame.
 ///
 /// Everything goes to a hidden staging folder `.NAME.partial` beside `NAME`; [`finish`]
@@ -132,9 +138,7 @@ impl RecordingWriter {
             .profile("ros2")
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(mcap_error)?;
-        // rosbag2 (Humble) keeps each topic's QoS in its channel metadata; an empty string
-        // means "the default" to `ros2 bag play`.
-        let channel_metadata = BTreeMap::from([("offered_qos_profiles".to_owned(), String::new())]);
+        let channel_metadata = channel_metadata();
         let mut channels = [0u16; 6];
         for ((slot, (topic, type_name)), definition) in channels.iter_mut().zip(TOPICS).zip(definitions()) {
             let schema = mcap
@@ -185,9 +189,8 @@ impl RecordingWriter {
                 let schema = mcap
                     .add_schema(T::TYPE, "ros2msg", T::definition().as_bytes())
                     .map_err(mcap_error)?;
-                let metadata = BTreeMap::from([("offered_qos_profiles".to_owned(), String::new())]);
                 let channel = mcap
-                    .add_channel(schema, topic, "cdr", &metadata)
+                    .add_channel(schema, topic, "cdr", &channel_metadata())
                     .map_err(mcap_error)?;
                 self.extra.push(ExtraTopic {
                     name: topic.to_owned(),
@@ -198,26 +201,9 @@ impl RecordingWriter {
                 self.extra.len() - 1
             }
         };
-        let data = encode(message).map_err(|e| self.invalid_frame(stamp_ns, e.to_string()))?;
-        let topic = &mut self.extra[index];
-        let header = MessageHeader {
-            channel_id: topic.channel,
-            sequence: u32::try_from(topic.count).unwrap_or(u32::MAX),
-            log_time: stamp_ns,
-            publish_time: stamp_ns,
-        };
-        let Some(mcap) = self.mcap.as_mut() else {
-            return Err(RecordingError::InvalidFrame {
-                path: self.dir.clone(),
-                stamp_ns,
-                message: "the writer is finished".into(),
-            });
-        };
-        mcap.write_to_known_channel(&header, &data)
-            .map_err(|source| RecordingError::Mcap { path, source })?;
-        topic.count += 1;
-        self.first_ns = Some(self.first_ns.map_or(stamp_ns, |t| t.min(stamp_ns)));
-        self.last_ns = Some(self.last_ns.map_or(stamp_ns, |t| t.max(stamp_ns)));
+        let (channel, count) = (self.extra[index].channel, self.extra[index].count);
+        self.write_on(channel, count, stamp_ns, message)?;
+        self.extra[index].count += 1;
         Ok(())
     }
 
@@ -239,10 +225,23 @@ impl RecordingWriter {
         stamp_ns: u64,
         message: &T,
     ) -> Result<(), RecordingError> {
+        self.write_on(self.channels[slot], self.counts[slot], stamp_ns, message)?;
+        self.counts[slot] += 1;
+        Ok(())
+    }
+
+    /// Write `message` as message `sequence` of `channel` at `stamp_ns`.
+    fn write_on<T: Serialize>(
+        &mut self,
+        channel: u16,
+        sequence: u64,
+        stamp_ns: u64,
+        message: &T,
+    ) -> Result<(), RecordingError> {
         let data = encode(message).map_err(|e| self.invalid_frame(stamp_ns, e.to_string()))?;
         let header = MessageHeader {
-            channel_id: self.channels[slot],
-            sequence: u32::try_from(self.counts[slot]).unwrap_or(u32::MAX),
+            channel_id: channel,
+            sequence: u32::try_from(sequence).unwrap_or(u32::MAX),
             log_time: stamp_ns,
             publish_time: stamp_ns,
         };
@@ -252,7 +251,6 @@ impl RecordingWriter {
         };
         mcap.write_to_known_channel(&header, &data)
             .map_err(|source| RecordingError::Mcap { path, source })?;
-        self.counts[slot] += 1;
         self.first_ns = Some(self.first_ns.map_or(stamp_ns, |t| t.min(stamp_ns)));
         self.last_ns = Some(self.last_ns.map_or(stamp_ns, |t| t.max(stamp_ns)));
         Ok(())

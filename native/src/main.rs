@@ -1,12 +1,11 @@
 //! `saner`: the Saner agent's command line.
 
-use clap::Parser;
 use saner_native::cli;
 
 fn main() -> anyhow::Result<()> {
-    let args = cli::Cli::parse();
-    init_logging(&args.log);
-    cli::run(args)
+    let parsed = cli::parse(std::env::args_os().collect())?;
+    init_logging(&parsed.cli.log);
+    cli::run(&parsed)
 }
 
 fn init_logging(filter: &str) {

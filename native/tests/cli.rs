@@ -921,9 +921,26 @@ fn scripts_run_refuses_an_unknown_subcommand_and_lists_the_valid_ones() {
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     let err = stderr(&out);
     assert!(err.contains("'evl' is not a subcommand"), "{err}");
-    for valid in ["serve", "sim", "experiment", "train-policy", "bench"] {
-        assert!(err.contains(valid), "{valid} is listed: {err}");
-    }
+    // Exactly saner's own subcommands, as its --help lists them.
+    let listed: std::collections::BTreeSet<&str> = err
+        .lines()
+        .nth(1)
+        .unwrap_or_default()
+        .split_whitespace()
+        .collect();
+    let help = stdout(&saner(&["--help"]));
+    let commands: std::collections::BTreeSet<&str> = help
+        .lines()
+        .skip_while(|l| !l.starts_with("Commands:"))
+        .skip(1)
+        .take_while(|l| !l.trim().is_empty())
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    assert!(
+        commands.contains("config") && commands.contains("train-policy"),
+        "{help}"
+    );
+    assert_eq!(listed, commands, "scripts/run's list against saner --help");
     assert!(!err.contains("==>"), "nothing was set up or built: {err}");
 }
 
@@ -1005,4 +1022,196 @@ fn experiment_ewc_refuses_to_record_episodes_it_does_not_run() {
     assert!(!out.status.success());
     assert!(stderr(&out).contains("runs no episodes"), "{}", stderr(&out));
     assert!(!std::path::Path::new("/nonexistent/episodes").exists());
+}
+
+fn saner_in(dir: &std::path::Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_saner"))
+        .args(args)
+        .current_dir(dir)
+        .env_remove("RUST_LOG")
+        .env_remove("ROS_DOMAIN_ID")
+        .output()
+        .expect("the saner binary runs")
+}
+
+/// The line of `saner config show`'s output that sets `key`.
+fn shown<'a>(text: &'a str, key: &str) -> &'a str {
+    text.lines()
+        .find(|l| l.starts_with(&format!("{key} = ")))
+        .unwrap_or_else(|| panic!("no {key} in:\n{text}"))
+}
+
+#[test]
+fn a_settings_file_sets_what_its_flags_would_and_a_flag_on_the_command_line_wins() {
+    let dir = fresh_dir("config");
+    std::fs::create_dir_all(dir.join("skills")).unwrap();
+    std::fs::write(
+        dir.join("saner.toml"),
+        "[ros2]\ndomain_id = 67\nnamespace = \"/kitchen\"\nremap = [\"/camera/color/image_raw:=/my/camera\"]\n\
+         [safety]\nworkspace_max = [0.45, -0.2, 0.3]\nmax_step = { lift = 0.1 }\n\
+         [agent]\nlibrary = \"skills\"\ndevice = \"ndarray\"\nusers = \"team.json\"\n",
+    )
+    .unwrap();
+
+    // The file in the current folder is read; each value says where it came from.
+    let out = saner_in(&dir, &["config", "show", "--domain-id", "68"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    assert!(
+        text.starts_with("# The settings in effect; the file read is saner.toml"),
+        "{text}"
+    );
+    assert!(
+        shown(&text, "domain_id").starts_with("domain_id = 68")
+            && shown(&text, "domain_id").ends_with("# --domain-id")
+    );
+    assert!(
+        shown(&text, "namespace").contains("\"/kitchen\"")
+            && shown(&text, "namespace").ends_with("# saner.toml")
+    );
+    assert!(
+        shown(&text, "interfaces").contains("[\"127.0.0.1\"]")
+            && shown(&text, "interfaces").ends_with("# default")
+    );
+    let steps = shown(&text, "max_step");
+    assert!(
+        steps.starts_with("max_step = { lift = 0.1, arm = 0.3,") && steps.ends_with("# saner.toml"),
+        "{steps}"
+    );
+    assert!(shown(&text, "library").contains(&dir.join("skills").display().to_string()));
+    assert!(shown(&text, "device").starts_with("device = \"ndarray\""));
+    // What show prints is a settings file itself, and reads back to the same settings.
+    std::fs::write(dir.join("shown.toml"), &text).unwrap();
+    let again = saner_in(
+        &dir,
+        &["--config", "shown.toml", "config", "show", "--domain-id", "68"],
+    );
+    assert!(again.status.success(), "{}", stderr(&again));
+    let again = stdout(&again);
+    for key in [
+        "domain_id",
+        "namespace",
+        "remap",
+        "workspace_max",
+        "max_step",
+        "library",
+        "device",
+        "http",
+    ] {
+        let value = |t: &str| shown(t, key).split('#').next().map(str::trim).map(str::to_owned);
+        assert_eq!(value(&again), value(&text), "{key}");
+    }
+
+    // A real command takes the file's namespace and remapping; a flag wins over the file.
+    let check = saner_in(&dir, &["robot", "--check", "--seconds", "0.2"]);
+    let names = stdout(&check);
+    assert!(
+        names.contains("  /my/camera ") && names.contains("/kitchen/stretch/joint_states"),
+        "{names}"
+    );
+    let check = saner_in(
+        &dir,
+        &["robot", "--check", "--seconds", "0.2", "--namespace", "/other"],
+    );
+    assert!(
+        stdout(&check).contains("/other/stretch/joint_states"),
+        "{}",
+        stdout(&check)
+    );
+
+    // The file's safety bounds reach the simulated robot: a box under the oven's handle stops
+    // the expert at its first step, and the flag that restores the default box lets it through.
+    let eval = [
+        "sim",
+        "eval",
+        "--policy",
+        "expert",
+        "--task",
+        "open-oven",
+        "--setting",
+        "demo-0",
+        "--trials",
+        "1",
+        "--width",
+        "160",
+    ];
+    let narrowed = saner_in(&dir, &eval);
+    assert!(narrowed.status.success(), "{}", stderr(&narrowed));
+    assert!(
+        stdout(&narrowed).contains("open-oven demo-0: 0.00"),
+        "{}",
+        stdout(&narrowed)
+    );
+    let widened = saner_in(&dir, &[&eval[..], &["--workspace-max", "0.45,-0.2,1.4"]].concat());
+    assert!(
+        stdout(&widened).contains("open-oven demo-0: 1.00"),
+        "{}",
+        stdout(&widened)
+    );
+    // A flag a parent command holds for its subcommands (`users --users`) is set too.
+    let mut add = Command::new(env!("CARGO_BIN_EXE_saner"))
+        .args(["users", "add", "bob", "--role", "viewer", "--password-stdin"])
+        .current_dir(&dir)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    use std::io::Write;
+    add.stdin
+        .take()
+        .unwrap()
+        .write_all(b"correct horse battery\n")
+        .unwrap();
+    assert!(add.wait_with_output().unwrap().status.success());
+    assert!(
+        std::fs::read_to_string(dir.join("team.json"))
+            .unwrap()
+            .contains("\"bob\"")
+    );
+    let wider = saner_in(&dir, &[&eval[..], &["--workspace-max", "0.45,-0.2,1.6"]].concat());
+    assert!(!wider.status.success());
+    assert!(
+        stderr(&wider).contains("reaches outside the default"),
+        "{}",
+        stderr(&wider)
+    );
+}
+
+#[test]
+fn a_bad_settings_file_stops_every_command_naming_the_key_and_the_file() {
+    let dir = fresh_dir("config-bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    for (text, expected) in [
+        (
+            "[ros2]\ndomian_id = 3\n",
+            "bad.toml: unknown key `ros2.domian_id`; [ros2] holds domain_id, interfaces, namespace, remap",
+        ),
+        (
+            "[ros2]\ndomain_id = \"3\"\n",
+            "bad.toml: `ros2.domain_id` must be an integer from 0 to 232, found the string \"3\"",
+        ),
+        (
+            "[agent]\nhttp = 8080\n",
+            "bad.toml: `agent.http` must be a string, found the integer 8080",
+        ),
+        (
+            "[safety]\nmax_step = { lift = 0.9 }\n",
+            "the largest step of joint_lift, 0.9, is above the default 0.3",
+        ),
+        ("[robot\n", "bad.toml: not valid TOML"),
+    ] {
+        std::fs::write(dir.join("bad.toml"), text).unwrap();
+        // `demos list` takes none of the keys: the file is still checked whole, and nothing is made.
+        let out = saner_in(&dir, &["--config", "bad.toml", "demos", "list", "made-here"]);
+        assert_eq!(out.status.code(), Some(1), "{text:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(expected), "{text:?}: {}", stderr(&out));
+        assert!(!dir.join("made-here").exists());
+    }
+    let missing = saner_in(&dir, &["config", "show", "--config", "nowhere.toml"]);
+    assert_eq!(missing.status.code(), Some(1));
+    assert!(
+        stderr(&missing).contains("nowhere.toml: No such file"),
+        "{}",
+        stderr(&missing)
+    );
 }

@@ -203,7 +203,8 @@ pub(super) fn ros2_loop(
     control.set_activity("connecting to the robot over ROS 2");
     let mut robot =
         crate::ros2::bridge::Ros2Robot::connect(dds, &urdf, bridge.clone(), control.stopped.clone())?
-            .with_ik(args.ik);
+            .with_ik(args.ik)
+            .with_safety(&args.sim.safety)?;
     let live = LiveOutputs::start(args)?;
     let mut episode = 0u64;
     while !(control.quit.load(Ordering::Relaxed) || (args.episodes > 0 && episode >= args.episodes)) {

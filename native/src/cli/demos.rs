@@ -35,14 +35,10 @@ pub enum DemosCommand {
     /// files (`*key_frames*.h5`, found recursively in a folder; one recording per trial), or
     /// keyframe folders.
     Import(ImportArgs),
-    /// Export a demonstration's keyframes as a keyframe folder (PNG images and demo.json).
-    Export {
-        #[arg(value_name = "DEMO")]
-        demo: PathBuf,
-        /// The keyframe folder to write; it must not exist.
-        #[arg(long, value_name = "DIR")]
-        out: PathBuf,
-    },
+    /// Export demonstrations: one as a keyframe folder (PNG images and demo.json), or any
+    /// number as a LeRobotDataset v3.0 folder (`--format lerobot`: one episode per
+    /// demonstration, one frame per keyframe, that LeRobot's loader reads).
+    Export(ExportArgs),
     /// Label a recording: name its task, mark or unmark keyframes, accept or reject it. The
     /// labels file is replaced whole; the recording is never touched.
     Label(LabelArgs),
@@ -82,6 +78,45 @@ pub struct ImportArgs {
     pub urdf: Option<PathBuf>,
 }
 
+/// What `saner demos export` writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExportFormat {
+    /// A keyframe folder: PNG images and demo.json, one demonstration.
+    Keyframes,
+    /// A LeRobotDataset v3.0 folder: meta/info.json, meta/tasks.parquet, meta/episodes/,
+    /// meta/stats.json and data/ with the frames. Per frame: `observation.state` (the end
+    /// effector's pose in base_link, x y z qx qy qz qw, and the gripper), `action` (the next
+    /// keyframe's pose and gripper and the task's completion then: what Saner trains
+    /// toward), `observation.images.color` (upright RGB PNG) and `observation.images.depth`
+    /// (16-bit PNG, millimetres).
+    Lerobot,
+}
+
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The demonstrations: recordings, keyframe folders, or folders holding them (their
+    /// rejected demonstrations are left out, as training leaves them out).
+    #[arg(value_name = "DEMO_OR_FOLDER", required = true)]
+    pub demos: Vec<PathBuf>,
+
+    /// The folder to write; it must not exist.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+
+    #[arg(long, value_enum, default_value_t = ExportFormat::Keyframes)]
+    pub format: ExportFormat,
+
+    /// `lerobot`: the frame rate the timestamps are spaced by (frame_index / fps).
+    /// Keyframes are steps, not evenly timed frames, so this is nominal: one step a second by
+    /// default.
+    #[arg(long, default_value_t = 1)]
+    pub fps: u32,
+
+    /// `lerobot`: the dataset's robot_type.
+    #[arg(long, default_value = "stretch")]
+    pub robot_type: String,
+}
+
 #[derive(Debug, Args)]
 pub struct LabelArgs {
     #[arg(value_name = "DEMO")]
@@ -116,7 +151,21 @@ pub fn run(command: &DemosCommand) -> anyhow::Result<()> {
         DemosCommand::List { dir } => list(dir),
         DemosCommand::Show { demo } => show(demo),
         DemosCommand::Import(args) => import(args),
-        DemosCommand::Export { demo, out } => {
+        DemosCommand::Export(args) => export(args),
+        DemosCommand::Label(args) => label(args),
+    }
+}
+
+fn export(args: &ExportArgs) -> anyhow::Result<()> {
+    let out = &args.out;
+    match args.format {
+        ExportFormat::Keyframes => {
+            let [demo] = args.demos.as_slice() else {
+                bail!(
+                    "a keyframe folder holds one demonstration, and {} were given; use --format lerobot for several",
+                    args.demos.len()
+                );
+            };
             let (d, _) = demonstrations::read(demo)?;
             write_demonstration(out, &d).with_context(|| format!("writing {}", out.display()))?;
             println!(
@@ -125,10 +174,26 @@ pub fn run(command: &DemosCommand) -> anyhow::Result<()> {
                 d.keyframes.len(),
                 d.task
             );
-            Ok(())
         }
-        DemosCommand::Label(args) => label(args),
+        ExportFormat::Lerobot => {
+            let mut demos = Vec::new();
+            for source in &args.demos {
+                demos.extend(demonstrations::read_for_training(source)?);
+            }
+            let exported = crate::store::lerobot::export(&demos, out, args.fps, &args.robot_type)?;
+            println!(
+                "{}: LeRobot dataset {}, {} episodes, {} frames, images {} x {} (height x width), tasks {}",
+                out.display(),
+                crate::store::lerobot::CODEBASE_VERSION,
+                exported.episodes,
+                exported.frames,
+                exported.image_size.0,
+                exported.image_size.1,
+                exported.tasks.join(", ")
+            );
+        }
     }
+    Ok(())
 }
 
 fn synth(args: &SynthArgs) -> anyhow::Result<()> {

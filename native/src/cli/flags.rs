@@ -1,6 +1,7 @@
 //! Flag groups that several commands flatten, each turned into its subsystem's settings.
 
-use crate::robot::kinematics::IkOptions;
+use crate::robot::kinematics::{IkOptions, StretchJoints};
+use crate::robot::safety::{SafetyBounds, StepLimit};
 use crate::ros2::DdsConfig;
 use crate::ros2::bridge::{ArmJointName, BridgeOptions, ServiceLayout};
 use crate::ros2::names::{Remap, RosNames};
@@ -30,6 +31,57 @@ pub struct SimFlags {
 
     #[command(flatten)]
     pub ik: IkFlags,
+
+    #[command(flatten)]
+    pub safety: SafetyFlags,
+}
+
+/// A deployment's narrower safety limits, on the simulator and the real robot alike.
+#[derive(Debug, Clone, Args)]
+pub struct SafetyFlags {
+    /// The lower corner of the box the grasp centre must stay in, "x,y,z" m in base_link.
+    /// Only a box inside the default one is taken. Default: -0.45,-1.10,0.05.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_point)]
+    pub workspace_min: Option<[f64; 3]>,
+
+    /// The upper corner of that box. Default: 0.45,-0.20,1.40.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_point)]
+    pub workspace_max: Option<[f64; 3]>,
+
+    /// The largest change of one joint in one command (repeatable), e.g. `lift=0.1`: m for
+    /// lift and arm, rad for the rest. Only steps below the defaults are taken: lift 0.3,
+    /// arm 0.3, wrist_yaw, wrist_pitch, wrist_roll and gripper 1.2, head_pan and head_tilt 1.0.
+    #[arg(long = "max-step", value_name = "JOINT=STEP")]
+    pub max_step: Vec<StepLimit>,
+}
+
+fn parse_point(text: &str) -> Result<[f64; 3], String> {
+    let coordinates: Vec<f64> = text
+        .split(',')
+        .map(|c| c.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
+        .collect::<Option<_>>()
+        .ok_or_else(|| format!("{text:?} is not three numbers x,y,z"))?;
+    <[f64; 3]>::try_from(coordinates).map_err(|_| format!("{text:?} is not three numbers x,y,z"))
+}
+
+impl SafetyFlags {
+    /// The bounds these flags give; [`SafetyBounds::check`] refuses wider ones where they are
+    /// used.
+    pub fn bounds(&self) -> SafetyBounds {
+        let mut bounds = SafetyBounds::default();
+        if let Some(min) = self.workspace_min {
+            bounds.workspace.min = min;
+        }
+        if let Some(max) = self.workspace_max {
+            bounds.workspace.max = max;
+        }
+        let mut steps = bounds.max_step.to_array();
+        for limit in &self.max_step {
+            steps[limit.joint] = limit.step;
+        }
+        bounds.max_step = StretchJoints::from_array(steps);
+        bounds
+    }
 }
 
 /// When the IK calls a target unreachable, on the simulator and the real robot alike.
@@ -63,6 +115,7 @@ impl SimFlags {
             depth_dropout: self.depth_dropout,
             width: self.width,
             ik: self.ik.options(),
+            safety: self.safety.bounds(),
         }
     }
 }

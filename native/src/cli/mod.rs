@@ -5,6 +5,7 @@
 mod act;
 mod bench;
 mod cloud;
+mod config;
 mod demos;
 mod experiment;
 mod flags;
@@ -16,7 +17,10 @@ mod train;
 mod train_policy;
 mod users;
 
+pub use config::{Parsed, parse};
+
 use clap::{Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
 
 /// Saner teaches a Hello Robot Stretch kitchen skills from two keyframe demonstrations each,
 /// one after another and without a task id, and keeps every earlier skill (SANER: an ensemble
@@ -27,6 +31,13 @@ pub struct Cli {
     /// Log filter (tracing's env-filter syntax); RUST_LOG overrides it.
     #[arg(long, global = true, default_value = "info")]
     pub log: String,
+
+    /// The deployment's settings file: the robot's DDS domain, interfaces, namespace and
+    /// remappings, the URDF, IK tolerances and safety bounds, the library, the device, the
+    /// page's address and users file (`saner config show` prints them). A flag on the command
+    /// line wins over the file. Default: saner.toml in the current folder, if there is one.
+    #[arg(long, global = true, value_name = "FILE")]
+    pub config: Option<PathBuf>,
 
     #[command(subcommand)]
     pub command: Command,
@@ -78,6 +89,10 @@ pub enum Command {
     /// Recompute the five continual-learning metrics from a file of R values and print the
     /// paper-style table.
     Metrics(metrics::MetricsArgs),
+    /// The deployment's settings file (saner.toml, or --config FILE): `config show` prints
+    /// the settings in effect and where each came from.
+    #[command(subcommand)]
+    Config(config::ConfigCommand),
     /// Time the learning core on this machine's CPU or GPU (ABIP training step and inference,
     /// SANER and CLEAR updates) on synthetic kitchens of chosen sizes; the last line is JSON.
     Bench(bench::BenchArgs),
@@ -91,19 +106,20 @@ pub enum Scene {
     SyntheticKitchen,
 }
 
-pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {
-        Command::Cloud(args) => cloud::run(&args),
-        Command::Act(args) => act::run(&args),
-        Command::Train(args) => train::run(&args),
-        Command::TrainPolicy(args) => train_policy::run(&args),
-        Command::Demos(command) => demos::run(&command),
-        Command::Sim(command) => sim::run(&command),
-        Command::Experiment(command) => experiment::run(&command),
-        Command::Metrics(args) => metrics::run(&args),
-        Command::Serve(args) => serve::run(&args),
-        Command::Robot(args) => robot::run(&args),
-        Command::Users(args) => users::run(&args),
-        Command::Bench(args) => bench::run(&args),
+pub fn run(parsed: &Parsed) -> anyhow::Result<()> {
+    match &parsed.cli.command {
+        Command::Cloud(args) => cloud::run(args),
+        Command::Act(args) => act::run(args),
+        Command::Train(args) => train::run(args),
+        Command::TrainPolicy(args) => train_policy::run(args),
+        Command::Demos(command) => demos::run(command),
+        Command::Sim(command) => sim::run(command),
+        Command::Experiment(command) => experiment::run(command),
+        Command::Metrics(args) => metrics::run(args),
+        Command::Serve(args) => serve::run(args),
+        Command::Robot(args) => robot::run(args),
+        Command::Users(args) => users::run(args),
+        Command::Config(command) => config::run(command, parsed),
+        Command::Bench(args) => bench::run(args),
     }
 }

@@ -228,6 +228,7 @@ impl Profile {
                 angle_tolerance: 0.5,
                 ..IkOptions::default()
             },
+            safety: crate::robot::safety::SafetyBounds::default(),
         }
     }
 }

@@ -14,7 +14,7 @@ pub mod urdf;
 
 use kinematics::{IkError, IkOptions, StretchJoints, StretchKinematics};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
-use safety::{SafeCommand, SafetyError, SafetyLimits};
+use safety::{SafeCommand, SafetyBounds, SafetyError, SafetyLimits};
 use saner_shared::demo::{DemoAction, Observation};
 
 /// What a policy asks the robot to do: the next end-effector pose (`base_link <-
@@ -103,6 +103,13 @@ impl Arm {
     /// The same arm with other IK tolerances (the limits stay).
     pub fn with_ik(self, ik: IkOptions) -> Self {
         Self { ik, ..self }
+    }
+
+    /// The same arm with a deployment's narrower workspace and steps; bounds that would widen
+    /// a limit are refused.
+    pub fn with_safety(self, bounds: &SafetyBounds) -> Result<Self, SafetyError> {
+        let safety = SafetyLimits::narrowed(&self.kinematics, bounds)?;
+        Ok(Self { safety, ..self })
     }
 
     /// The joint goal for `action` from `current`: IK for the arm (an unreachable target is an

@@ -39,6 +39,9 @@ pub enum SafetyError {
         /// Which bound is crossed and by how much, e.g. "z = 0.012 m is below 0.050 m".
         violation: String,
     },
+    /// A deployment's bounds ([`SafetyBounds`]) would widen a limit, or are not numbers.
+    #[error("{0}: settings may only narrow the safety limits, never widen them")]
+    Wider(String),
 }
 
 /// An axis-aligned box in base_link that the grasp centre must stay inside.
@@ -102,10 +105,129 @@ impl Workspace {
     }
 }
 
+/// What a deployment may narrow (`[safety]` in saner.toml, `--workspace-min`, `--workspace-max`,
+/// `--max-step`): the box the grasp centre stays in and the largest change per command.
+///
+/// Only narrowing is accepted ([`Self::check`]): a box reaching beyond the default
+/// [`Workspace`] or a step above [`SafetyLimits::default_max_step`] is refused, because the
+/// defaults are what the URDF's reach and the driver's speeds were checked against; a kitchen
+/// that needs less room (a counter beside the robot) is the case this is for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafetyBounds {
+    pub workspace: Workspace,
+    pub max_step: StretchJoints,
+}
+
+impl Default for SafetyBounds {
+    fn default() -> Self {
+        Self {
+            workspace: Workspace::default(),
+            max_step: SafetyLimits::default_max_step(),
+        }
+    }
+}
+
+/// One joint's largest step per command, as `--max-step JOINT=STEP` writes it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepLimit {
+    /// Index into [`SafetyBounds::STEP_NAMES`] (and [`StretchJoints::to_array`]).
+    pub joint: usize,
+    /// m or rad.
+    pub step: f64,
+}
+
+impl std::str::FromStr for StepLimit {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        let names = SafetyBounds::STEP_NAMES.join(", ");
+        let (joint, step) = text
+            .split_once('=')
+            .ok_or_else(|| format!("{text:?} is not JOINT=STEP (JOINT one of {names})"))?;
+        let joint = SafetyBounds::STEP_NAMES
+            .iter()
+            .position(|n| *n == joint)
+            .ok_or_else(|| format!("no joint {joint:?}; the joints are {names}"))?;
+        let step = step
+            .parse::<f64>()
+            .ok()
+            .filter(|s| s.is_finite() && *s > 0.0)
+            .ok_or_else(|| format!("{step:?} is not a positive number"))?;
+        Ok(Self { joint, step })
+    }
+}
+
+impl SafetyBounds {
+    /// The joints' names in `--max-step` and `safety.max_step`, in [`StretchJoints::to_array`]'s
+    /// order.
+    pub const STEP_NAMES: [&'static str; 8] = [
+        "lift",
+        "arm",
+        "wrist_yaw",
+        "wrist_pitch",
+        "wrist_roll",
+        "gripper",
+        "head_pan",
+        "head_tilt",
+    ];
+
+    /// These bounds with some joints' steps replaced, checked.
+    pub fn with_steps(mut self, limits: impl IntoIterator<Item = StepLimit>) -> Result<Self, SafetyError> {
+        let mut steps = self.max_step.to_array();
+        for limit in limits {
+            steps[limit.joint] = limit.step;
+        }
+        self.max_step = StretchJoints::from_array(steps);
+        self.check()?;
+        Ok(self)
+    }
+
+    /// Refuses bounds that widen a default limit, an empty box, and a step that is not a
+    /// positive number, naming the value.
+    pub fn check(&self) -> Result<(), SafetyError> {
+        let widest = Workspace::default();
+        for (i, axis) in ["x", "y", "z"].iter().enumerate() {
+            let (min, max) = (self.workspace.min[i], self.workspace.max[i]);
+            if !(min.is_finite() && max.is_finite()) || min >= max {
+                return Err(SafetyError::Wider(format!(
+                    "the workspace's {axis} range [{min}, {max}] m is not a range of numbers"
+                )));
+            }
+            if min < widest.min[i] || max > widest.max[i] {
+                return Err(SafetyError::Wider(format!(
+                    "the workspace's {axis} range [{min}, {max}] m reaches outside the default [{}, {}] m",
+                    widest.min[i], widest.max[i]
+                )));
+            }
+        }
+        let default_step = SafetyLimits::default_max_step().to_array();
+        for ((step, default), joint) in self
+            .max_step
+            .to_array()
+            .into_iter()
+            .zip(default_step)
+            .zip(StretchJoints::NAMES)
+        {
+            if !(step.is_finite() && step > 0.0) {
+                return Err(SafetyError::Wider(format!(
+                    "the largest step of {joint} is {step}, not a positive number"
+                )));
+            }
+            if step > default {
+                return Err(SafetyError::Wider(format!(
+                    "the largest step of {joint}, {step}, is above the default {default}"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Everything [`SafetyLimits::command`] enforces.
 ///
-/// Its fields are private and it is made only from a robot's kinematics ([`Self::default_for`]),
-/// so no caller can hand a robot looser limits than its URDF's.
+/// Its fields are private and it is made only from a robot's kinematics ([`Self::default_for`],
+/// [`Self::narrowed`]), so no caller can hand a robot looser limits than its URDF's and the
+/// defaults.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SafetyLimits {
     /// Each commanded value's range; goals are clamped into it.
@@ -187,6 +309,17 @@ impl SafetyLimits {
             workspace: Workspace::default(),
             max_step: Self::default_max_step(),
         }
+    }
+
+    /// The URDF's joint limits with a deployment's narrower workspace and steps; bounds that
+    /// would widen any limit are refused ([`SafetyBounds::check`]).
+    pub fn narrowed(kinematics: &StretchKinematics, bounds: &SafetyBounds) -> Result<Self, SafetyError> {
+        bounds.check()?;
+        Ok(Self {
+            joints: *kinematics.limits(),
+            workspace: bounds.workspace,
+            max_step: bounds.max_step,
+        })
     }
 
     /// Turns a requested goal into one the robot may execute, or refuses it.

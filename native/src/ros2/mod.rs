@@ -63,9 +63,12 @@ pub struct DdsConfig {
     pub names: names::RosNames,
 }
 
+/// Where ROS 2 takes its domain from.
+pub const DOMAIN_VARIABLE: &str = "ROS_DOMAIN_ID";
+
 /// `$ROS_DOMAIN_ID` when it holds a domain, else 0, as ROS 2 itself chooses.
 pub fn default_domain() -> u16 {
-    std::env::var("ROS_DOMAIN_ID")
+    std::env::var(DOMAIN_VARIABLE)
         .ok()
         .and_then(|v| v.trim().parse().ok())
         .unwrap_or(0)

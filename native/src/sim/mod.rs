@@ -10,6 +10,7 @@ pub mod task;
 pub mod world;
 
 use crate::robot::kinematics::IkOptions;
+use crate::robot::safety::SafetyBounds;
 pub use crate::robot::urdf::{URDF_VARIABLE, load_urdf, urdf_path};
 use render::CameraModel;
 use std::path::PathBuf;
@@ -27,6 +28,8 @@ pub struct SimConfig {
     pub width: usize,
     /// When a target counts as unreachable.
     pub ik: IkOptions,
+    /// A deployment's narrower workspace and steps, for the simulated robot and the real one.
+    pub safety: SafetyBounds,
 }
 
 impl SimConfig {
@@ -47,12 +50,16 @@ impl SimConfig {
                 anyhow::bail!("{name} must be a positive number, not {value}");
             }
         }
+        self.safety
+            .check()
+            .map_err(|e| anyhow::anyhow!("--workspace-min / --workspace-max / --max-step: {e}"))?;
         let mut camera = CameraModel::stretch_head().scaled(self.width);
         camera.depth_dropout = self.depth_dropout;
         Ok(SimOptions {
             camera,
             seed,
             ik: self.ik,
+            safety: self.safety,
             ..SimOptions::default()
         })
     }

@@ -5,7 +5,7 @@ use super::render::{CameraModel, RayTable};
 use super::scene::{self, GROUP_KITCHEN, GROUP_ROBOT_VISIBLE, Kitchen};
 use super::task::{TaskMonitor, TaskState};
 use crate::robot::kinematics::{IkOptions, StretchJoints, StretchKinematics};
-use crate::robot::safety::SafeCommand;
+use crate::robot::safety::{SafeCommand, SafetyBounds};
 use crate::robot::urdf::{Urdf, UrdfError};
 use crate::robot::{Arm, JointDriver, Motion, Robot, RobotError};
 use mujoco_rs::prelude::*;
@@ -29,6 +29,8 @@ pub enum SimError {
     Model(String),
     #[error("the model has no {kind} named {name}")]
     Missing { kind: &'static str, name: String },
+    #[error(transparent)]
+    Safety(#[from] crate::robot::safety::SafetyError),
 }
 
 /// Simulation settings beyond the scene.
@@ -43,6 +45,8 @@ pub struct SimOptions {
     pub command_timeout: f64,
     /// When a target counts as unreachable.
     pub ik: IkOptions,
+    /// A deployment's narrower workspace and steps.
+    pub safety: SafetyBounds,
 }
 
 impl Default for SimOptions {
@@ -53,6 +57,7 @@ impl Default for SimOptions {
             seed: 0,
             command_timeout: 60.0,
             ik: IkOptions::default(),
+            safety: SafetyBounds::default(),
         }
     }
 }
@@ -140,7 +145,7 @@ impl SimKitchen {
     ) -> Result<Self, SimError> {
         let xml = scene::mjcf(urdf, &kitchen)?;
         let model = MjModel::from_xml_string(&xml).map_err(|e| SimError::Model(e.to_string()))?;
-        let arm = Arm::new(StretchKinematics::from_urdf(urdf)?, options.ik);
+        let arm = Arm::new(StretchKinematics::from_urdf(urdf)?, options.ik).with_safety(&options.safety)?;
         let model = Box::new(model);
         let ids = {
             let m: &MjModel = &model;

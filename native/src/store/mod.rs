@@ -8,6 +8,7 @@ pub mod episode_recorder;
 pub mod keyframe_folder;
 pub mod label_edit;
 pub mod labels;
+pub mod lerobot;
 pub mod library;
 pub mod original_demos;
 pub mod recording;

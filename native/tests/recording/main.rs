@@ -5,6 +5,7 @@
 mod common;
 mod damaged;
 mod foreign;
+mod lerobot;
 mod original;
 mod python_readers;
 mod round_trip;

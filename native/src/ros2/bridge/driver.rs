@@ -3,7 +3,7 @@
 
 use super::*;
 use crate::robot::kinematics::{IkOptions, StretchJoints, StretchKinematics};
-use crate::robot::safety::SafeCommand;
+use crate::robot::safety::{SafeCommand, SafetyBounds, SafetyError};
 use crate::robot::urdf::Urdf;
 use crate::robot::{Arm, JointDriver, Motion, Robot, RobotError};
 use crate::ros2::topics::{self};
@@ -118,6 +118,12 @@ impl Ros2Robot {
     pub fn with_ik(mut self, ik: IkOptions) -> Self {
         self.arm = self.arm.with_ik(ik);
         self
+    }
+
+    /// Use a deployment's narrower workspace and steps; wider ones are refused.
+    pub fn with_safety(mut self, bounds: &SafetyBounds) -> Result<Self, SafetyError> {
+        self.arm = self.arm.with_safety(bounds)?;
+        Ok(self)
     }
 
     pub(super) fn wait_for_robot(

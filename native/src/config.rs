@@ -35,6 +35,12 @@ pub enum ConfigError {
         section: String,
         known: String,
     },
+    #[error("{}: `{key}` is outside every section; keys go under [{known}]", path.display())]
+    OutsideSections {
+        path: PathBuf,
+        key: String,
+        known: String,
+    },
     #[error("{}: unknown key `{key}`; [{section}] holds {known}", path.display())]
     UnknownKey {
         path: PathBuf,
@@ -85,9 +91,30 @@ pub struct Key {
     /// The flag's long name, without the dashes.
     pub flag: &'static str,
     kind: Kind,
+    /// The commands (as `saner sim serve` names them: `sim serve`) whose flag of this name
+    /// the key does not set.
+    except: &'static [&'static str],
 }
 
+/// Where the DDS keys do not reach: the simulated robot, so that a deployment's file never
+/// puts a simulated Stretch on the real robot's domain and names.
+const NOT_THE_SIMULATED_ROBOT: &[&str] = &["sim serve"];
+/// `saner train --library` is the library a run writes, and a resumed run must stay on the
+/// device it began on to stay exact.
+const NOT_TRAINING: &[&str] = &["train", "train-policy"];
+
 impl Key {
+    /// Whether the key sets its flag on the command `path` (`sim serve`, `robot`).
+    pub fn applies_to(&self, path: &str) -> bool {
+        !self.except.contains(&path)
+    }
+
+    /// Safety keys combine with their flags to the stricter of the two instead of giving
+    /// way to them: a flag may narrow the deployment's limits further, never widen them.
+    pub fn combines_with_its_flag(&self) -> bool {
+        self.section == "safety"
+    }
+
     /// `section.name`, as errors and `saner config show` write it.
     pub fn dotted(&self) -> String {
         format!("{}.{}", self.section, self.name)
@@ -133,6 +160,7 @@ pub const KEYS: &[Key] = &[
         name: "domain_id",
         flag: "domain-id",
         kind: Kind::Integer { min: 0, max: 232 },
+        except: NOT_THE_SIMULATED_ROBOT,
     },
     Key {
         section: "ros2",
@@ -142,12 +170,14 @@ pub const KEYS: &[Key] = &[
             check: ip,
             empty: false,
         },
+        except: NOT_THE_SIMULATED_ROBOT,
     },
     Key {
         section: "ros2",
         name: "namespace",
         flag: "namespace",
         kind: Kind::Text(namespace),
+        except: NOT_THE_SIMULATED_ROBOT,
     },
     Key {
         section: "ros2",
@@ -157,66 +187,77 @@ pub const KEYS: &[Key] = &[
             check: remap,
             empty: true,
         },
+        except: NOT_THE_SIMULATED_ROBOT,
     },
     Key {
         section: "robot",
         name: "urdf",
         flag: "urdf",
         kind: Kind::File,
+        except: &[],
     },
     Key {
         section: "robot",
         name: "ik_position_tolerance",
         flag: "ik-position-tolerance",
         kind: Kind::PositiveNumber,
+        except: &[],
     },
     Key {
         section: "robot",
         name: "ik_angle_tolerance",
         flag: "ik-angle-tolerance",
         kind: Kind::PositiveNumber,
+        except: &[],
     },
     Key {
         section: "safety",
         name: "workspace_min",
         flag: "workspace-min",
         kind: Kind::Point,
+        except: &[],
     },
     Key {
         section: "safety",
         name: "workspace_max",
         flag: "workspace-max",
         kind: Kind::Point,
+        except: &[],
     },
     Key {
         section: "safety",
         name: "max_step",
         flag: "max-step",
         kind: Kind::Steps,
+        except: &[],
     },
     Key {
         section: "agent",
         name: "library",
         flag: "library",
         kind: Kind::Folder,
+        except: &["train"],
     },
     Key {
         section: "agent",
         name: "device",
         flag: "device",
         kind: Kind::Text(device),
+        except: NOT_TRAINING,
     },
     Key {
         section: "agent",
         name: "http",
         flag: "http",
         kind: Kind::Text(socket),
+        except: &[],
     },
     Key {
         section: "agent",
         name: "users",
         flag: "users",
         kind: Kind::NewFile,
+        except: &[],
     },
 ];
 
@@ -274,6 +315,13 @@ pub fn parse(path: &Path, text: &str) -> Result<ConfigFile, ConfigError> {
     let base = base.as_path();
     let mut found: Vec<(&'static Key, &toml::Value)> = Vec::new();
     for (section, body) in &table {
+        if !sections.contains(&section.as_str()) && !body.is_table() {
+            return Err(ConfigError::OutsideSections {
+                path: path.to_owned(),
+                key: section.clone(),
+                known: sections.join(", "),
+            });
+        }
         if !sections.contains(&section.as_str()) {
             return Err(ConfigError::UnknownSection {
                 path: path.to_owned(),
@@ -350,12 +398,19 @@ fn check_together(file: &ConfigFile) -> Result<(), ConfigError> {
     if let Some(max) = of("workspace_max") {
         bounds.workspace.max = point(max);
     }
+    // The box first, alone, so that its fault is named by its keys.
+    SafetyBounds {
+        max_step: SafetyBounds::default().max_step,
+        ..bounds
+    }
+    .check()
+    .map_err(|e| bad("safety.workspace_min / safety.workspace_max", e.to_string()))?;
     if let Some(steps) = of("max_step") {
-        bounds = bounds
+        bounds
             .with_steps(steps.values.iter().filter_map(|s| s.parse().ok()))
             .map_err(|e| bad("safety.max_step", e.to_string()))?;
     }
-    bounds.check().map_err(|e| bad("safety", e.to_string()))
+    Ok(())
 }
 
 /// `value` as the flag's arguments, or what is wrong with it.
@@ -547,6 +602,24 @@ mod tests {
     }
 
     #[test]
+    fn the_dds_keys_never_reach_the_simulated_robot_nor_the_library_a_training_run() {
+        let key = |name: &str| KEYS.iter().find(|k| k.name == name).unwrap();
+        for name in ["domain_id", "interfaces", "namespace", "remap"] {
+            assert!(key(name).applies_to("robot") && key(name).applies_to("serve"));
+            assert!(!key(name).applies_to("sim serve"), "{name}");
+        }
+        assert!(!key("library").applies_to("train") && key("library").applies_to("serve"));
+        assert!(
+            !key("device").applies_to("train-policy") && key("device").applies_to("experiment sequential")
+        );
+        assert!(
+            KEYS.iter()
+                .filter(|k| k.combines_with_its_flag())
+                .all(|k| k.section == "safety")
+        );
+    }
+
+    #[test]
     fn paths_are_taken_from_the_files_folder_and_must_exist() {
         let dir = crate::store::tests::tempdir();
         std::fs::write(dir.join("stretch.urdf"), "<robot/>").unwrap();
@@ -594,7 +667,10 @@ mod tests {
             "{e}"
         );
         let e = error("domain_id = 3\n");
-        assert!(e.contains("unknown section [domain_id]"), "{e}");
+        assert!(
+            e.contains("`domain_id` is outside every section; keys go under [ros2, robot, safety, agent]"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -5,6 +5,18 @@ use saner_native::cli;
 fn main() -> anyhow::Result<()> {
     let parsed = cli::parse(std::env::args_os().collect())?;
     init_logging(&parsed.cli.log);
+    if let Some(file) = &parsed.file {
+        let keys: Vec<String> = parsed.applied.iter().map(|k| k.dotted()).collect();
+        tracing::info!(
+            "settings from {}: {}",
+            file.path.display(),
+            if keys.is_empty() {
+                "none for this command".to_owned()
+            } else {
+                keys.join(", ")
+            }
+        );
+    }
     cli::run(&parsed)
 }
 

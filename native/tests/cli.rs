@@ -1042,7 +1042,7 @@ fn shown<'a>(text: &'a str, key: &str) -> &'a str {
 }
 
 #[test]
-fn a_settings_file_sets_what_its_flags_would_and_a_flag_on_the_command_line_wins() {
+fn a_settings_file_sets_what_its_flags_would_and_a_flag_on_the_command_line_wins_or_narrows() {
     let dir = fresh_dir("config");
     std::fs::create_dir_all(dir.join("skills")).unwrap();
     std::fs::write(
@@ -1080,23 +1080,71 @@ fn a_settings_file_sets_what_its_flags_would_and_a_flag_on_the_command_line_wins
     );
     assert!(shown(&text, "library").contains(&dir.join("skills").display().to_string()));
     assert!(shown(&text, "device").starts_with("device = \"ndarray\""));
-    // What show prints is a settings file itself, and reads back to the same settings.
-    std::fs::write(dir.join("shown.toml"), &text).unwrap();
+    // Safety flags combine with the file to the stricter, joint by joint and corner by corner
+    // (a negative corner is one argument).
+    let stricter = saner_in(
+        &dir,
+        &[
+            "config",
+            "show",
+            "--max-step",
+            "gripper=0.5",
+            "--max-step",
+            "lift=0.2",
+            "--workspace-max",
+            "0.4,-0.25,1.0",
+            "--workspace-min",
+            "-0.45,-1.1,0.1",
+        ],
+    );
+    assert!(stricter.status.success(), "{}", stderr(&stricter));
+    let stricter = stdout(&stricter);
+    let steps = shown(&stricter, "max_step");
+    assert!(steps.starts_with("max_step = { lift = 0.1, arm = 0.3, wrist_yaw = 1.2, wrist_pitch = 1.2, wrist_roll = 1.2, gripper = 0.5,"), "{steps}");
+    assert!(
+        steps.ends_with("# saner.toml and --max-step, the stricter"),
+        "{steps}"
+    );
+    assert!(
+        shown(&stricter, "workspace_max").starts_with("workspace_max = [0.4, -0.25, 0.3]"),
+        "{stricter}"
+    );
+    assert!(
+        shown(&stricter, "workspace_min").starts_with("workspace_min = [-0.45, -1.1, 0.1]")
+            && shown(&stricter, "workspace_min").ends_with("# --workspace-min")
+    );
+    // What show prints is a settings file itself: read back from another folder, it gives the
+    // same settings, every key.
+    std::fs::create_dir_all(dir.join("elsewhere")).unwrap();
+    std::fs::write(dir.join("elsewhere/shown.toml"), &text).unwrap();
     let again = saner_in(
         &dir,
-        &["--config", "shown.toml", "config", "show", "--domain-id", "68"],
+        &[
+            "--config",
+            "elsewhere/shown.toml",
+            "config",
+            "show",
+            "--domain-id",
+            "68",
+        ],
     );
     assert!(again.status.success(), "{}", stderr(&again));
     let again = stdout(&again);
     for key in [
         "domain_id",
+        "interfaces",
         "namespace",
         "remap",
+        "urdf",
+        "ik_position_tolerance",
+        "ik_angle_tolerance",
+        "workspace_min",
         "workspace_max",
         "max_step",
         "library",
         "device",
         "http",
+        "users",
     ] {
         let value = |t: &str| shown(t, key).split('#').next().map(str::trim).map(str::to_owned);
         assert_eq!(value(&again), value(&text), "{key}");
@@ -1120,7 +1168,8 @@ fn a_settings_file_sets_what_its_flags_would_and_a_flag_on_the_command_line_wins
     );
 
     // The file's safety bounds reach the simulated robot: a box under the oven's handle stops
-    // the expert at its first step, and the flag that restores the default box lets it through.
+    // the expert at its first step, a flag cannot widen it again, and without the file the
+    // expert goes through.
     let eval = [
         "sim",
         "eval",
@@ -1144,9 +1193,19 @@ fn a_settings_file_sets_what_its_flags_would_and_a_flag_on_the_command_line_wins
     );
     let widened = saner_in(&dir, &[&eval[..], &["--workspace-max", "0.45,-0.2,1.4"]].concat());
     assert!(
-        stdout(&widened).contains("open-oven demo-0: 1.00"),
+        stdout(&widened).contains("open-oven demo-0: 0.00"),
         "{}",
         stdout(&widened)
+    );
+    std::fs::write(dir.join("elsewhere/empty.toml"), "").unwrap();
+    let unbounded = saner_in(
+        &dir,
+        &[&["--config", "elsewhere/empty.toml"][..], &eval[..]].concat(),
+    );
+    assert!(
+        stdout(&unbounded).contains("open-oven demo-0: 1.00"),
+        "{}",
+        stdout(&unbounded)
     );
     // A flag a parent command holds for its subcommands (`users --users`) is set too.
     let mut add = Command::new(env!("CARGO_BIN_EXE_saner"))

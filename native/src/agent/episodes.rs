@@ -200,6 +200,8 @@ pub(super) fn ros2_loop(
     let selected = select(args.device)?;
     let device = selected.device.clone().autodiff();
     let (mut learner, demo_tasks, keyframes) = load_skills(dir, &device, control)?;
+    // Before connecting, which can wait the whole connect timeout for a robot.
+    args.sim.safety.check()?;
     control.set_activity("connecting to the robot over ROS 2");
     let mut robot =
         crate::ros2::bridge::Ros2Robot::connect(dds, &urdf, bridge.clone(), control.stopped.clone())?

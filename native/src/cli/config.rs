@@ -33,6 +33,8 @@ pub struct Parsed {
     pub file: Option<ConfigFile>,
     /// The keys whose values the command took from the file.
     pub applied: Vec<&'static Key>,
+    /// Of those, the ones the command line gave too, combined with the file's (`[safety]`).
+    pub combined: Vec<&'static Key>,
     /// The subcommand's own matches (the innermost), for where each value came from.
     pub matches: ArgMatches,
 }
@@ -47,17 +49,17 @@ pub fn parse(args: Vec<OsString>) -> anyhow::Result<Parsed> {
         .clone()
         .try_get_matches_from(&args)
         .unwrap_or_else(|e| e.exit());
-    let (leaf, leaf_matches) = innermost(&command, &first);
+    let (leaf, leaf_matches, command_path) = innermost(&command, &first);
     let path = match leaf_matches.get_one::<PathBuf>("config") {
         Some(path) => Some(path.clone()),
         None => Some(PathBuf::from(config::DEFAULT_FILE)).filter(|p| p.is_file()),
     };
     let Some(path) = path else {
-        return finish(first, None, Vec::new());
+        return finish(first, None, Vec::new(), Vec::new());
     };
     let file = config::load(&path)?;
     let mut extra = Vec::new();
-    let mut applied = Vec::new();
+    let (mut applied, mut combined) = (Vec::new(), Vec::new());
     for setting in &file.settings {
         let Some(arg) = leaf
             .get_arguments()
@@ -65,7 +67,8 @@ pub fn parse(args: Vec<OsString>) -> anyhow::Result<Parsed> {
         else {
             continue;
         };
-        if leaf_matches.value_source(arg.get_id().as_str()) == Some(ValueSource::CommandLine) {
+        let given = leaf_matches.value_source(arg.get_id().as_str()) == Some(ValueSource::CommandLine);
+        if !setting.key.applies_to(&command_path) || (given && !setting.key.combines_with_its_flag()) {
             continue;
         }
         extra.extend(
@@ -75,9 +78,12 @@ pub fn parse(args: Vec<OsString>) -> anyhow::Result<Parsed> {
                 .map(|v| OsString::from(format!("--{}={v}", setting.key.flag))),
         );
         applied.push(setting.key);
+        if given {
+            combined.push(setting.key);
+        }
     }
     if extra.is_empty() {
-        return finish(first, Some(file), applied);
+        return finish(first, Some(file), applied, combined);
     }
     // Before a `--`, after which a flag would be taken as a positional value.
     let mut args = args;
@@ -86,50 +92,62 @@ pub fn parse(args: Vec<OsString>) -> anyhow::Result<Parsed> {
     let matches = command
         .try_get_matches_from(&args)
         .with_context(|| format!("the settings in {} do not fit this command", path.display()))?;
-    finish(matches, Some(file), applied)
+    finish(matches, Some(file), applied, combined)
 }
 
 fn finish(
     matches: ArgMatches,
     file: Option<ConfigFile>,
     applied: Vec<&'static Key>,
+    combined: Vec<&'static Key>,
 ) -> anyhow::Result<Parsed> {
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
-    let (_, leaf) = innermost(&Cli::command(), &matches);
+    let (_, leaf, _) = innermost(&Cli::command(), &matches);
     Ok(Parsed {
         cli,
         file,
         applied,
+        combined,
         matches: leaf.clone(),
     })
 }
 
-/// The innermost subcommand named on the command line, and its matches.
-fn innermost<'a>(command: &clap::Command, matches: &'a ArgMatches) -> (clap::Command, &'a ArgMatches) {
+/// The innermost subcommand named on the command line, its matches, and its path (`sim serve`).
+fn innermost<'a>(
+    command: &clap::Command,
+    matches: &'a ArgMatches,
+) -> (clap::Command, &'a ArgMatches, String) {
     let (mut command, mut matches) = (command.clone(), matches);
+    let mut path = Vec::new();
     while let Some((name, sub)) = matches.subcommand() {
         let Some(next) = command.find_subcommand(name).cloned() else {
             break;
         };
+        path.push(name.to_owned());
         command = next;
         matches = sub;
     }
-    (command, matches)
+    (command, matches, path.join(" "))
 }
 
 pub fn run(command: &ConfigCommand, parsed: &Parsed) -> anyhow::Result<()> {
     let ConfigCommand::Show(args) = command;
-    print!("{}", show(args, parsed));
+    print!("{}", show(args, parsed)?);
     Ok(())
 }
 
 /// The settings in effect as TOML, each line's comment saying where its value came from.
-fn show(args: &ShowArgs, parsed: &Parsed) -> String {
+fn show(args: &ShowArgs, parsed: &Parsed) -> anyhow::Result<String> {
     let agent = &args.agent;
-    let bounds = agent.sim.safety.bounds();
+    let bounds = agent.sim.safety.bounds()?;
     let strings =
         |items: Vec<String>| toml::Value::Array(items.into_iter().map(toml::Value::String).collect());
-    let path = |p: &Path| toml::Value::String(p.display().to_string());
+    // Absolute, so that the output read back as a file (whose relative paths are taken from
+    // its own folder) names the same files.
+    let path = |p: &Path| {
+        let p = std::path::absolute(p).unwrap_or_else(|_| p.to_owned());
+        toml::Value::String(p.display().to_string())
+    };
     let point = |p: [f64; 3]| toml::Value::Array(p.into_iter().map(toml::Value::Float).collect());
     let device = agent
         .device
@@ -223,16 +241,21 @@ fn show(args: &ShowArgs, parsed: &Parsed) -> String {
         };
         lines.push(format!("{text:<58} # {from}"));
     }
-    lines.join("\n") + "\n"
+    Ok(lines.join("\n") + "\n")
 }
 
 /// Where `key`'s value came from, in words; `environment` names the variable a default was
 /// read from, if one was.
 fn source(key: &Key, parsed: &Parsed, show: &clap::Command, environment: Option<String>) -> String {
-    if parsed.applied.contains(&key)
-        && let Some(file) = &parsed.file
+    // The file's values reach the command as flags, so the file's keys are told first.
+    if let Some(file) = &parsed.file
+        && parsed.applied.contains(&key)
     {
-        return file.path.display().to_string();
+        return if parsed.combined.contains(&key) {
+            format!("{} and --{}, the stricter", file.path.display(), key.flag)
+        } else {
+            file.path.display().to_string()
+        };
     }
     let given = show
         .get_arguments()

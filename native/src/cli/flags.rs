@@ -36,21 +36,23 @@ pub struct SimFlags {
     pub safety: SafetyFlags,
 }
 
-/// A deployment's narrower safety limits, on the simulator and the real robot alike.
+/// A deployment's narrower safety limits, on the simulator and the real robot alike. Given
+/// more than once (or in the settings file too), they combine to the strictest: the smallest
+/// box and the smallest step of each joint.
 #[derive(Debug, Clone, Args)]
 pub struct SafetyFlags {
     /// The lower corner of the box the grasp centre must stay in, "x,y,z" m in base_link.
     /// Only a box inside the default one is taken. Default: -0.45,-1.10,0.05.
-    #[arg(long, value_name = "X,Y,Z", value_parser = parse_point)]
-    pub workspace_min: Option<[f64; 3]>,
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_point, allow_hyphen_values = true)]
+    pub workspace_min: Vec<[f64; 3]>,
 
     /// The upper corner of that box. Default: 0.45,-0.20,1.40.
-    #[arg(long, value_name = "X,Y,Z", value_parser = parse_point)]
-    pub workspace_max: Option<[f64; 3]>,
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_point, allow_hyphen_values = true)]
+    pub workspace_max: Vec<[f64; 3]>,
 
     /// The largest change of one joint in one command (repeatable), e.g. `lift=0.1`: m for
-    /// lift and arm, rad for the rest. Only steps below the defaults are taken: lift 0.3,
-    /// arm 0.3, wrist_yaw, wrist_pitch, wrist_roll and gripper 1.2, head_pan and head_tilt 1.0.
+    /// lift and arm, rad for the rest. At most the defaults: lift 0.3, arm 0.3, wrist_yaw,
+    /// wrist_pitch, wrist_roll and gripper 1.2, head_pan and head_tilt 1.0.
     #[arg(long = "max-step", value_name = "JOINT=STEP")]
     pub max_step: Vec<StepLimit>,
 }
@@ -65,22 +67,60 @@ fn parse_point(text: &str) -> Result<[f64; 3], String> {
 }
 
 impl SafetyFlags {
-    /// The bounds these flags give; [`SafetyBounds::check`] refuses wider ones where they are
-    /// used.
-    pub fn bounds(&self) -> SafetyBounds {
-        let mut bounds = SafetyBounds::default();
-        if let Some(min) = self.workspace_min {
+    /// The bounds these flags give, the strictest of each given more than once. Each value
+    /// given must itself be inside the defaults: one that is not is refused even where a
+    /// stricter one hides it, since it is a mistake.
+    pub fn bounds(&self) -> anyhow::Result<SafetyBounds> {
+        let one = |bounds: SafetyBounds, flag: &str, value: String| {
+            bounds.check().with_context(|| format!("--{flag} {value}"))
+        };
+        let defaults = SafetyBounds::default();
+        for corner in &self.workspace_min {
+            let mut b = defaults;
+            b.workspace.min = *corner;
+            one(
+                b,
+                "workspace-min",
+                format!("{},{},{}", corner[0], corner[1], corner[2]),
+            )?;
+        }
+        for corner in &self.workspace_max {
+            let mut b = defaults;
+            b.workspace.max = *corner;
+            one(
+                b,
+                "workspace-max",
+                format!("{},{},{}", corner[0], corner[1], corner[2]),
+            )?;
+        }
+        for limit in &self.max_step {
+            let name = SafetyBounds::STEP_NAMES[limit.joint];
+            defaults
+                .with_steps([*limit])
+                .with_context(|| format!("--max-step {name}={}", limit.step))?;
+        }
+        let mut bounds = defaults;
+        let strictest = |corners: &[[f64; 3]], pick: fn(f64, f64) -> f64| {
+            corners
+                .iter()
+                .copied()
+                .reduce(|a, b| std::array::from_fn(|i| pick(a[i], b[i])))
+        };
+        if let Some(min) = strictest(&self.workspace_min, f64::max) {
             bounds.workspace.min = min;
         }
-        if let Some(max) = self.workspace_max {
+        if let Some(max) = strictest(&self.workspace_max, f64::min) {
             bounds.workspace.max = max;
         }
-        let mut steps = bounds.max_step.to_array();
+        let mut steps: [Option<f64>; 8] = [None; 8];
         for limit in &self.max_step {
-            steps[limit.joint] = limit.step;
+            let step = &mut steps[limit.joint];
+            *step = Some(step.map_or(limit.step, |s| s.min(limit.step)));
         }
-        bounds.max_step = StretchJoints::from_array(steps);
-        bounds
+        let default_steps = defaults.max_step.to_array();
+        bounds.max_step =
+            StretchJoints::from_array(std::array::from_fn(|j| steps[j].unwrap_or(default_steps[j])));
+        Ok(bounds)
     }
 }
 
@@ -109,22 +149,23 @@ impl IkFlags {
 }
 
 impl SimFlags {
-    pub fn config(&self) -> SimConfig {
-        SimConfig {
+    pub fn config(&self) -> anyhow::Result<SimConfig> {
+        Ok(SimConfig {
             urdf: self.urdf.clone(),
             depth_dropout: self.depth_dropout,
             width: self.width,
             ik: self.ik.options(),
-            safety: self.safety.bounds(),
-        }
+            safety: self.safety.bounds()?,
+        })
     }
 }
 
 /// Where DDS runs: the domain and the network interfaces .
 #[derive(Debug, Clone, Args)]
 pub struct DdsFlags {
-    /// The DDS domain: agent and robot must use the same one. Default: $ROS_DOMAIN_ID, else 0.
-    #[arg(long, default_value_t = crate::ros2::default_domain())]
+    /// The DDS domain (0-232): agent and robot must use the same one. Default:
+    /// $ROS_DOMAIN_ID, else 0.
+    #[arg(long, default_value_t = crate::ros2::default_domain(), value_parser = clap::value_parser!(u16).range(0..=232))]
     pub domain_id: u16,
 
     /// The local addresses DDS announces and multicasts on (repeatable). Loopback only by

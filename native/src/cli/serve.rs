@@ -140,7 +140,7 @@ impl ServeArgs {
             points: self.points,
             episodes: self.episodes,
             cloud_test: self.cloud_test,
-            sim: self.sim.config(),
+            sim: self.sim.config()?,
             ik: self.sim.ik.options(),
             device: self.device,
             seed: self.seed,

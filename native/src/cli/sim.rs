@@ -189,19 +189,25 @@ pub fn run(command: &SimCommand) -> anyhow::Result<()> {
             } else {
                 args.task.clone()
             };
-            write_demos(&args.out, &tasks, &args.setting, &args.sim.config(), args.replace)
+            write_demos(
+                &args.out,
+                &tasks,
+                &args.setting,
+                &args.sim.config()?,
+                args.replace,
+            )
         }
         SimCommand::Eval(args) => eval(args),
         SimCommand::Show(args) => show(args),
         SimCommand::Serve(args) => crate::ros2::sim_server::run(&args.config()?),
         SimCommand::Run(args) => {
             // The expert's demonstrations are the same every run: a rerun replaces them.
-            write_demos(&args.out, &Task::ALL, &[], &args.sim.config(), true)?;
+            write_demos(&args.out, &Task::ALL, &[], &args.sim.config()?, true)?;
             println!("\nreplaying one episode of each task with the scripted expert:");
             let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
             for task in Task::ALL {
                 let s = setting(task, "demo-0").context("every task has a demo-0 setting")?;
-                let report = expert_episode(&urdf, &s, &args.sim.config())?;
+                let report = expert_episode(&urdf, &s, &args.sim.config()?)?;
                 print_report(&report);
             }
             Ok(())
@@ -338,7 +344,7 @@ fn find_setting(task: Task, name: &str) -> anyhow::Result<Setting> {
 fn show(args: &ShowArgs) -> anyhow::Result<()> {
     let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
     let s = find_setting(args.task, &args.setting)?;
-    let mut world = episode::simulate(&urdf, &s, args.sim.config().options(s.seed)?)?;
+    let mut world = episode::simulate(&urdf, &s, args.sim.config()?.options(s.seed)?)?;
     let kitchen = world.kitchen().clone();
     let fmt = |p: [f64; 3]| format!("({:.3}, {:.3}, {:.3})", p[0], p[1], p[2]);
     println!("{} {}: {} (seed {})", s.task, s.name, s.description, s.seed);
@@ -435,7 +441,7 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
             let mut world = episode::simulate(
                 &urdf,
                 &trial_setting,
-                args.sim.config().options(trial_setting.seed)?,
+                args.sim.config()?.options(trial_setting.seed)?,
             )?;
             // N of the stopping rule: the keyframes of this setting's demonstration.
             let mut expert = ExpertPolicy::for_sim(&world, s.task)?;
@@ -521,7 +527,7 @@ impl SimServeArgs {
             camera_hz: self.camera_hz,
             joint_hz: self.joint_hz,
             speed: self.speed,
-            sim: self.sim.config(),
+            sim: self.sim.config()?,
             dds: self.dds.config()?,
         })
     }

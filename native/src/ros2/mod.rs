@@ -66,11 +66,13 @@ pub struct DdsConfig {
 /// Where ROS 2 takes its domain from.
 pub const DOMAIN_VARIABLE: &str = "ROS_DOMAIN_ID";
 
-/// `$ROS_DOMAIN_ID` when it holds a domain, else 0, as ROS 2 itself chooses.
+/// `$ROS_DOMAIN_ID` when it holds a domain (0–232, what ROS 2 takes), else 0, as ROS 2
+/// itself chooses.
 pub fn default_domain() -> u16 {
     std::env::var(DOMAIN_VARIABLE)
         .ok()
         .and_then(|v| v.trim().parse().ok())
+        .filter(|d| *d <= 232)
         .unwrap_or(0)
 }
 

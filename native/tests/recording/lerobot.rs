@@ -4,6 +4,7 @@
 
 use crate::common::{observation, snapshot, tempdir};
 use saner_native::store::demonstrations::{read_for_training, write_recorded};
+use saner_native::store::keyframe_folder::write_demonstration;
 use saner_shared::camera::{ImageOrientation, rotate_clockwise};
 use saner_shared::demo::{Demonstration, Keyframe, transition};
 use saner_shared::geometry::pose_to_translation_quaternion;
@@ -74,12 +75,24 @@ fn demonstrations_export_as_a_lerobot_dataset_that_pyarrow_reads_as_lerobot_expe
         )
         .unwrap();
     }
+    // A keyframe folder first: its depth is in 0.1 mm, which the export rounds to mm.
+    let folder = root.join("keyframes");
+    let kept = SyntheticKitchen::reach_demonstrations(11, 1, ImageOrientation::Sensor).remove(0);
+    write_demonstration(
+        &folder,
+        &Demonstration {
+            task: "from_a_folder".into(),
+            ..kept
+        },
+    )
+    .unwrap();
     let out = root.join("dataset");
     let export = saner(&[
         "demos",
         "export",
         "--format",
         "lerobot",
+        folder.to_str().unwrap(),
         demos.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
@@ -94,18 +107,18 @@ fn demonstrations_export_as_a_lerobot_dataset_that_pyarrow_reads_as_lerobot_expe
     let report = check(&out);
 
     // What Saner itself reads from the same folders is what the dataset holds.
-    let read: Vec<Demonstration> = read_for_training(&demos)
-        .unwrap()
+    let read: Vec<Demonstration> = [&folder, &demos]
         .into_iter()
+        .flat_map(|source| read_for_training(source).unwrap())
         .map(|(_, d)| d)
         .collect();
-    assert_eq!(read.len(), 2);
+    assert_eq!(read.len(), 3);
     let frames: usize = read.iter().map(|d| d.keyframes.len()).sum();
-    assert_eq!(report["episodes"], 2);
+    assert_eq!(report["episodes"], 3);
     assert_eq!(report["frames"].as_u64(), Some(frames as u64));
     assert_eq!(
         report["tasks"],
-        serde_json::json!(["bottle_reach", "bottle_reach_again"])
+        serde_json::json!(["from_a_folder", "bottle_reach", "bottle_reach_again"])
     );
     assert_eq!(report["robot_type"], "stretch");
     let (states, actions) = (
@@ -142,15 +155,16 @@ fn demonstrations_export_as_a_lerobot_dataset_that_pyarrow_reads_as_lerobot_expe
         }
     }
 
-    // The images are upright (the recording keeps the sensor's sideways layout) and the
-    // depth is in millimetres, as the feature's depth_unit says.
+    // The images are upright (the folder keeps the sensor's sideways layout) and the depth is
+    // rounded to millimetres, as the feature's depth_unit says.
     let first: &Keyframe = &read[0].keyframes[0];
     let o = &first.observation;
     assert_eq!(o.orientation, ImageOrientation::Sensor);
+    assert!(o.depth.iter().any(|d| d % 10 >= 5), "some depth rounds up");
     let upright_rgb = rotate_clockwise(&o.rgb, o.width, o.height, 3);
     let upright_depth: Vec<u64> = rotate_clockwise(&o.depth, o.width, o.height, 1)
         .into_iter()
-        .map(|d| u64::from(d / 10))
+        .map(|d| (u64::from(d) + 5) / 10)
         .collect();
     let color = &report["images"]["observation.images.color"];
     assert_eq!(color["shape"], serde_json::json!([o.width, o.height, 3]));

@@ -1,8 +1,9 @@
 //! Demonstrations as a LeRobotDataset v3.0 folder (`saner demos export --format lerobot`), so
 //! that LeRobot's loader and the policies trained with it can use what Saner's users taught.
 //!
-//! The layout and every field are LeRobot's own (read from its writer, `lerobot` 0.6, and
-//! checked by loading with it): `meta/info.json` (13 keys, codebase version `v3.0`, the
+//! The layout and every field are LeRobot's own (read from its writer and loader, `lerobot`
+//! 0.6; a dataset from here was loaded with it once by hand, and the tests read every file
+//! with pyarrow): `meta/info.json` (13 keys, codebase version `v3.0`, the
 //! features with LeRobot's five default ones last), `meta/tasks.parquet` (with the pandas
 //! metadata its reader needs to give back task strings), `meta/episodes/chunk-000/file-000.parquet`,
 //! `meta/stats.json` (the keys LeRobot's normalisers read, quantiles included) and the frames
@@ -141,26 +142,46 @@ pub fn export(
     if fps == 0 {
         return Err(LeRobotError::Fps(fps));
     }
-    let name = out
-        .file_name()
-        .map_or_else(|| "lerobot".into(), |n| n.to_string_lossy().into_owned());
-    let partial = out.with_file_name(format!(".{name}.partial"));
+    let parent = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
+        _ => PathBuf::from("."),
+    };
     let io = |path: &Path| {
         let path = path.to_owned();
         move |source| LeRobotError::Io { path, source }
     };
-    // What an interrupted export left is this export's to replace.
-    if partial.exists() {
-        std::fs::remove_dir_all(&partial).map_err(io(&partial))?;
-    }
-    let result = write_dataset(demos, &partial, fps, robot_type).and_then(|exported| {
-        std::fs::rename(&partial, out).map_err(io(out))?;
-        Ok(exported)
-    });
+    std::fs::create_dir_all(&parent).map_err(io(&parent))?;
+    let name = out
+        .file_name()
+        .map_or_else(|| "lerobot".into(), |n| n.to_string_lossy().into_owned());
+    // This process's own staging folder: two exports to one place never touch each other's.
+    let staging = parent.join(format!(".{name}.{}.partial", std::process::id()));
+    let result = std::fs::create_dir(&staging)
+        .map_err(io(&staging))
+        .and_then(|()| write_dataset(demos, &staging, fps, robot_type))
+        .and_then(|exported| {
+            std::fs::rename(&staging, out).map_err(io(out))?;
+            sync_folder(&parent).map_err(io(&parent))?;
+            Ok(exported)
+        });
     if result.is_err() {
-        let _ = std::fs::remove_dir_all(&partial);
+        // Best effort: the staging folder is ours and incomplete.
+        let _ = std::fs::remove_dir_all(&staging);
     }
     result
+}
+
+/// Makes a folder's entries (the names in it) durable.
+fn sync_folder(path: &Path) -> std::io::Result<()> {
+    std::fs::File::open(path)?.sync_all()
+}
+
+/// Writes a file inside the staging folder, synced: no temporary name of its own, since the
+/// whole folder only appears under its real name once complete.
+fn write_synced(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut file = std::fs::File::create(path)?;
+    std::io::Write::write_all(&mut file, bytes)?;
+    file.sync_all()
 }
 
 fn write_dataset(
@@ -455,7 +476,19 @@ fn write_dataset(
         ("meta/info.json", info.pretty(0)),
     ] {
         let path = root.join(relative);
-        std::fs::write(&path, text + "\n").map_err(io(&path))?;
+        write_synced(&path, (text + "\n").as_bytes()).map_err(io(&path))?;
+    }
+    // Every folder's names durable before the whole is renamed into place.
+    for folder in [
+        "data/chunk-000",
+        "data",
+        "meta/episodes/chunk-000",
+        "meta/episodes",
+        "meta",
+        "",
+    ] {
+        let path = root.join(folder);
+        sync_folder(&path).map_err(io(&path))?;
     }
     Ok(Exported {
         episodes: episodes.len(),

@@ -2,7 +2,7 @@
 //! parquet file and `scripts/check_lerobot.py` checks them against what LeRobot's loader relies
 //! on. The test fails, not skips, when Python or pyarrow is missing.
 
-use crate::common::{observation, snapshot, tempdir};
+use crate::common::{observation, python_checker, snapshot, tempdir};
 use saner_native::store::demonstrations::{read_for_training, write_recorded};
 use saner_native::store::keyframe_folder::write_demonstration;
 use saner_shared::camera::{ImageOrientation, rotate_clockwise};
@@ -23,21 +23,7 @@ fn saner(args: &[&str]) -> Output {
 }
 
 fn check(dataset: &Path) -> Value {
-    let pythonpath = std::env::var("SANER_PYTHONPATH")
-        .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../.deps/pytools").to_owned());
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/check_lerobot.py");
-    let output = Command::new("python3")
-        .arg(&script)
-        .arg(dataset)
-        .env("PYTHONPATH", &pythonpath)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run python3 ({e}); install it and run scripts/setup"));
-    assert!(
-        output.status.success(),
-        "check_lerobot.py failed (PYTHONPATH={pythonpath}; run scripts/setup if pyarrow is missing):\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    serde_json::from_slice(&output.stdout).unwrap()
+    python_checker("check_lerobot.py", dataset, "pyarrow")
 }
 
 fn floats(value: &Value) -> Vec<f32> {

@@ -23,21 +23,7 @@ fn kinematics() -> StretchKinematics {
 }
 
 fn python_numbers(file: &Path) -> Value {
-    let pythonpath = std::env::var("SANER_PYTHONPATH")
-        .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../.deps/pytools").to_owned());
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/golden_frame_stats.py");
-    let output = Command::new("python3")
-        .arg(&script)
-        .arg(file)
-        .env("PYTHONPATH", &pythonpath)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run python3 ({e}); run scripts/setup for h5py and numpy"));
-    assert!(
-        output.status.success(),
-        "golden_frame_stats.py failed (PYTHONPATH={pythonpath}; run scripts/setup):\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    serde_json::from_slice(&output.stdout).unwrap()
+    crate::common::python_checker("golden_frame_stats.py", file, "h5py and numpy")
 }
 
 fn floats(v: &Value) -> Vec<f64> {

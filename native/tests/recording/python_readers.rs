@@ -3,31 +3,14 @@
 //! metadata.yaml). The test fails, not skips, when Python or the packages are missing.
 #![allow(clippy::unwrap_used)]
 
-use crate::common::{as_read_back, frames, tempdir, write};
+use crate::common::{as_read_back, frames, python_checker, tempdir, write};
 use saner_native::store::recording::topics;
 use serde_json::{Value, json};
 use std::path::Path;
 use std::process::Command;
 
 fn run_checker(dir: &Path) -> Value {
-    let pythonpath = std::env::var("SANER_PYTHONPATH")
-        .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../.deps/pytools").to_owned());
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/check_recording.py");
-    let output = Command::new("python3")
-        .arg(&script)
-        .arg(dir)
-        .env("PYTHONPATH", &pythonpath)
-        .output()
-        .unwrap_or_else(|e| {
-            panic!("cannot run python3 ({e}); install it and run scripts/setup for the Python tools")
-        });
-    assert!(
-        output.status.success(),
-        "check_recording.py failed (PYTHONPATH={pythonpath}; run scripts/setup if mcap, \
-         mcap-ros2-support or rosbags are missing):\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    serde_json::from_slice(&output.stdout).unwrap()
+    python_checker("check_recording.py", dir, "mcap, mcap-ros2-support or rosbags")
 }
 
 #[test]

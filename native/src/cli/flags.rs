@@ -71,27 +71,21 @@ impl SafetyFlags {
     /// given must itself be inside the defaults: one that is not is refused even where a
     /// stricter one hides it, since it is a mistake.
     pub fn bounds(&self) -> anyhow::Result<SafetyBounds> {
-        let one = |bounds: SafetyBounds, flag: &str, value: String| {
-            bounds.check().with_context(|| format!("--{flag} {value}"))
-        };
         let defaults = SafetyBounds::default();
-        for corner in &self.workspace_min {
-            let mut b = defaults;
-            b.workspace.min = *corner;
-            one(
-                b,
-                "workspace-min",
-                format!("{},{},{}", corner[0], corner[1], corner[2]),
-            )?;
-        }
-        for corner in &self.workspace_max {
-            let mut b = defaults;
-            b.workspace.max = *corner;
-            one(
-                b,
-                "workspace-max",
-                format!("{},{},{}", corner[0], corner[1], corner[2]),
-            )?;
+        for (flag, corners, lower) in [
+            ("workspace-min", &self.workspace_min, true),
+            ("workspace-max", &self.workspace_max, false),
+        ] {
+            for corner in corners {
+                let mut one = defaults;
+                *(if lower {
+                    &mut one.workspace.min
+                } else {
+                    &mut one.workspace.max
+                }) = *corner;
+                one.check()
+                    .with_context(|| format!("--{flag} {},{},{}", corner[0], corner[1], corner[2]))?;
+            }
         }
         for limit in &self.max_step {
             let name = SafetyBounds::STEP_NAMES[limit.joint];

@@ -165,24 +165,31 @@ pub fn write(dir: &Path, frames: &[(u64, Observation)], marks: &[u64]) {
     writer.finish().unwrap();
 }
 
-/// Runs the independent Python checker `script` (under scripts/) on `arg` with the set-up's
-/// Python tools, and returns the JSON it prints; fails, never skips, when it cannot run.
-pub fn python_checker(script: &str, arg: &Path, needs: &str) -> serde_json::Value {
+/// Runs the Python script at `path` on `args` with the set-up's Python tools and returns what
+/// it printed; fails, never skips, when it cannot run (`needs` says what scripts/setup brings).
+pub fn run_python(path: &Path, args: &[&std::ffi::OsStr], needs: &str) -> Vec<u8> {
     let pythonpath = std::env::var("SANER_PYTHONPATH")
         .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../.deps/pytools").to_owned());
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../scripts")
-        .join(script);
     let output = std::process::Command::new("python3")
-        .arg(&path)
-        .arg(arg)
+        .arg(path)
+        .args(args)
         .env("PYTHONPATH", &pythonpath)
         .output()
         .unwrap_or_else(|e| panic!("cannot run python3 ({e}); install it and run scripts/setup for {needs}"));
     assert!(
         output.status.success(),
-        "{script} failed (PYTHONPATH={pythonpath}; run scripts/setup if {needs} is missing):\n{}",
+        "{} failed (PYTHONPATH={pythonpath}; run scripts/setup if {needs} is missing):\n{}",
+        path.display(),
         String::from_utf8_lossy(&output.stderr)
     );
-    serde_json::from_slice(&output.stdout).unwrap()
+    output.stdout
+}
+
+/// Runs the independent Python checker `script` (under scripts/) on `arg` and returns the
+/// JSON it prints.
+pub fn python_checker(script: &str, arg: &Path, needs: &str) -> serde_json::Value {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../scripts")
+        .join(script);
+    serde_json::from_slice(&run_python(&path, &[arg.as_os_str()], needs)).unwrap()
 }

@@ -7,7 +7,6 @@ use crate::common::{as_read_back, frames, python_checker, tempdir, write};
 use saner_native::store::recording::topics;
 use serde_json::{Value, json};
 use std::path::Path;
-use std::process::Command;
 
 fn run_checker(dir: &Path) -> Value {
     python_checker("check_recording.py", dir, "mcap, mcap-ros2-support or rosbags")
@@ -70,21 +69,8 @@ fn check_rosbags_bag(mode: &str) {
     use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
     let root = tempdir();
     let dir = root.join(format!("from-rosbags-{mode}"));
-    let pythonpath = std::env::var("SANER_PYTHONPATH")
-        .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../.deps/pytools").to_owned());
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/recording/rosbags_bag.py");
-    let output = Command::new("python3")
-        .arg(&script)
-        .arg(&dir)
-        .arg(mode)
-        .env("PYTHONPATH", &pythonpath)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run python3 ({e}); run scripts/setup"));
-    assert!(
-        output.status.success(),
-        "rosbags_bag.py failed (PYTHONPATH={pythonpath}; run scripts/setup):\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    crate::common::run_python(&script, &[dir.as_os_str(), std::ffi::OsStr::new(mode)], "rosbags");
     let before = crate::common::snapshot(&dir);
     let recording = saner_native::store::recording::read_recording(&dir).unwrap();
     assert_eq!(crate::common::snapshot(&dir), before);

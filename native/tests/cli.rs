@@ -1024,6 +1024,33 @@ fn experiment_ewc_refuses_to_record_episodes_it_does_not_run() {
     assert!(!std::path::Path::new("/nonexistent/episodes").exists());
 }
 
+#[test]
+fn an_experiment_that_cannot_start_leaves_no_results_folder() {
+    let dir = fresh_dir("experiment-no-urdf");
+    std::fs::create_dir_all(&dir).unwrap();
+    for kind in ["sequential", "single", "ewc", "ablations"] {
+        let out = dir.join(kind);
+        let missing = dir.join("missing.urdf");
+        let args = [
+            "experiment",
+            kind,
+            "--urdf",
+            missing.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        let run = saner(&args);
+        assert!(!run.status.success(), "{kind}");
+        assert!(
+            stderr(&run).contains("missing.urdf"),
+            "{kind} names the URDF: {}",
+            stderr(&run)
+        );
+        assert!(!out.exists(), "{kind} left {}", out.display());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 fn saner_in(dir: &std::path::Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_saner"))
         .args(args)

@@ -9,9 +9,9 @@ use clap::ValueEnum;
 
 pub fn run(args: &ExperimentSettings) -> anyhow::Result<()> {
     let profile = args.profile;
-    let out = out_dir(args, "ablations")?;
     let urdf = crate::sim::load_urdf(args.urdf.as_deref())?;
     let device = select(args.device)?.device.autodiff();
+    let out = out_dir(args, "ablations")?;
     let mut results = SingleResults {
         format: "saner-ablation-results".to_owned(),
         version: 1,

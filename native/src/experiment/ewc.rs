@@ -13,10 +13,10 @@ use saner_shared::rng::Rng;
 
 pub fn run(args: &EwcSettings) -> anyhow::Result<()> {
     let profile = args.common.profile;
-    let out = out_dir(&args.common, "ewc")?;
     let urdf = crate::sim::load_urdf(args.common.urdf.as_deref())?;
     let sim = profile.sim_config(args.common.urdf.clone());
     let selected = select(args.common.device)?;
+    let out = out_dir(&args.common, "ewc")?;
     let device = selected.device.clone().autodiff();
     let inference = selected.device.clone();
     let tasks = Task::ALL.to_vec();

@@ -143,6 +143,9 @@ pub fn progress(len: u64, message: &str) -> indicatif::ProgressBar {
     bar
 }
 
+/// The results folder, made now. Callers check what can fail before any work (the URDF, the
+/// device) first, so a run that could not start leaves no empty folder that would refuse its
+/// retry with the same `--out`.
 fn out_dir(args: &ExperimentSettings, kind: &str) -> anyhow::Result<PathBuf> {
     let dir = match &args.out {
         Some(d) => d.clone(),

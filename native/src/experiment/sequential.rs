@@ -22,10 +22,10 @@ pub fn run(args: &SequentialSettings) -> anyhow::Result<()> {
     if args.seeds == 0 {
         bail!("--seeds must be at least 1");
     }
-    let out = out_dir(&args.common, "sequential")?;
     let urdf = crate::sim::load_urdf(args.common.urdf.as_deref())?;
     let sim = profile.sim_config(args.common.urdf.clone());
     let selected = select(args.common.device)?;
+    let out = out_dir(&args.common, "sequential")?;
     let device = selected.device.clone().autodiff();
     let tasks = Task::ALL.to_vec();
     println!(

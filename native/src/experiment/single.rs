@@ -133,9 +133,9 @@ pub(super) fn cell(e: &Evaluation) -> String {
 
 pub fn run(args: &SingleSettings) -> anyhow::Result<()> {
     let profile = args.common.profile;
-    let out = out_dir(&args.common, "single")?;
     let urdf = crate::sim::load_urdf(args.common.urdf.as_deref())?;
     let device = select(args.common.device)?.device.autodiff();
+    let out = out_dir(&args.common, "single")?;
     let tasks = if args.tasks.is_empty() {
         Task::ALL.to_vec()
     } else {

@@ -379,6 +379,8 @@ fn unseen_settings_recorded_by_the_expert_measure_generalisation_during_training
             "2",
             "--mrp-locality-cost",
             "1200",
+            "--prism-pose",
+            "each-frame",
             "--out",
             out,
             "--steps",
@@ -405,6 +407,22 @@ fn unseen_settings_recorded_by_the_expert_measure_generalisation_during_training
         "{}",
         stderr(&negative)
     );
+    let unknown_pose = saner(&[
+        "train-policy",
+        "--demos",
+        demos,
+        "--prism-pose",
+        "own",
+        "--out",
+        dir.join("unknown-pose").to_str().unwrap(),
+    ]);
+    assert_eq!(unknown_pose.status.code(), Some(2), "{}", stderr(&unknown_pose));
+    assert!(
+        stderr(&unknown_pose).contains("current, each-frame"),
+        "{}",
+        stderr(&unknown_pose)
+    );
+    assert!(!dir.join("unknown-pose").exists());
     let same = train(demos, dir.join("same").to_str().unwrap());
     assert!(!same.status.success());
     assert!(
@@ -441,6 +459,7 @@ fn unseen_settings_recorded_by_the_expert_measure_generalisation_during_training
     );
     assert_eq!(state["loss_weights"]["mrp_locality"], 1200.0, "{state}");
     assert_eq!(state["loss_weights"]["offset"], 100.0, "{state}");
+    assert_eq!(state["prism_pose"], "each-frame", "{state}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

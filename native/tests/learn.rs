@@ -12,7 +12,7 @@ use saner_shared::learn::{
 };
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{APointNetConfig, AbipConfig, AbipVariant, CriticConfig};
-use saner_shared::pipeline::CloudPipeline;
+use saner_shared::pipeline::{CloudPipeline, PrismPose};
 use saner_shared::rng::Rng;
 use saner_shared::synthetic::SyntheticKitchen;
 use std::path::PathBuf;
@@ -192,12 +192,16 @@ fn a_saner_library_saves_and_loads_whole() {
 fn a_clear_library_saves_and_loads_whole() {
     let device = device().autodiff();
     let store = store();
+    // A pipeline off the default (the box cut at each frame's own pose), which the library
+    // must keep: the policy acts on the clouds it learned from.
+    let mut each_frame = settings();
+    each_frame.pipeline.prism_pose = PrismPose::EachFrame;
     let mut clear = Clear::new(
         ClearConfig {
             replay_ratio: 1,
             ..ClearConfig::default()
         },
-        settings(),
+        each_frame,
         small(),
         &device,
     );
@@ -215,6 +219,7 @@ fn a_clear_library_saves_and_loads_whole() {
         panic!("loaded as another method")
     };
     assert_eq!((back.timesteps, &back.replay), (clear.timesteps, &clear.replay));
+    assert_eq!(back.settings.pipeline.prism_pose, PrismPose::EachFrame);
     assert_eq!(actions(&mut clear, &store), actions(loaded.as_mut(), &store));
 
     // What a killed writer can leave: the first generation renamed into place but no pointer

@@ -187,6 +187,7 @@ impl CloudPipeline {
         )?;
         Ok(self.stream_clouds(
             &context_cloud,
+            &context.base_from_ee,
             &current_cloud,
             &current.base_from_ee,
             current.gripper,

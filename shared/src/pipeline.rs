@@ -3,8 +3,9 @@
 //! ```text
 //! frame --unproject + crop--> camera points --smooth noise?--> base frame --grid pool-->
 //!       --dropout?--> frame cloud
-//! context cloud ++ current cloud --remove EE prism--> MRP stream
-//!                                --+ EE lattice first--> action stream
+//! context cloud --remove EE prism (current pose, or the context's own)--+
+//! current cloud --remove EE prism at the current pose--------------------+--> MRP stream
+//!                                                        --+ EE lattice first--> action stream
 //! ```
 
 use crate::camera::{CameraError, DepthRange, Intrinsics, RgbdImage, RigidTransform, try_for_each_in_range};
@@ -80,6 +81,59 @@ impl Augmentation {
     }
 }
 
+/// Where the end-effector box is cut from the context frame. The paper removes the points
+/// "surrounding the known location of the end-effector", so the MRP cannot read the gripper's
+/// own position, and does not say at which pose for the context, which it adds for
+/// "combating occlusion".
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PrismPose {
+    /// One box at the current pose, cut from both frames (the default). Near a grasp the
+    /// bottle or handle lies inside it, so the context then loses its view of the very object
+    /// the gripper reaches for.
+    #[default]
+    Current,
+    /// Each frame's box at that frame's own gripper pose: the context keeps the object the
+    /// gripper now reaches for or holds. Measured in the simulator (RESULTS.md), it
+    /// generalised better on its own and SANER's critics chose modules no better; so it is
+    /// an option, not the default.
+    EachFrame,
+}
+
+impl PrismPose {
+    pub const NAMES: [&'static str; 2] = ["current", "each-frame"];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Current => Self::NAMES[0],
+            Self::EachFrame => Self::NAMES[1],
+        }
+    }
+
+    /// In words, for reports: where the box is cut.
+    pub fn described(self) -> &'static str {
+        match self {
+            Self::Current => "the current pose",
+            Self::EachFrame => "each frame's own pose",
+        }
+    }
+}
+
+impl std::str::FromStr for PrismPose {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "current" => Ok(Self::Current),
+            "each-frame" => Ok(Self::EachFrame),
+            other => Err(format!(
+                "unknown prism pose {other:?}; the choices are {}",
+                Self::NAMES.join(", ")
+            )),
+        }
+    }
+}
+
 /// The cloud pipeline's settings, defaulting to the paper's.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CloudPipeline {
@@ -90,6 +144,8 @@ pub struct CloudPipeline {
     /// Grid pooling voxel for the context frame (the paper: 2.5 cm).
     pub context_voxel: f32,
     pub prism: EndEffectorPrism,
+    /// Where the prism is cut from the context frame.
+    pub prism_pose: PrismPose,
     pub augmentation: Augmentation,
 }
 
@@ -100,6 +156,7 @@ impl Default for CloudPipeline {
             current_voxel: 0.01,
             context_voxel: 0.025,
             prism: EndEffectorPrism::default(),
+            prism_pose: PrismPose::default(),
             augmentation: Augmentation::default(),
         }
     }
@@ -228,20 +285,29 @@ impl CloudPipeline {
         Ok((cloud, report))
     }
 
-    /// The MRP and action streams' clouds from the context and current clouds and the
-    /// end-effector pose (`link_grasp_center` in the base frame) and gripper state.
+    /// The MRP and action streams' clouds from the context and current clouds, the
+    /// end-effector pose (`link_grasp_center` in the base frame) in each of their frames, and
+    /// the current gripper state. The context loses the prism at the pose
+    /// [`CloudPipeline::prism_pose`] names, the current frame at the current pose.
     pub fn stream_clouds(
         &self,
         context: &PointCloud,
+        context_base_from_ee: &Pose,
         current: &PointCloud,
         base_from_ee: &Pose,
         gripper: f32,
     ) -> Result<StreamClouds, CloudError> {
+        let context_pose = match self.prism_pose {
+            PrismPose::Current => base_from_ee,
+            PrismPose::EachFrame => context_base_from_ee,
+        };
+        let mut context = context.clone();
+        let mut removed = self.prism.remove(&mut context, context_pose)?;
+        let mut current = current.clone();
+        removed += self.prism.remove(&mut current, base_from_ee)?;
         // Context first, as the original system concatenated its channels.
-        let mut mrp = PointCloud::with_capacity(context.len() + current.len());
-        mrp.extend_from(context);
-        mrp.extend_from(current);
-        let removed = self.prism.remove(&mut mrp, base_from_ee)?;
+        let mut mrp = context;
+        mrp.extend_from(&current);
         if mrp.is_empty() {
             return Err(CloudError::Empty {
                 stage: "end-effector removal",
@@ -387,16 +453,64 @@ mod tests {
         )
         .unwrap();
         let streams = pipeline
-            .stream_clouds(&context, &current, &Pose::identity(), 0.0)
+            .stream_clouds(&context, &Pose::identity(), &current, &Pose::identity(), 0.0)
             .unwrap();
         assert_eq!(streams.removed, 1);
         assert_eq!(streams.mrp.positions(), &[[1.0, 0.0, 0.0], [0.5, 0.0, 0.0]]);
         assert_eq!(streams.action.count_by_kind(), [1, 1, 120]);
         assert_eq!(streams.action.kinds()[0], PointKind::EndEffector);
 
+        // A context frame taken with the gripper 1 m away, and a point of it at the current
+        // gripper (the object it now reaches for).
+        let context = PointCloud::of_kind(
+            vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]],
+            vec![[0; 3]; 2],
+            PointKind::Context,
+        )
+        .unwrap();
+        let streams_with = |pipeline: CloudPipeline| {
+            pipeline
+                .stream_clouds(
+                    &context,
+                    &Pose::translation(1.0, 0.0, 0.0),
+                    &current,
+                    &Pose::identity(),
+                    0.0,
+                )
+                .unwrap()
+        };
+        // By default both frames lose the box at the current pose: the context's point at
+        // the gripper goes, the one where the gripper was stays.
+        let streams = streams_with(pipeline);
+        assert_eq!(streams.removed, 2);
+        assert_eq!(streams.mrp.positions(), &[[1.0, 0.0, 0.0], [0.5, 0.0, 0.0]]);
+        // At each frame's own pose the context keeps its view at the current gripper and
+        // loses the point where its own gripper was.
+        let streams = streams_with(CloudPipeline {
+            prism_pose: PrismPose::EachFrame,
+            ..pipeline
+        });
+        assert_eq!(streams.removed, 2);
+        assert_eq!(streams.mrp.positions(), &[[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]]);
+        assert_eq!(streams.mrp.kinds()[0], PointKind::Context);
+        assert_eq!("each-frame".parse(), Ok(PrismPose::EachFrame));
+        assert_eq!(PrismPose::EachFrame.name(), "each-frame");
+        assert!(
+            "own"
+                .parse::<PrismPose>()
+                .unwrap_err()
+                .contains("current, each-frame")
+        );
+
         let only_gripper = PointCloud::of_kind(vec![[0.0; 3]], vec![[0; 3]], PointKind::Current).unwrap();
         assert_eq!(
-            pipeline.stream_clouds(&PointCloud::new(), &only_gripper, &Pose::identity(), 0.0),
+            pipeline.stream_clouds(
+                &PointCloud::new(),
+                &Pose::identity(),
+                &only_gripper,
+                &Pose::identity(),
+                0.0
+            ),
             Err(CloudError::Empty {
                 stage: "end-effector removal"
             })

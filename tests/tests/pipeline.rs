@@ -3,7 +3,7 @@
 
 use saner_shared::camera::{DepthRange, ImageOrientation, to_base_frame, unproject};
 use saner_shared::cloud::PointKind;
-use saner_shared::pipeline::{CloudPipeline, FrameRole};
+use saner_shared::pipeline::{CloudPipeline, FrameRole, PrismPose};
 use saner_shared::rng::Rng;
 use saner_shared::sampling::{FpsStart, furthest_point_sampling, radius_query, sample_count};
 use saner_shared::synthetic::{Moment, SyntheticKitchen};
@@ -47,7 +47,7 @@ fn a_step_of_the_kitchen_through_both_streams_and_sampling() {
         );
         (cloud, f)
     };
-    let (context, _) = frame_cloud(Moment::Start, FrameRole::Context);
+    let (context, start) = frame_cloud(Moment::Start, FrameRole::Context);
     let (current, now) = frame_cloud(Moment::Now, FrameRole::Current);
 
     // Everything kept lies within 1 m of the camera along its axis.
@@ -57,23 +57,50 @@ fn a_step_of_the_kitchen_through_both_streams_and_sampling() {
         assert!(local.z > 0.0 && local.z <= 1.0 + 1e-4, "{local:?}");
     }
 
-    let streams = pipeline
-        .stream_clouds(&context, &current, &now.base_from_ee, now.gripper)
-        .unwrap();
+    let streams_with = |pipeline: CloudPipeline| {
+        pipeline
+            .stream_clouds(
+                &context,
+                &start.base_from_ee,
+                &current,
+                &now.base_from_ee,
+                now.gripper,
+            )
+            .unwrap()
+    };
+    // The points of the MRP stream of `kind` on the fingers of the gripper at `frame`'s pose;
+    // the fingers sit at the grasp frame's y = +-0.045 m, from 0 to 0.12 m behind the grasp
+    // centre.
+    let on_fingers =
+        |streams: &saner_shared::pipeline::StreamClouds, frame: &saner_shared::demo::Observation, kind| {
+            let ee_from_base = frame.base_from_ee.inverse();
+            streams
+                .mrp
+                .positions()
+                .iter()
+                .zip(streams.mrp.kinds())
+                .filter(|(_, k)| **k == kind)
+                .map(|(p, _)| ee_from_base.transform_point(&(*p).into()))
+                .filter(|l| {
+                    (-0.12..=0.0).contains(&l.x) && (0.037..=0.053).contains(&l.y.abs()) && l.z.abs() <= 0.012
+                })
+                .count()
+        };
+    let streams = streams_with(pipeline);
     assert!(
         streams.removed > 100,
-        "the visible gripper is removed: {}",
+        "the gripper's points are removed: {}",
         streams.removed
     );
-    // No point of the MRP stream is left on the gripper's fingers, which sit at the grasp
-    // frame's y = +-0.045 m, from 0 to 0.12 m behind the grasp centre.
-    let ee_from_base = now.base_from_ee.inverse();
-    for p in streams.mrp.positions() {
-        let l = ee_from_base.transform_point(&(*p).into());
-        let on_finger =
-            (-0.12..=0.0).contains(&l.x) && (0.037..=0.053).contains(&l.y.abs()) && l.z.abs() <= 0.012;
-        assert!(!on_finger, "finger point survived: {l:?}");
-    }
+    // No point of the current frame is left on the gripper's fingers.
+    assert_eq!(on_fingers(&streams, &now, PointKind::Current), 0);
+    // With the box cut at each frame's own pose, neither frame keeps its own fingers.
+    let each_frame = streams_with(CloudPipeline {
+        prism_pose: PrismPose::EachFrame,
+        ..pipeline
+    });
+    assert_eq!(on_fingers(&each_frame, &now, PointKind::Current), 0);
+    assert_eq!(on_fingers(&each_frame, &start, PointKind::Context), 0);
     assert_eq!(
         streams.action.count_by_kind()[PointKind::EndEffector as usize],
         120

@@ -129,6 +129,7 @@ pub fn run(args: &CloudArgs) -> anyhow::Result<()> {
     let streams = pipeline
         .stream_clouds(
             &context,
+            &context_frame.base_from_ee,
             &current,
             &current_frame.base_from_ee,
             current_frame.gripper,

@@ -1,5 +1,6 @@
 //! `saner experiment …`: the flags of the paper's experiments, turned into their settings.
 
+use super::parse_prism_pose;
 use crate::device::DeviceChoice;
 use crate::experiment::{
     self, EwcSettings, ExperimentSettings, MethodChoice, Profile, ProfileName, SequentialSettings,
@@ -8,6 +9,7 @@ use crate::experiment::{
 use crate::sim::task::Task;
 use anyhow::bail;
 use clap::{Args, Subcommand};
+use saner_shared::pipeline::PrismPose;
 use std::path::PathBuf;
 
 #[derive(Debug, Subcommand)]
@@ -56,6 +58,13 @@ pub struct CommonArgs {
     /// measures 1e4 against them.
     #[arg(long)]
     pub mrp_locality_cost: Option<f32>,
+
+    /// Where the end-effector box is cut from the context frame, for every learner:
+    /// `current` (the current pose, from both frames) or `each-frame` (each frame's own
+    /// gripper pose, so the context keeps the object being grasped); overrides the profile
+    /// (current). RESULTS.md measures both.
+    #[arg(long, value_parser = parse_prism_pose)]
+    pub prism_pose: Option<PrismPose>,
 
     /// The robot's URDF. Default: $SANER_STRETCH_URDF.
     #[arg(long, value_name = "FILE")]
@@ -155,6 +164,9 @@ impl CommonArgs {
                 bail!("--mrp-locality-cost must be a finite, non-negative weight, not {v}");
             }
             p.mrp_locality = Some(v);
+        }
+        if let Some(v) = self.prism_pose {
+            p.prism_pose = v;
         }
         if p.steps_per_task < 4 {
             bail!("--steps-per-task must be at least one batch (4)");

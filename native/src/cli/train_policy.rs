@@ -3,6 +3,7 @@
 //!
 //! The output folder's layout and crash safety are [`crate::store::training`]'s.
 
+use super::parse_prism_pose;
 use crate::device::{DeviceChoice, select};
 use crate::experiment::fit::{FitReport, fit_report};
 use crate::store::checkpoint::{load_module, load_optimiser};
@@ -19,6 +20,7 @@ use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{
     Abip, AbipConfig, AbipLossWeights, AbipVariant, PolicyTrainer, StepLosses, TrainingBatch,
 };
+use saner_shared::pipeline::PrismPose;
 use saner_shared::rng::Rng;
 use saner_shared::synthetic::SyntheticKitchen;
 use std::io::Write as _;
@@ -98,6 +100,13 @@ pub struct TrainArgs {
     /// simulator that always parks it in one place leaves out. 0 turns it off.
     #[arg(long, default_value_t = 0.0)]
     pub scene_shift: f32,
+
+    /// Where the end-effector box is cut from the context frame: `current` (the current pose,
+    /// from both frames, as every learner does by default) or `each-frame` (each frame's own
+    /// gripper pose, so the context keeps the object being grasped; RESULTS.md measures both).
+    /// A resumed run keeps the one it began with.
+    #[arg(long, default_value = "current", value_parser = parse_prism_pose)]
+    pub prism_pose: PrismPose,
 
     /// Adam's ε. The default is PyTorch's, as the original prototype ran; burn's own default
     /// (1e-5) damps the small, clipped gradients of the attention networks.
@@ -297,6 +306,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             holdout_error: None,
             adam_epsilon: Some(adam_epsilon),
             scene_shift: Some(args.scene_shift),
+            prism_pose: args.prism_pose,
             loss_weights: Some(AbipLossWeights {
                 mrp_locality: args.mrp_locality_cost,
                 action_locality: args.action_locality_cost,

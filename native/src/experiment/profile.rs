@@ -9,7 +9,7 @@ use saner_shared::cloud::EndEffectorPrism;
 use saner_shared::learn::{ClearConfig, EwcConfig, LearnerConfig, LearnerSettings, Networks, SanerConfig};
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipLossWeights, AbipVariant};
-use saner_shared::pipeline::{Augmentation, CloudPipeline};
+use saner_shared::pipeline::{Augmentation, CloudPipeline, PrismPose};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -70,6 +70,10 @@ pub struct Profile {
     /// Absent in results written before it existed, which kept the paper's.
     #[serde(default)]
     pub mrp_locality: Option<f32>,
+    /// Where the end-effector box is cut from the context frame. Absent in results written
+    /// before it was a choice, which cut it at the current pose.
+    #[serde(default)]
+    pub prism_pose: PrismPose,
 }
 
 impl Profile {
@@ -94,6 +98,10 @@ impl Profile {
                 // measured no better (one seed of the main job, Table 1's bottle to sink
                 // worse); `--mrp-locality-cost` sets it.
                 mrp_locality: None,
+                // At the current pose: the context kept by cutting each frame's box at its
+                // own pose generalised better alone but did not help SANER (RESULTS.md);
+                // `--prism-pose` sets it.
+                prism_pose: PrismPose::Current,
             },
             ProfileName::Paper => Self {
                 name: ProfileName::Paper,
@@ -106,6 +114,7 @@ impl Profile {
                 policy_learning_rate: 3e-4,
                 critic_learning_rate: 1e-4,
                 mrp_locality: None,
+                prism_pose: PrismPose::Current,
             },
         }
     }
@@ -125,6 +134,7 @@ impl Profile {
                     insertion_spacing: self.lattice_spacing,
                     ..EndEffectorPrism::default()
                 },
+                prism_pose: self.prism_pose,
                 ..CloudPipeline::default()
             },
             plan: SamplingPlan::default(),
@@ -270,6 +280,21 @@ mod tests {
                     (column.actor, column.action_locality, column.offset)
                 );
             }
+        }
+    }
+
+    /// `--prism-pose` reaches every learner's pipeline; both profiles cut the box at the
+    /// current pose unless told.
+    #[test]
+    fn a_prism_pose_override_reaches_every_learners_pipeline() {
+        for name in [ProfileName::Quick, ProfileName::Paper] {
+            let profile = Profile::named(name);
+            assert_eq!(profile.learner_settings().pipeline.prism_pose, PrismPose::Current);
+            let set = Profile {
+                prism_pose: PrismPose::EachFrame,
+                ..profile
+            };
+            assert_eq!(set.learner_settings().pipeline.prism_pose, PrismPose::EachFrame);
         }
     }
 

@@ -44,7 +44,7 @@ use saner_shared::learn::{
 };
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipConfig, AbipVariant, CriticConfig, CriticTrainer, PolicyTrainer};
-use saner_shared::pipeline::{Augmentation, CloudPipeline};
+use saner_shared::pipeline::{Augmentation, CloudPipeline, PrismPose};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -63,6 +63,9 @@ struct PipelineSettings {
     context_voxel: f32,
     lattice_spacing: f32,
     augment: bool,
+    /// Absent in libraries saved before it was a choice, which cut it at the current pose.
+    #[serde(default)]
+    prism_pose: PrismPose,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -212,6 +215,7 @@ fn pipeline_settings(s: &LearnerSettings) -> PipelineSettings {
         context_voxel: s.pipeline.context_voxel,
         lattice_spacing: s.pipeline.prism.insertion_spacing,
         augment: s.pipeline.augmentation != Augmentation::default(),
+        prism_pose: s.pipeline.prism_pose,
     }
 }
 
@@ -229,6 +233,7 @@ fn learner_settings(p: &PipelineSettings) -> LearnerSettings {
             } else {
                 Augmentation::default()
             },
+            prism_pose: p.prism_pose,
             ..CloudPipeline::default()
         },
         plan: SamplingPlan::default(),

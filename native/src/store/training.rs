@@ -19,7 +19,7 @@ use crate::store::checkpoint::{save_module, save_optimiser};
 use crate::store::write_atomically;
 use anyhow::{Context, bail};
 use saner_shared::model::{AbipLossWeights, AbipVariant, PolicyTrainer};
-use saner_shared::pipeline::{Augmentation, CloudPipeline};
+use saner_shared::pipeline::{Augmentation, CloudPipeline, PrismPose};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -82,6 +82,10 @@ pub struct TrainingState {
     /// absent in runs written before they were configurable, which used the single-task ones.
     #[serde(default)]
     pub loss_weights: Option<AbipLossWeights>,
+    /// Where the end-effector box is cut from the context frame (see `--prism-pose`); absent
+    /// in runs written before it was a choice, which cut it at the current pose.
+    #[serde(default)]
+    pub prism_pose: PrismPose,
 }
 
 pub const STATE_FILE: &str = "training.json";
@@ -121,6 +125,7 @@ impl TrainingState {
             } else {
                 Augmentation::default()
             },
+            prism_pose: self.prism_pose,
             ..CloudPipeline::default()
         }
     }

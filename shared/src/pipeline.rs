@@ -297,17 +297,22 @@ impl CloudPipeline {
         base_from_ee: &Pose,
         gripper: f32,
     ) -> Result<StreamClouds, CloudError> {
-        let context_pose = match self.prism_pose {
-            PrismPose::Current => base_from_ee,
-            PrismPose::EachFrame => context_base_from_ee,
-        };
-        let mut context = context.clone();
-        let mut removed = self.prism.remove(&mut context, context_pose)?;
-        let mut current = current.clone();
-        removed += self.prism.remove(&mut current, base_from_ee)?;
         // Context first, as the original system concatenated its channels.
-        let mut mrp = context;
-        mrp.extend_from(&current);
+        let mut mrp = PointCloud::with_capacity(context.len() + current.len());
+        mrp.extend_from(context);
+        let removed = match self.prism_pose {
+            PrismPose::Current => {
+                mrp.extend_from(current);
+                self.prism.remove(&mut mrp, base_from_ee)?
+            }
+            PrismPose::EachFrame => {
+                let mut removed = self.prism.remove(&mut mrp, context_base_from_ee)?;
+                let mut current = current.clone();
+                removed += self.prism.remove(&mut current, base_from_ee)?;
+                mrp.extend_from(&current);
+                removed
+            }
+        };
         if mrp.is_empty() {
             return Err(CloudError::Empty {
                 stage: "end-effector removal",

@@ -25,9 +25,13 @@ pub fn run(args: &SequentialSettings) -> anyhow::Result<()> {
     let urdf = crate::sim::load_urdf(args.common.urdf.as_deref())?;
     let sim = profile.sim_config(args.common.urdf.clone());
     let selected = select(args.common.device)?;
+    let tasks = Task::ALL.to_vec();
+    let single: Option<Vec<Option<f64>>> = match &args.single {
+        Some(path) => Some(read_single(path, &tasks)?),
+        None => None,
+    };
     let out = out_dir(&args.common, "sequential")?;
     let device = selected.device.clone().autodiff();
-    let tasks = Task::ALL.to_vec();
     println!(
         "sequential: {} on {} ({} timesteps per task, {} trial(s) per setting, voxels {} / {} m, the gripper's box at {}, {} px, {} seed(s) from {}), results in {}",
         args.methods
@@ -47,10 +51,6 @@ pub fn run(args: &SequentialSettings) -> anyhow::Result<()> {
         out.display()
     );
     let (store, ids) = prepare_demos(&urdf, &sim, &tasks)?;
-    let single: Option<Vec<Option<f64>>> = match &args.single {
-        Some(path) => Some(read_single(path, &tasks)?),
-        None => None,
-    };
     let mut runs = Vec::new();
     for k in 0..args.seeds {
         let seed = args.common.seed + k as u64;

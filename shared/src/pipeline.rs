@@ -101,12 +101,13 @@ pub enum PrismPose {
 }
 
 impl PrismPose {
-    pub const NAMES: [&'static str; 2] = ["current", "each-frame"];
+    pub const ALL: [Self; 2] = [Self::Current, Self::EachFrame];
 
+    /// The name on the command line and in saved settings (serde's kebab-case).
     pub fn name(self) -> &'static str {
         match self {
-            Self::Current => Self::NAMES[0],
-            Self::EachFrame => Self::NAMES[1],
+            Self::Current => "current",
+            Self::EachFrame => "each-frame",
         }
     }
 
@@ -123,14 +124,10 @@ impl std::str::FromStr for PrismPose {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "current" => Ok(Self::Current),
-            "each-frame" => Ok(Self::EachFrame),
-            other => Err(format!(
-                "unknown prism pose {other:?}; the choices are {}",
-                Self::NAMES.join(", ")
-            )),
-        }
+        Self::ALL.into_iter().find(|p| p.name() == s).ok_or_else(|| {
+            let names: Vec<_> = Self::ALL.iter().map(|p| p.name()).collect();
+            format!("unknown prism pose {s:?}; the choices are {}", names.join(", "))
+        })
     }
 }
 

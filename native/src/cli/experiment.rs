@@ -1,6 +1,5 @@
 //! `saner experiment …`: the flags of the paper's experiments, turned into their settings.
 
-use super::parse_prism_pose;
 use crate::device::DeviceChoice;
 use crate::experiment::{
     self, EwcSettings, ExperimentSettings, MethodChoice, Profile, ProfileName, SequentialSettings,
@@ -63,7 +62,7 @@ pub struct CommonArgs {
     /// `current` (the current pose, from both frames) or `each-frame` (each frame's own
     /// gripper pose, so the context keeps the object being grasped); overrides the profile
     /// (current). RESULTS.md measures both.
-    #[arg(long, value_parser = parse_prism_pose)]
+    #[arg(long)]
     pub prism_pose: Option<PrismPose>,
 
     /// The robot's URDF. Default: $SANER_STRETCH_URDF.

@@ -20,13 +20,7 @@ mod users;
 pub use config::{Parsed, parse};
 
 use clap::{Parser, Subcommand, ValueEnum};
-use saner_shared::pipeline::PrismPose;
 use std::path::PathBuf;
-
-/// `--prism-pose`'s parser: the pipeline's own names, so the CLI cannot drift from them.
-fn parse_prism_pose(s: &str) -> Result<PrismPose, String> {
-    s.parse()
-}
 
 /// Saner teaches a Hello Robot Stretch kitchen skills from two keyframe demonstrations each,
 /// one after another and without a task id, and keeps every earlier skill (SANER: an ensemble

@@ -3,7 +3,6 @@
 //!
 //! The output folder's layout and crash safety are [`crate::store::training`]'s.
 
-use super::parse_prism_pose;
 use crate::device::{DeviceChoice, select};
 use crate::experiment::fit::{FitReport, fit_report};
 use crate::store::checkpoint::{load_module, load_optimiser};
@@ -105,7 +104,7 @@ pub struct TrainArgs {
     /// from both frames, as every learner does by default) or `each-frame` (each frame's own
     /// gripper pose, so the context keeps the object being grasped; RESULTS.md measures both).
     /// A resumed run keeps the one it began with.
-    #[arg(long, default_value = "current", value_parser = parse_prism_pose)]
+    #[arg(long, default_value = "current")]
     pub prism_pose: PrismPose,
 
     /// Adam's ε. The default is PyTorch's, as the original prototype ran; burn's own default

@@ -144,8 +144,8 @@ pub fn progress(len: u64, message: &str) -> indicatif::ProgressBar {
 }
 
 /// The results folder, made now. Callers check what can fail before any work (the URDF, the
-/// device, the files they read) first, so a run that could not start leaves no empty folder that would refuse its
-/// retry with the same `--out`.
+/// device, the files they read) first, so a run that could not start leaves no empty folder
+/// that would refuse its retry with the same `--out`.
 fn out_dir(args: &ExperimentSettings, kind: &str) -> anyhow::Result<PathBuf> {
     let dir = match &args.out {
         Some(d) => d.clone(),

@@ -196,7 +196,14 @@ fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
         args.extend_from_slice(extra);
         saner(&args)
     };
-    let out = train("3", &[]);
+    let out = train("3", &["--target-shift", "0.9"]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("--target-shift must be"),
+        "{}",
+        stderr(&out)
+    );
+    let out = train("3", &["--mrp-locality-ramp", "4", "--target-shift", "0.04"]);
     assert!(out.status.success(), "stderr:\n{}", stderr(&out));
     let text = stdout(&out);
     assert!(text.contains("trained 3 steps"), "{text}");
@@ -232,6 +239,22 @@ fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
     assert!(out.status.success(), "stderr:\n{}", stderr(&out));
     assert!(stdout(&out).contains("trained 2 steps"), "{}", stdout(&out));
     assert!(stdout(&out).contains("now at step 5"), "{}", stdout(&out));
+    // The locality's ramp is the run's, not the command line's: the resumed run, which did
+    // not name it, kept the one it began with.
+    let state: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("training.json")).expect("the training state"))
+            .expect("JSON");
+    assert_eq!(
+        state["mrp_locality_ramp"],
+        serde_json::json!({"start": 100.0, "steps": 4}),
+        "{state}"
+    );
+    let shift = &state["target_shift"];
+    assert!(
+        (shift["radius"].as_f64().unwrap_or(0.0) - 0.15).abs() < 1e-6
+            && (shift["half_range"][2].as_f64().unwrap_or(0.0) - 0.02).abs() < 1e-6,
+        "{state}"
+    );
     let losses = std::fs::read_to_string(out_dir.join("losses.csv")).expect("the loss log");
     assert_eq!(
         losses.lines().count(),

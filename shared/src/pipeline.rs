@@ -45,6 +45,30 @@ pub struct Augmentation {
     /// Applied to a sample's two stream clouds and its target together (see
     /// `model::PreparedFrames`), never to one frame alone.
     pub scene_shift: Option<[f32; 3]>,
+    /// Move the scene near a training sample's demonstrated position, and the position with
+    /// it, against the rest of the scene (see [`TargetShift`]). Applied after the scene shift.
+    pub target_shift: Option<TargetShift>,
+}
+
+/// A training sample's scene within `radius` of its demonstrated position (a vertical column,
+/// measured in x and y) moved with that position by a random offset within `half_range`
+/// (metres, base frame x y z), the rest of the scene and the gripper's own points left where
+/// they are.
+///
+/// Why: two demonstrations a few centimetres apart let a policy place its target by the
+/// table, the sink's rim or the robot's own body as well as by the object, and a whole-scene
+/// shift ([`Augmentation::scene_shift`]) keeps all of those together. The settings a policy
+/// has never seen move the object against everything else, and this makes training samples
+/// that do the same: the object the action is about (the bottle before the grasp, the sink
+/// while the bottle is carried over it, the handle of an oven) moves, and the demonstrated
+/// position moves with it. The table is flat, so a column of it moved sideways stays on the
+/// table; moved up it is a small raised board, as two of the bottle's unseen settings have.
+/// The paper says it avoids overfitting "through a mixture of augmentation and design" and
+/// names no augmentation; this one is Saner's, measured in RESULTS.md.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TargetShift {
+    pub radius: f32,
+    pub half_range: [f32; 3],
 }
 
 impl StreamClouds {
@@ -52,6 +76,15 @@ impl StreamClouds {
     pub fn translate(&mut self, offset: [f32; 3]) {
         self.mrp.translate(offset);
         self.action.translate(offset);
+    }
+
+    /// Both streams' points within `radius` (in x and y) of `centre` moved by `offset`, but
+    /// for the end-effector lattice, which stays with the gripper.
+    pub fn translate_column(&mut self, centre: [f32; 2], radius: f32, offset: [f32; 3]) {
+        self.mrp
+            .translate_column(centre, radius, offset, PointKind::EndEffector);
+        self.action
+            .translate_column(centre, radius, offset, PointKind::EndEffector);
     }
 }
 
@@ -64,21 +97,32 @@ impl Augmentation {
             smooth_noise: Some(SmoothNoise::default()),
             point_dropout: Some(0.1),
             scene_shift: None,
+            target_shift: None,
         }
+    }
+
+    /// The target shift's offset for one sample, or `None` when it is off.
+    pub fn draw_target_shift(&self, rng: &mut Rng) -> Option<(f32, [f32; 3])> {
+        self.target_shift
+            .map(|shift| (shift.radius, draw_within(shift.half_range, rng)))
     }
 
     /// The scene shift's offset for one sample, or `None` when it is off.
     pub fn draw_scene_shift(&self, rng: &mut Rng) -> Option<[f32; 3]> {
-        self.scene_shift.map(|half| {
-            std::array::from_fn(|a| {
-                if half[a] > 0.0 {
-                    rng.uniform_f32(-half[a], half[a])
-                } else {
-                    0.0
-                }
-            })
-        })
+        self.scene_shift.map(|half| draw_within(half, rng))
     }
+}
+
+/// An offset drawn uniformly within `half` on each axis (0 where a half-range is not positive,
+/// drawing nothing for it).
+fn draw_within(half: [f32; 3], rng: &mut Rng) -> [f32; 3] {
+    std::array::from_fn(|a| {
+        if half[a] > 0.0 {
+            rng.uniform_f32(-half[a], half[a])
+        } else {
+            0.0
+        }
+    })
 }
 
 /// Where the end-effector box is cut from the context frame. The paper removes the points
@@ -392,6 +436,7 @@ mod tests {
                 }),
                 point_dropout: Some(0.5),
                 scene_shift: None,
+                target_shift: None,
             },
             ..plain
         };

@@ -514,6 +514,7 @@ mod tests {
                     }),
                     point_dropout: None,
                     scene_shift: None,
+                    target_shift: None,
                 },
                 ..CloudPipeline::default()
             };

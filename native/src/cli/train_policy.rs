@@ -17,9 +17,9 @@ use saner_shared::camera::ImageOrientation;
 use saner_shared::demo::{DemoReplay, Demonstration, Transition};
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{
-    Abip, AbipConfig, AbipLossWeights, AbipVariant, PolicyTrainer, StepLosses, TrainingBatch,
+    Abip, AbipConfig, AbipLossWeights, AbipVariant, LocalityRamp, PolicyTrainer, StepLosses, TrainingBatch,
 };
-use saner_shared::pipeline::PrismPose;
+use saner_shared::pipeline::{PrismPose, TargetShift};
 use saner_shared::rng::Rng;
 use saner_shared::synthetic::SyntheticKitchen;
 use std::io::Write as _;
@@ -100,6 +100,19 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0.0)]
     pub scene_shift: f32,
 
+    /// Train with the scene near each sample's demonstrated position (a column of
+    /// --target-shift-radius around it) moved, with the position, by a random offset of up to
+    /// this much in x and y (metres) and half of it in z, against the rest of the scene and
+    /// the gripper: the object an action is about moves as it does in settings the policy has
+    /// never seen, which two demonstrations a few centimetres apart barely show (RESULTS.md
+    /// measures it). 0 turns it off. A resumed run keeps what it began with.
+    #[arg(long, default_value_t = 0.0)]
+    pub target_shift: f32,
+
+    /// The radius of the column --target-shift moves, in metres.
+    #[arg(long, default_value_t = 0.15)]
+    pub target_shift_radius: f32,
+
     /// Where the end-effector box is cut from the context frame: `current` (the current pose,
     /// from both frames, as every learner does by default) or `each-frame` (each frame's own
     /// gripper pose, so the context keeps the object being grasped; RESULTS.md measures both).
@@ -116,6 +129,19 @@ pub struct TrainArgs {
     /// continual-learning table uses 200 for CLEAR and 1,200 for SANER).
     #[arg(long, default_value_t = AbipLossWeights::SINGLE_TASK.mrp_locality)]
     pub mrp_locality_cost: f32,
+
+    /// Raise the MRP locality's weight over the first this many updates, by the same factor
+    /// each update, from --mrp-locality-ramp-start to --mrp-locality-cost, so that the
+    /// imitation terms place the MRP before the locality gathers the attention where it is
+    /// (RESULTS.md measures it). 0, the default, trains at --mrp-locality-cost throughout, as
+    /// the paper does. A resumed run keeps the ramp it began with.
+    #[arg(long, default_value_t = 0)]
+    pub mrp_locality_ramp: u64,
+
+    /// The MRP locality's weight at the first update of --mrp-locality-ramp (the paper's
+    /// single-task weight by default).
+    #[arg(long, default_value_t = AbipLossWeights::SINGLE_TASK.mrp_locality)]
+    pub mrp_locality_ramp_start: f32,
 
     /// Weight of the action stream's locality loss (single task: 10).
     #[arg(long, default_value_t = AbipLossWeights::SINGLE_TASK.action_locality)]
@@ -223,6 +249,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         ("--mrp-locality-cost", args.mrp_locality_cost),
         ("--action-locality-cost", args.action_locality_cost),
         ("--offset-cost", args.offset_cost),
+        ("--mrp-locality-ramp-start", args.mrp_locality_ramp_start),
     ] {
         if !(value.is_finite() && value >= 0.0) {
             bail!("{flag} must be a finite, non-negative weight, not {value}");
@@ -232,6 +259,18 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         bail!(
             "--scene-shift must be between 0 and 0.5 m, not {}",
             args.scene_shift
+        );
+    }
+    if !(args.target_shift.is_finite() && (0.0..=0.5).contains(&args.target_shift)) {
+        bail!(
+            "--target-shift must be between 0 and 0.5 m, not {}",
+            args.target_shift
+        );
+    }
+    if !(args.target_shift_radius.is_finite() && args.target_shift_radius > 0.0) {
+        bail!(
+            "--target-shift-radius must be a positive length in metres, not {}",
+            args.target_shift_radius
         );
     }
     if !(args.adam_epsilon.is_finite() && args.adam_epsilon > 0.0) {
@@ -305,6 +344,10 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             holdout_error: None,
             adam_epsilon: Some(adam_epsilon),
             scene_shift: Some(args.scene_shift),
+            target_shift: (args.target_shift > 0.0).then_some(TargetShift {
+                radius: args.target_shift_radius,
+                half_range: [args.target_shift, args.target_shift, args.target_shift / 2.0],
+            }),
             prism_pose: args.prism_pose,
             loss_weights: Some(AbipLossWeights {
                 mrp_locality: args.mrp_locality_cost,
@@ -312,11 +355,16 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
                 offset: args.offset_cost,
                 ..AbipLossWeights::SINGLE_TASK
             }),
+            mrp_locality_ramp: (args.mrp_locality_ramp > 0).then_some(LocalityRamp {
+                start: args.mrp_locality_ramp_start,
+                steps: args.mrp_locality_ramp,
+            }),
         },
     };
     let weights = state.loss_weights.unwrap_or(AbipLossWeights::SINGLE_TASK);
     trainer.weights = abip_variant.weights(weights);
-    tracing::info!(?weights, "loss weights");
+    trainer.mrp_locality_ramp = state.mrp_locality_ramp;
+    tracing::info!(?weights, ramp = ?state.mrp_locality_ramp, "loss weights");
     let pipeline = state.pipeline();
     // A resumed run draws fresh samples instead of replaying the ones it already saw.
     let mut replay = DemoReplay::new(

@@ -702,6 +702,8 @@ fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibra
                         optimiser: sealed_optimiser(&file, &format!("{d}/policy-optimiser.bpk"))?,
                         learning_rate: s.policy_learning_rate,
                         weights,
+                        // The continual learners train at their configured weights.
+                        mrp_locality_ramp: None,
                         steps: s.policy_steps,
                     },
                     critic: CriticTrainer {
@@ -733,6 +735,7 @@ fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibra
                 model: policy,
                 optimiser: sealed_optimiser(&file, "policy-optimiser.bpk")?,
                 learning_rate,
+                mrp_locality_ramp: None,
                 steps,
             };
             Box::new(Clear::from_parts(

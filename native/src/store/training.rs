@@ -18,8 +18,8 @@
 use crate::store::checkpoint::{save_module, save_optimiser};
 use crate::store::write_atomically;
 use anyhow::{Context, bail};
-use saner_shared::model::{AbipLossWeights, AbipVariant, PolicyTrainer};
-use saner_shared::pipeline::{Augmentation, CloudPipeline, PrismPose};
+use saner_shared::model::{AbipLossWeights, AbipVariant, LocalityRamp, PolicyTrainer};
+use saner_shared::pipeline::{Augmentation, CloudPipeline, PrismPose, TargetShift};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -75,6 +75,10 @@ pub struct TrainingState {
     /// before it existed, which had none.
     #[serde(default)]
     pub scene_shift: Option<f32>,
+    /// The target shift (see `--target-shift`); absent when the run has none, as every run
+    /// written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_shift: Option<TargetShift>,
     /// Adam's ε; absent in runs from before it was recorded, which used burn's 1e-5.
     #[serde(default)]
     pub adam_epsilon: Option<f32>,
@@ -86,6 +90,10 @@ pub struct TrainingState {
     /// in runs written before it was a choice, which cut it at the current pose.
     #[serde(default)]
     pub prism_pose: PrismPose,
+    /// The MRP locality's warm-up (see `--mrp-locality-ramp`); absent when the run has none,
+    /// as every run written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mrp_locality_ramp: Option<LocalityRamp>,
 }
 
 pub const STATE_FILE: &str = "training.json";
@@ -120,6 +128,7 @@ impl TrainingState {
             augmentation: if self.augment {
                 Augmentation {
                     scene_shift: self.scene_shift.filter(|&r| r > 0.0).map(|r| [r, r, r / 2.0]),
+                    target_shift: self.target_shift,
                     ..Augmentation::training()
                 }
             } else {

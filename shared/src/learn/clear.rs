@@ -58,6 +58,7 @@ impl Clear {
                 optimiser: crate::model::adam().init(),
                 learning_rate: config.learning_rate,
                 weights,
+                mrp_locality_ramp: None,
                 steps: 0,
             },
             replay: Reservoir::new(config.replay_frames),

@@ -156,6 +156,7 @@ impl Ewc {
                 optimiser: crate::model::adam().init(),
                 learning_rate: config.learning_rate,
                 weights,
+                mrp_locality_ramp: None,
                 steps: 0,
             },
             tasks: Vec::new(),

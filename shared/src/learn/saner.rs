@@ -155,6 +155,7 @@ impl SanerModule {
                 optimiser: crate::model::adam().init(),
                 learning_rate: config.policy_learning_rate,
                 weights,
+                mrp_locality_ramp: None,
                 steps: 0,
             },
             critic: CriticTrainer {
@@ -184,6 +185,7 @@ impl SanerModule {
                 optimiser: self.policy.optimiser.clone(),
                 learning_rate: self.policy.learning_rate,
                 weights: self.policy.weights,
+                mrp_locality_ramp: self.policy.mrp_locality_ramp,
                 steps: self.policy.steps,
             },
             critic: CriticTrainer {

@@ -9,6 +9,7 @@ mod abip;
 mod act;
 pub mod batch;
 mod critic;
+mod locality_ramp;
 mod masked_instance_norm;
 pub mod message_sum;
 mod set_abstraction;
@@ -25,6 +26,7 @@ pub use critic::{
     Critic, CriticConfig, CriticLoss, CriticLossWeights, CriticOutput, SCORE_A, SCORE_B, SCORE_BETA,
     error_score, target_score,
 };
+pub use locality_ramp::LocalityRamp;
 pub use masked_instance_norm::masked_instance_norm;
 pub use set_abstraction::{SetAbstraction, SetAbstractionConfig, SetAbstractionIndices};
 pub use shared_mlp::{SharedMlp, SharedMlpConfig};

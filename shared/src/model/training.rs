@@ -1,8 +1,12 @@
 //! One ABIP training step from demonstrations: transitions to tensors, loss, Adam.
+//!
+//! Kept whole: batch preparation (with its augmentations), the two trainers and the gradient
+//! clipping they share are one update's path, and the tests drive them together.
 
 use super::abip::{Abip, AbipInput, AbipLossWeights, AbipTarget};
 use super::batch::{CloudBatch, SamplingPlan};
 use super::critic::{Critic, CriticLossWeights};
+use super::locality_ramp::LocalityRamp;
 use crate::demo::{DemoAction, Transition};
 use crate::pipeline::{CloudPipeline, PipelineError, StreamClouds};
 use crate::rng::Rng;
@@ -92,6 +96,13 @@ impl PreparedFrames {
                 let mut target = t.target;
                 if let Some(offset) = pipeline.augmentation.draw_scene_shift(&mut rng) {
                     clouds.translate(offset);
+                    for (v, d) in target.position.iter_mut().zip(offset) {
+                        *v += d;
+                    }
+                }
+                if let Some((radius, offset)) = pipeline.augmentation.draw_target_shift(&mut rng) {
+                    let [x, y, _] = target.position;
+                    clouds.translate_column([x, y], radius, offset);
                     for (v, d) in target.position.iter_mut().zip(offset) {
                         *v += d;
                     }
@@ -189,6 +200,9 @@ pub struct PolicyTrainer {
     pub optimiser: ModuleOptimizer,
     pub learning_rate: f64,
     pub weights: AbipLossWeights,
+    /// A warm-up of `weights.mrp_locality` over the first updates (see [`LocalityRamp`]);
+    /// `None` trains with the weights as they are from the first update.
+    pub mrp_locality_ramp: Option<LocalityRamp>,
     pub steps: u64,
 }
 
@@ -199,6 +213,7 @@ impl std::fmt::Debug for PolicyTrainer {
             .field("model", &self.model)
             .field("learning_rate", &self.learning_rate)
             .field("weights", &self.weights)
+            .field("mrp_locality_ramp", &self.mrp_locality_ramp)
             .field("steps", &self.steps)
             .finish_non_exhaustive()
     }
@@ -214,8 +229,19 @@ impl PolicyTrainer {
             optimiser: adam().init(),
             learning_rate: 3e-4,
             weights,
+            mrp_locality_ramp: None,
             steps: 0,
         }
+    }
+
+    /// The loss weights of the next update: `weights` with the MRP locality where its ramp
+    /// has reached.
+    pub fn current_weights(&self) -> AbipLossWeights {
+        let mut weights = self.weights;
+        if let Some(ramp) = self.mrp_locality_ramp {
+            weights.mrp_locality = ramp.weight(weights.mrp_locality, self.steps);
+        }
+        weights
     }
 
     /// One gradient step on `batch` (tensors on the model's autodiff device).
@@ -230,7 +256,10 @@ impl PolicyTrainer {
         batch: &TrainingBatch,
         penalty: impl FnOnce(&Abip) -> Option<Tensor<1>>,
     ) -> StepLosses {
-        let mut loss = self.model.forward(&batch.input).loss(&batch.target, self.weights);
+        let mut loss = self
+            .model
+            .forward(&batch.input)
+            .loss(&batch.target, self.current_weights());
         let extra = penalty(&self.model);
         if let Some(p) = &extra {
             loss.total = loss.total + p.clone();
@@ -554,6 +583,85 @@ mod tests {
         assert_ne!(offsets[0], offsets[1], "each sample draws its own offset");
     }
 
+    /// A target shift moves the points of both clouds that stand within its radius of the
+    /// demonstrated position (in x and y) by the offset the position moved, and nothing else:
+    /// not the scene beyond the radius, and not the gripper's lattice however near.
+    #[test]
+    fn a_target_shift_moves_the_scene_near_the_target_and_nothing_else() {
+        use crate::cloud::PointKind;
+        let demos = [reach()];
+        let transitions: Vec<Transition<'_>> = crate::demo::all_transitions(&demos).collect();
+        let plain = CloudPipeline {
+            current_voxel: 0.04,
+            context_voxel: 0.06,
+            ..CloudPipeline::default()
+        };
+        let shift = crate::pipeline::TargetShift {
+            radius: 0.15,
+            half_range: [0.05, 0.04, 0.02],
+        };
+        let shifted = CloudPipeline {
+            augmentation: crate::pipeline::Augmentation {
+                target_shift: Some(shift),
+                ..Default::default()
+            },
+            ..plain
+        };
+        let a = PreparedFrames::new(&transitions, &plain, &mut Rng::seed_from_u64(3)).unwrap();
+        let b = PreparedFrames::new(&transitions, &shifted, &mut Rng::seed_from_u64(3)).unwrap();
+        let (mut moved_points, mut kept_points, mut kept_lattice_near) = (0, 0, 0);
+        for i in 0..a.len() {
+            let target = a.targets[i].position;
+            let offset: [f32; 3] = std::array::from_fn(|k| b.targets[i].position[k] - target[k]);
+            assert!(
+                offset
+                    .iter()
+                    .zip(shift.half_range)
+                    .all(|(d, h)| d.abs() <= h + 1e-6)
+                    && offset.iter().any(|d| d.abs() > 1e-4),
+                "{offset:?}"
+            );
+            for (after, before) in [
+                (&b.clouds[i].mrp, &a.clouds[i].mrp),
+                (&b.clouds[i].action, &a.clouds[i].action),
+            ] {
+                assert_eq!(after.len(), before.len());
+                assert_eq!(after.kinds(), before.kinds());
+                for ((p, q), kind) in after
+                    .positions()
+                    .iter()
+                    .zip(before.positions())
+                    .zip(before.kinds())
+                {
+                    let near = (q[0] - target[0]).powi(2) + (q[1] - target[1]).powi(2) <= 0.15f32.powi(2);
+                    let expected: [f32; 3] = if near && *kind != PointKind::EndEffector {
+                        moved_points += 1;
+                        std::array::from_fn(|k| q[k] + offset[k])
+                    } else {
+                        kept_points += 1;
+                        if near {
+                            kept_lattice_near += 1;
+                        }
+                        *q
+                    };
+                    assert!(
+                        (0..3).all(|k| (p[k] - expected[k]).abs() < 1e-5),
+                        "{p:?} from {q:?}, near the target: {near}, offset {offset:?}"
+                    );
+                }
+            }
+            assert_eq!(b.targets[i].quaternion, a.targets[i].quaternion);
+        }
+        assert!(
+            moved_points > 0 && kept_points > 0,
+            "{moved_points} moved, {kept_points} kept"
+        );
+        assert!(
+            kept_lattice_near > 0,
+            "the gripper's lattice near the target stays put"
+        );
+    }
+
     #[test]
     fn single_task_training_reduces_the_loss_on_a_demonstration() {
         let device = test_device().autodiff();
@@ -592,6 +700,24 @@ mod tests {
         assert!(last < 0.2 * first, "position loss {first} -> {last}");
         assert!(losses.iter().all(|l| l.total.is_finite()));
         assert_eq!(trainer.steps, 40);
+        assert_eq!(
+            trainer.current_weights(),
+            trainer.weights,
+            "no ramp, the weights as set"
+        );
+        trainer.mrp_locality_ramp = Some(LocalityRamp {
+            start: 10.0,
+            steps: 80,
+        });
+        let halfway = trainer.current_weights().mrp_locality;
+        assert!(
+            (halfway - 1000f32.sqrt()).abs() < 1e-2,
+            "halfway up a ramp from 10 to 100 by the trainer's own count of updates: {halfway}"
+        );
+        trainer.step(&batches[0]);
+        assert!(trainer.current_weights().mrp_locality > halfway);
+        trainer.steps = 80;
+        assert_eq!(trainer.current_weights(), trainer.weights);
         assert_eq!(
             TrainingBatch::new(&[], &pipeline, &SamplingPlan::default(), &mut rng, &device).unwrap_err(),
             BatchError::Empty

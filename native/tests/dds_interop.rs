@@ -202,6 +202,21 @@ fn a_cyclone_dds_reader_sees_the_agents_state_under_its_namespace_and_remapping(
             .spawn()
             .expect("python3 runs the Cyclone reader"),
     );
+    // The agent's episodes can be over in a second, before Python has imported Cyclone; it
+    // starts once the reader's (volatile) readers exist. The pipe stays open until the reader
+    // ends, so that its last line does not meet a closed pipe.
+    let mut watcher_lines = std::io::BufReader::new(watcher.0.stdout.take().expect("the reader's stdout"));
+    let mut line = String::new();
+    while line.trim() != "READY" {
+        line.clear();
+        let read = std::io::BufRead::read_line(&mut watcher_lines, &mut line).expect("the reader's output");
+        assert!(read > 0, "the Cyclone reader ended before its readers were up");
+    }
+    // An untrained policy's episode can end at its first step (an unreachable target) some
+    // 40 ms after it began, and discovery between the agent's and Cyclone's participants takes
+    // longer than that: enough episodes that clouds and markers are still being published
+    // when the endpoints have matched.
+    const EPISODES: usize = 30;
     let port = saner_native::link::free_loopback_port().expect("a port");
     let points = 500;
     let mut agent = Peer(
@@ -212,7 +227,7 @@ fn a_cyclone_dds_reader_sees_the_agents_state_under_its_namespace_and_remapping(
                 "--points",
                 &points.to_string(),
                 "--episodes",
-                "3",
+                &EPISODES.to_string(),
                 "--ros2-publish",
             ])
             .args(["--domain-id", &domain.to_string(), "--namespace", "kitchen"])
@@ -230,7 +245,12 @@ fn a_cyclone_dds_reader_sees_the_agents_state_under_its_namespace_and_remapping(
             .expect("saner serve starts"),
     );
     let status = watcher.0.wait().expect("the reader ends");
-    assert!(status.success(), "the Cyclone reader got no state ({status})");
+    let mut said = String::new();
+    let _ = std::io::Read::read_to_string(&mut watcher_lines, &mut said);
+    assert!(
+        status.success(),
+        "the Cyclone reader got no state ({status}): {said}"
+    );
     let state: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&received).expect("what the reader wrote")).expect("JSON");
 
@@ -325,12 +345,12 @@ fn a_cyclone_dds_reader_sees_the_agents_state_under_its_namespace_and_remapping(
         .collect();
     assert_eq!(active, [module], "the active module is the episode's");
 
-    // `--record`: the three episodes, each a recording with the agent's topics in it.
+    // `--record`: every episode, each a recording with the agent's topics in it.
     let deadline = Instant::now() + Duration::from_secs(120);
     while agent.0.try_wait().expect("the agent's status").is_none() {
         assert!(
             Instant::now() < deadline,
-            "the agent did not finish its 3 episodes"
+            "the agent did not finish its {EPISODES} episodes"
         );
         std::thread::sleep(Duration::from_millis(100));
     }
@@ -339,7 +359,7 @@ fn a_cyclone_dds_reader_sees_the_agents_state_under_its_namespace_and_remapping(
         .map(|e| e.expect("an entry").path())
         .collect();
     recordings.sort();
-    assert_eq!(recordings.len(), 3, "{recordings:?}");
+    assert_eq!(recordings.len(), EPISODES, "{recordings:?}");
     for dir in &recordings {
         let summary = saner_native::store::recording::summarize(dir).expect("a whole recording");
         let count = |topic: &str| {

@@ -4,10 +4,10 @@ ROS 2 Humble's sensor_msgs/PointCloud2, visualization_msgs/MarkerArray and std_m
 in humble_idl.py (written from the .msg files), as RViz2 or `ros2 topic echo` would read
 them.
 
-It subscribes to the three topics it is given and waits until it has a cloud with points, a
-marker array and a status; then it decodes each and writes what it read as JSON to OUT (a
-temporary file renamed into place): the cloud's layout and every point's fields, every
-marker, and the status text.
+It subscribes to the three topics it is given, prints READY, and waits until it has a cloud
+with points, a marker array and a status; then it decodes each and writes what it read as
+JSON to OUT (a temporary file renamed into place): the cloud's layout and every point's
+fields, every marker, and the status text.
 
 Usage: cyclone_state_watcher.py DOMAIN OUT SECONDS CLOUD_TOPIC MARKERS_TOPIC STATUS_TOPIC
 (ROS names, e.g. /kitchen/saner/cloud). CYCLONEDDS_URI must point at
@@ -71,6 +71,9 @@ def main():
     clouds = DataReader(dp, Topic(dp, dds_name(cloud_topic), PointCloud2), qos=reliable)
     markers = DataReader(dp, Topic(dp, dds_name(markers_topic), MarkerArray), qos=reliable)
     statuses = DataReader(dp, Topic(dp, dds_name(status_topic), String), qos=reliable)
+    # The readers are volatile: the test starts the agent only after this line, or a short
+    # run could publish everything before the readers exist.
+    print("READY", flush=True)
     got = {}
     deadline = time.time() + seconds
     while time.time() < deadline and len(got) < 3:

@@ -89,26 +89,17 @@ impl PointCloud {
     }
 
     /// Move by `offset` every point that is not of kind `except` and lies within `radius`
-    /// (horizontally, in x and y) of `centre`; the number moved.
-    pub fn translate_column(
-        &mut self,
-        centre: [f32; 2],
-        radius: f32,
-        offset: [f32; 3],
-        except: PointKind,
-    ) -> usize {
+    /// (horizontally, in x and y) of `centre`.
+    pub fn translate_column(&mut self, centre: [f32; 2], radius: f32, offset: [f32; 3], except: PointKind) {
         let r2 = radius * radius;
-        let mut moved = 0;
         for (p, k) in self.positions.iter_mut().zip(&self.kinds) {
             let (dx, dy) = (p[0] - centre[0], p[1] - centre[1]);
             if *k != except && dx * dx + dy * dy <= r2 {
                 for (v, d) in p.iter_mut().zip(offset) {
                     *v += d;
                 }
-                moved += 1;
             }
         }
-        moved
     }
 
     pub fn colors(&self) -> &[[u8; 3]] {

@@ -96,16 +96,12 @@ impl PreparedFrames {
                 let mut target = t.target;
                 if let Some(offset) = pipeline.augmentation.draw_scene_shift(&mut rng) {
                     clouds.translate(offset);
-                    for (v, d) in target.position.iter_mut().zip(offset) {
-                        *v += d;
-                    }
+                    target.position = moved(target.position, offset);
                 }
                 if let Some((radius, offset)) = pipeline.augmentation.draw_target_shift(&mut rng) {
                     let [x, y, _] = target.position;
                     clouds.translate_column([x, y], radius, offset);
-                    for (v, d) in target.position.iter_mut().zip(offset) {
-                        *v += d;
-                    }
+                    target.position = moved(target.position, offset);
                 }
                 Ok((clouds, target))
             })
@@ -176,6 +172,11 @@ impl PreparedFrames {
             },
         })
     }
+}
+
+/// `position` moved by `offset`.
+fn moved(position: [f32; 3], offset: [f32; 3]) -> [f32; 3] {
+    std::array::from_fn(|a| position[a] + offset[a])
 }
 
 /// The losses of one step, read back for logging.
@@ -532,10 +533,11 @@ mod tests {
         assert_eq!(small, kept);
     }
 
-    /// A scene shift moves a sample's two clouds and its demonstrated position by one
-    /// offset, within the half-ranges, a different offset per sample; everything else stays.
-    #[test]
-    fn a_scene_shift_moves_both_clouds_and_the_target_together() {
+    /// `reach()`'s frames prepared with coarse clouds and no augmentation, and again from the
+    /// same seed with `augmentation` alone: the same points and draws but for what it moves.
+    fn prepared_without_and_with(
+        augmentation: crate::pipeline::Augmentation,
+    ) -> (PreparedFrames, PreparedFrames) {
         let demos = [reach()];
         let transitions: Vec<Transition<'_>> = crate::demo::all_transitions(&demos).collect();
         let plain = CloudPipeline {
@@ -543,26 +545,40 @@ mod tests {
             context_voxel: 0.06,
             ..CloudPipeline::default()
         };
-        let half = [0.05, 0.04, 0.02];
-        let shifted = CloudPipeline {
-            augmentation: crate::pipeline::Augmentation {
-                scene_shift: Some(half),
-                ..Default::default()
-            },
+        let augmented = CloudPipeline {
+            augmentation,
             ..plain
         };
         let a = PreparedFrames::new(&transitions, &plain, &mut Rng::seed_from_u64(3)).unwrap();
-        let b = PreparedFrames::new(&transitions, &shifted, &mut Rng::seed_from_u64(3)).unwrap();
+        let b = PreparedFrames::new(&transitions, &augmented, &mut Rng::seed_from_u64(3)).unwrap();
+        (a, b)
+    }
+
+    /// How far sample `i`'s demonstrated position moved from `a` to `b`, checked to be within
+    /// `half` on each axis and not nothing.
+    fn target_offset(a: &PreparedFrames, b: &PreparedFrames, i: usize, half: [f32; 3]) -> [f32; 3] {
+        let offset: [f32; 3] = std::array::from_fn(|k| b.targets[i].position[k] - a.targets[i].position[k]);
+        assert!(
+            offset.iter().zip(half).all(|(d, h)| d.abs() <= h + 1e-6)
+                && offset.iter().any(|d| d.abs() > 1e-4),
+            "{offset:?}"
+        );
+        offset
+    }
+
+    /// A scene shift moves a sample's two clouds and its demonstrated position by one
+    /// offset, within the half-ranges, a different offset per sample; everything else stays.
+    #[test]
+    fn a_scene_shift_moves_both_clouds_and_the_target_together() {
+        let half = [0.05, 0.04, 0.02];
+        let (a, b) = prepared_without_and_with(crate::pipeline::Augmentation {
+            scene_shift: Some(half),
+            ..Default::default()
+        });
         assert_eq!(a.len(), 2);
         let mut offsets = Vec::new();
         for i in 0..a.len() {
-            let offset: [f32; 3] =
-                std::array::from_fn(|k| b.targets[i].position[k] - a.targets[i].position[k]);
-            assert!(
-                offset.iter().zip(half).all(|(d, h)| d.abs() <= h + 1e-6)
-                    && offset.iter().any(|d| d.abs() > 1e-4),
-                "{offset:?}"
-            );
+            let offset = target_offset(&a, &b, i, half);
             for (moved, still) in [
                 (&b.clouds[i].mrp, &a.clouds[i].mrp),
                 (&b.clouds[i].action, &a.clouds[i].action),
@@ -589,38 +605,18 @@ mod tests {
     #[test]
     fn a_target_shift_moves_the_scene_near_the_target_and_nothing_else() {
         use crate::cloud::PointKind;
-        let demos = [reach()];
-        let transitions: Vec<Transition<'_>> = crate::demo::all_transitions(&demos).collect();
-        let plain = CloudPipeline {
-            current_voxel: 0.04,
-            context_voxel: 0.06,
-            ..CloudPipeline::default()
-        };
         let shift = crate::pipeline::TargetShift {
             radius: 0.15,
             half_range: [0.05, 0.04, 0.02],
         };
-        let shifted = CloudPipeline {
-            augmentation: crate::pipeline::Augmentation {
-                target_shift: Some(shift),
-                ..Default::default()
-            },
-            ..plain
-        };
-        let a = PreparedFrames::new(&transitions, &plain, &mut Rng::seed_from_u64(3)).unwrap();
-        let b = PreparedFrames::new(&transitions, &shifted, &mut Rng::seed_from_u64(3)).unwrap();
+        let (a, b) = prepared_without_and_with(crate::pipeline::Augmentation {
+            target_shift: Some(shift),
+            ..Default::default()
+        });
         let (mut moved_points, mut kept_points, mut kept_lattice_near) = (0, 0, 0);
         for i in 0..a.len() {
             let target = a.targets[i].position;
-            let offset: [f32; 3] = std::array::from_fn(|k| b.targets[i].position[k] - target[k]);
-            assert!(
-                offset
-                    .iter()
-                    .zip(shift.half_range)
-                    .all(|(d, h)| d.abs() <= h + 1e-6)
-                    && offset.iter().any(|d| d.abs() > 1e-4),
-                "{offset:?}"
-            );
+            let offset = target_offset(&a, &b, i, shift.half_range);
             for (after, before) in [
                 (&b.clouds[i].mrp, &a.clouds[i].mrp),
                 (&b.clouds[i].action, &a.clouds[i].action),

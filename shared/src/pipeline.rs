@@ -71,6 +71,27 @@ pub struct TargetShift {
     pub half_range: [f32; 3],
 }
 
+impl TargetShift {
+    /// The column this radius, moved by up to `max` in x and y and half of it in z: objects
+    /// in the unseen settings move across the counter by several centimetres and are raised
+    /// by less (a board under the bottle).
+    pub fn up_to(max: f32, radius: f32) -> Self {
+        Self {
+            radius,
+            half_range: [max, max, max / 2.0],
+        }
+    }
+
+    /// How a results table names it.
+    pub fn described(&self) -> String {
+        format!(
+            "the scene within {} m of each sample's target moved with it by up to {} m",
+            self.radius,
+            self.half_range[0].max(self.half_range[1])
+        )
+    }
+}
+
 impl StreamClouds {
     /// Both streams' clouds moved by `offset`.
     pub fn translate(&mut self, offset: [f32; 3]) {

@@ -1,5 +1,6 @@
 //! `saner experiment …`: the flags of the paper's experiments, turned into their settings.
 
+use super::flags::TargetShiftFlags;
 use crate::device::DeviceChoice;
 use crate::experiment::{
     self, EwcSettings, ExperimentSettings, MethodChoice, Profile, ProfileName, SequentialSettings,
@@ -64,6 +65,10 @@ pub struct CommonArgs {
     /// (current). RESULTS.md measures both.
     #[arg(long)]
     pub prism_pose: Option<PrismPose>,
+
+    /// For every learner; the quick profile sets none.
+    #[command(flatten)]
+    pub target_shift: TargetShiftFlags,
 
     /// The robot's URDF. Default: $SANER_STRETCH_URDF.
     #[arg(long, value_name = "FILE")]
@@ -167,6 +172,7 @@ impl CommonArgs {
         if let Some(v) = self.prism_pose {
             p.prism_pose = v;
         }
+        p.target_shift = self.target_shift.resolve(p.target_shift)?;
         if p.steps_per_task < 4 {
             bail!("--steps-per-task must be at least one batch (4)");
         }

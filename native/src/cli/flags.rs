@@ -9,8 +9,58 @@ use crate::ros2::topics;
 use crate::sim::SimConfig;
 use anyhow::Context;
 use clap::Args;
+use saner_shared::pipeline::TargetShift;
 use std::net::IpAddr;
 use std::path::PathBuf;
+
+/// The training augmentation that moves the object an action is about against the rest of the
+/// scene (`saner_shared::pipeline::TargetShift`).
+#[derive(Debug, Clone, Default, Args)]
+pub struct TargetShiftFlags {
+    /// Train with the scene near each sample's demonstrated position (a vertical column of
+    /// --target-shift-radius around it) moved, with the position, by a random offset of up to
+    /// this much in x and y (metres) and half of it in z, against the rest of the scene and
+    /// the gripper: the object an action is about moves as it does in settings the policy has
+    /// never seen, which two demonstrations a few centimetres apart barely show (RESULTS.md
+    /// measures it). 0 turns it off. Default: off, or what the run resumed or the profile
+    /// sets.
+    #[arg(long, value_name = "M")]
+    pub target_shift: Option<f32>,
+
+    /// The radius of the column --target-shift moves, in metres. Default: 0.15, or the radius
+    /// already set.
+    #[arg(long, value_name = "M")]
+    pub target_shift_radius: Option<f32>,
+}
+
+/// The radius of the column moved when nothing else sets one: a bottle and the table under
+/// it, or the sink's basin, but not the whole counter.
+pub const DEFAULT_TARGET_SHIFT_RADIUS: f32 = 0.15;
+
+impl TargetShiftFlags {
+    /// The shift these flags give on top of `default` (what a profile or a resumed run has).
+    pub fn resolve(&self, default: Option<TargetShift>) -> anyhow::Result<Option<TargetShift>> {
+        if let Some(max) = self.target_shift
+            && !(max.is_finite() && (0.0..=0.5).contains(&max))
+        {
+            anyhow::bail!("--target-shift must be between 0 and 0.5 m, not {max}");
+        }
+        if let Some(radius) = self.target_shift_radius
+            && !(radius.is_finite() && radius > 0.0)
+        {
+            anyhow::bail!("--target-shift-radius must be a positive length in metres, not {radius}");
+        }
+        let radius = self
+            .target_shift_radius
+            .or(default.map(|d| d.radius))
+            .unwrap_or(DEFAULT_TARGET_SHIFT_RADIUS);
+        Ok(match self.target_shift {
+            Some(max) if max > 0.0 => Some(TargetShift::up_to(max, radius)),
+            Some(_) => None,
+            None => default.map(|d| TargetShift { radius, ..d }),
+        })
+    }
+}
 
 /// Options every simulator command shares.
 #[derive(Debug, Clone, Args)]
@@ -232,6 +282,51 @@ impl BridgeFlags {
             connect_timeout_s: self.connect_timeout_s,
             arm_joint: self.arm_joint,
             service_layout: self.service_layout,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn flags(target_shift: Option<f32>, target_shift_radius: Option<f32>) -> TargetShiftFlags {
+        TargetShiftFlags {
+            target_shift,
+            target_shift_radius,
+        }
+    }
+
+    /// Unset flags keep what the profile or the resumed run has; a size sets one with the
+    /// radius given, kept or the default; 0 turns it off; a bad value is refused.
+    #[test]
+    fn target_shift_flags_override_a_default_only_where_given() {
+        let set = TargetShift::up_to(0.06, 0.3);
+        assert_eq!(flags(None, None).resolve(None).unwrap(), None);
+        assert_eq!(flags(None, None).resolve(Some(set)).unwrap(), Some(set));
+        assert_eq!(
+            flags(Some(0.04), None).resolve(None).unwrap(),
+            Some(TargetShift {
+                radius: DEFAULT_TARGET_SHIFT_RADIUS,
+                half_range: [0.04, 0.04, 0.02]
+            })
+        );
+        assert_eq!(
+            flags(Some(0.04), None).resolve(Some(set)).unwrap(),
+            Some(TargetShift::up_to(0.04, 0.3))
+        );
+        assert_eq!(
+            flags(None, Some(0.1)).resolve(Some(set)).unwrap(),
+            Some(TargetShift::up_to(0.06, 0.1))
+        );
+        assert_eq!(flags(Some(0.0), None).resolve(Some(set)).unwrap(), None);
+        for (bad, flag) in [
+            (flags(Some(0.9), None), "--target-shift must be"),
+            (flags(Some(f32::NAN), None), "--target-shift must be"),
+            (flags(Some(0.05), Some(0.0)), "--target-shift-radius must be"),
+        ] {
+            let err = bad.resolve(None).unwrap_err().to_string();
+            assert!(err.contains(flag), "{err}");
         }
     }
 }

@@ -3,6 +3,7 @@
 //!
 //! The output folder's layout and crash safety are [`crate::store::training`]'s.
 
+use super::flags::TargetShiftFlags;
 use crate::device::{DeviceChoice, select};
 use crate::experiment::fit::{FitReport, fit_report};
 use crate::store::checkpoint::{load_module, load_optimiser};
@@ -19,7 +20,7 @@ use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{
     Abip, AbipConfig, AbipLossWeights, AbipVariant, LocalityRamp, PolicyTrainer, StepLosses, TrainingBatch,
 };
-use saner_shared::pipeline::{PrismPose, TargetShift};
+use saner_shared::pipeline::PrismPose;
 use saner_shared::rng::Rng;
 use saner_shared::synthetic::SyntheticKitchen;
 use std::io::Write as _;
@@ -100,18 +101,8 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0.0)]
     pub scene_shift: f32,
 
-    /// Train with the scene near each sample's demonstrated position (a column of
-    /// --target-shift-radius around it) moved, with the position, by a random offset of up to
-    /// this much in x and y (metres) and half of it in z, against the rest of the scene and
-    /// the gripper: the object an action is about moves as it does in settings the policy has
-    /// never seen, which two demonstrations a few centimetres apart barely show (RESULTS.md
-    /// measures it). 0 turns it off. A resumed run keeps what it began with.
-    #[arg(long, default_value_t = 0.0)]
-    pub target_shift: f32,
-
-    /// The radius of the column --target-shift moves, in metres.
-    #[arg(long, default_value_t = 0.15)]
-    pub target_shift_radius: f32,
+    #[command(flatten)]
+    pub target_shift: TargetShiftFlags,
 
     /// Where the end-effector box is cut from the context frame: `current` (the current pose,
     /// from both frames, as every learner does by default) or `each-frame` (each frame's own
@@ -261,18 +252,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             args.scene_shift
         );
     }
-    if !(args.target_shift.is_finite() && (0.0..=0.5).contains(&args.target_shift)) {
-        bail!(
-            "--target-shift must be between 0 and 0.5 m, not {}",
-            args.target_shift
-        );
-    }
-    if !(args.target_shift_radius.is_finite() && args.target_shift_radius > 0.0) {
-        bail!(
-            "--target-shift-radius must be a positive length in metres, not {}",
-            args.target_shift_radius
-        );
-    }
+    let target_shift = args.target_shift.resolve(None)?;
     if !(args.adam_epsilon.is_finite() && args.adam_epsilon > 0.0) {
         bail!(
             "--adam-epsilon must be a positive number, not {}",
@@ -344,10 +324,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             holdout_error: None,
             adam_epsilon: Some(adam_epsilon),
             scene_shift: Some(args.scene_shift),
-            target_shift: (args.target_shift > 0.0).then_some(TargetShift {
-                radius: args.target_shift_radius,
-                half_range: [args.target_shift, args.target_shift, args.target_shift / 2.0],
-            }),
+            target_shift,
             prism_pose: args.prism_pose,
             loss_weights: Some(AbipLossWeights {
                 mrp_locality: args.mrp_locality_cost,

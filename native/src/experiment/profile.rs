@@ -9,7 +9,7 @@ use saner_shared::cloud::EndEffectorPrism;
 use saner_shared::learn::{ClearConfig, EwcConfig, LearnerConfig, LearnerSettings, Networks, SanerConfig};
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipLossWeights, AbipVariant};
-use saner_shared::pipeline::{Augmentation, CloudPipeline, PrismPose};
+use saner_shared::pipeline::{Augmentation, CloudPipeline, PrismPose, TargetShift};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -74,6 +74,11 @@ pub struct Profile {
     /// before it was a choice, which cut it at the current pose.
     #[serde(default)]
     pub prism_pose: PrismPose,
+    /// Every learner's training samples with the scene near the target moved against the
+    /// rest (`TargetShift`). Absent in results written before it was a choice, which had
+    /// none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_shift: Option<TargetShift>,
 }
 
 impl Profile {
@@ -102,6 +107,7 @@ impl Profile {
                 // own pose generalised better alone but did not help SANER (RESULTS.md);
                 // `--prism-pose` sets it.
                 prism_pose: PrismPose::Current,
+                target_shift: None,
             },
             ProfileName::Paper => Self {
                 name: ProfileName::Paper,
@@ -115,8 +121,17 @@ impl Profile {
                 critic_learning_rate: 1e-4,
                 mrp_locality: None,
                 prism_pose: PrismPose::Current,
+                target_shift: None,
             },
         }
+    }
+
+    /// The training augmentation beyond the paper's noise and dropout, as a results table's
+    /// header names it: empty when there is none.
+    pub fn augmentation_described(&self) -> String {
+        self.target_shift
+            .map(|shift| format!(", {}", shift.described()))
+            .unwrap_or_default()
     }
 
     /// This run's timesteps per task over the paper's.
@@ -129,7 +144,10 @@ impl Profile {
             pipeline: CloudPipeline {
                 current_voxel: self.current_voxel,
                 context_voxel: self.context_voxel,
-                augmentation: Augmentation::training(),
+                augmentation: Augmentation {
+                    target_shift: self.target_shift,
+                    ..Augmentation::training()
+                },
                 prism: EndEffectorPrism {
                     insertion_spacing: self.lattice_spacing,
                     ..EndEffectorPrism::default()
@@ -295,6 +313,33 @@ mod tests {
                 ..profile
             };
             assert_eq!(set.learner_settings().pipeline.prism_pose, PrismPose::EachFrame);
+        }
+    }
+
+    /// A profile's target shift reaches every learner's training pipeline beside the training
+    /// noise and dropout, and neither profile sets one unless told.
+    #[test]
+    fn a_target_shift_reaches_every_learners_training_pipeline() {
+        for name in [ProfileName::Quick, ProfileName::Paper] {
+            let profile = Profile::named(name);
+            assert_eq!(
+                profile.learner_settings().pipeline.augmentation,
+                Augmentation::training()
+            );
+            let shift = TargetShift::up_to(0.06, 0.15);
+            let set = Profile {
+                target_shift: Some(shift),
+                ..profile
+            };
+            let augmentation = set.learner_settings().pipeline.augmentation;
+            assert_eq!(augmentation.target_shift, Some(shift));
+            assert_eq!(
+                Augmentation {
+                    target_shift: None,
+                    ..augmentation
+                },
+                Augmentation::training()
+            );
         }
     }
 

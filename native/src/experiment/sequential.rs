@@ -33,7 +33,7 @@ pub fn run(args: &SequentialSettings) -> anyhow::Result<()> {
     let out = out_dir(&args.common, "sequential")?;
     let device = selected.device.clone().autodiff();
     println!(
-        "sequential: {} on {} ({} timesteps per task, {} trial(s) per setting, voxels {} / {} m, the gripper's box at {}, {} px, {} seed(s) from {}), results in {}",
+        "sequential: {} on {} ({} timesteps per task, {} trial(s) per setting, voxels {} / {} m, the gripper's box at {}{}, {} px, {} seed(s) from {}), results in {}",
         args.methods
             .iter()
             .map(|m| format!("{m:?}"))
@@ -45,6 +45,7 @@ pub fn run(args: &SequentialSettings) -> anyhow::Result<()> {
         profile.current_voxel,
         profile.context_voxel,
         profile.prism_pose.described(),
+        profile.augmentation_described(),
         profile.width,
         args.seeds,
         args.common.seed,
@@ -167,13 +168,14 @@ impl SequentialRun<'_> {
         write_json(&out.join("results.json"), &results)?;
         let table = results.table();
         let md = format!(
-            "# Sequential tasks (the paper's Table 3), simulated kitchen\n\nProfile {:?}: {} timesteps per task, {} trial(s) on each of the 3 out-of-distribution settings, voxels {} / {} m, the gripper's box cut at {}, {} px. Single-task R_i: {}.\n\n{table}",
+            "# Sequential tasks (the paper's Table 3), simulated kitchen\n\nProfile {:?}: {} timesteps per task, {} trial(s) on each of the 3 out-of-distribution settings, voxels {} / {} m, the gripper's box cut at {}{}, {} px. Single-task R_i: {}.\n\n{table}",
             profile.name,
             profile.steps_per_task,
             profile.trials,
             profile.current_voxel,
             profile.context_voxel,
             profile.prism_pose.described(),
+            profile.augmentation_described(),
             profile.width,
             if args.single.is_some() {
                 "from --single"

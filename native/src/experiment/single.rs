@@ -158,8 +158,16 @@ pub fn run(args: &SingleSettings) -> anyhow::Result<()> {
         results.tasks.push(run.run(task, Variant::Full, false)?);
         write_json(&out.join("results.json"), &results)?;
     }
-    let mut md = String::from(
-        "# Single task (the paper's Table 1), simulated kitchen\n\n| task | demo settings | out of distribution | per setting |\n| --- | --- | --- | --- |\n",
+    let mut md = format!(
+        "# Single task (the paper's Table 1), simulated kitchen\n\nProfile {:?}: {} timesteps per task, {} trial(s) per setting, voxels {} / {} m, the gripper's box cut at {}{}, {} px.\n\n| task | demo settings | out of distribution | per setting |\n| --- | --- | --- | --- |\n",
+        profile.name,
+        profile.steps_per_task,
+        profile.trials,
+        profile.current_voxel,
+        profile.context_voxel,
+        profile.prism_pose.described(),
+        profile.augmentation_described(),
+        profile.width,
     );
     for r in &results.tasks {
         let per: Vec<String> = r

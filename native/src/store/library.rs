@@ -44,7 +44,7 @@ use saner_shared::learn::{
 };
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipConfig, AbipVariant, CriticConfig, CriticTrainer, PolicyTrainer};
-use saner_shared::pipeline::{Augmentation, CloudPipeline, PrismPose};
+use saner_shared::pipeline::{Augmentation, CloudPipeline, PrismPose, TargetShift};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -66,6 +66,9 @@ struct PipelineSettings {
     /// Absent in libraries saved before it was a choice, which cut it at the current pose.
     #[serde(default)]
     prism_pose: PrismPose,
+    /// Absent in libraries saved before it was a choice, and when off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    target_shift: Option<TargetShift>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -214,8 +217,12 @@ fn pipeline_settings(s: &LearnerSettings) -> PipelineSettings {
         current_voxel: s.pipeline.current_voxel,
         context_voxel: s.pipeline.context_voxel,
         lattice_spacing: s.pipeline.prism.insertion_spacing,
-        augment: s.pipeline.augmentation != Augmentation::default(),
+        augment: Augmentation {
+            target_shift: None,
+            ..s.pipeline.augmentation
+        } != Augmentation::default(),
         prism_pose: s.pipeline.prism_pose,
+        target_shift: s.pipeline.augmentation.target_shift,
     }
 }
 
@@ -228,10 +235,13 @@ fn learner_settings(p: &PipelineSettings) -> LearnerSettings {
                 insertion_spacing: p.lattice_spacing,
                 ..saner_shared::cloud::EndEffectorPrism::default()
             },
-            augmentation: if p.augment {
-                Augmentation::training()
-            } else {
-                Augmentation::default()
+            augmentation: Augmentation {
+                target_shift: p.target_shift,
+                ..if p.augment {
+                    Augmentation::training()
+                } else {
+                    Augmentation::default()
+                }
             },
             prism_pose: p.prism_pose,
             ..CloudPipeline::default()

@@ -1093,6 +1093,37 @@ fn an_experiment_that_cannot_start_leaves_no_results_folder() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+#[test]
+fn bad_experiment_sizes_are_refused_before_a_results_folder_exists() {
+    let dir = fresh_dir("experiment-bad-sizes");
+    std::fs::create_dir_all(&dir).unwrap();
+    for (args, message) in [
+        (&["single", "--seeds", "0"][..], "--seeds must be at least 1"),
+        (&["sequential", "--seeds", "0"][..], "--seeds must be at least 1"),
+        (&["single", "--target-shift", "0.9"][..], "--target-shift must be"),
+        (
+            &[
+                "sequential",
+                "--target-shift",
+                "0.05",
+                "--target-shift-radius",
+                "0",
+            ][..],
+            "--target-shift-radius must be",
+        ),
+    ] {
+        let out = dir.join("results");
+        let mut all = vec!["experiment"];
+        all.extend_from_slice(args);
+        all.extend_from_slice(&["--out", out.to_str().unwrap()]);
+        let run = saner(&all);
+        assert!(!run.status.success(), "{args:?}");
+        assert!(stderr(&run).contains(message), "{args:?}: {}", stderr(&run));
+        assert!(!out.exists(), "{args:?} left {}", out.display());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 fn saner_in(dir: &std::path::Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_saner"))
         .args(args)

@@ -129,6 +129,12 @@ pub struct SingleArgs {
     /// The tasks (repeat the option); all four by default.
     #[arg(long = "task", value_enum)]
     pub tasks: Vec<Task>,
+
+    /// Run this many seeds (--seed, --seed + 1, ...), each in a folder `seed-<s>` of the
+    /// results folder, and report each task's scores as mean ± spread over them
+    /// (summary.md).
+    #[arg(long, default_value_t = 1)]
+    pub seeds: usize,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -215,6 +221,7 @@ pub fn run(command: &ExperimentCommand) -> anyhow::Result<()> {
         ExperimentCommand::Single(args) => experiment::single::run(&SingleSettings {
             common: args.common.settings()?,
             tasks: args.tasks.clone(),
+            seeds: args.seeds,
         }),
         ExperimentCommand::Ablations(args) => experiment::ablations::run(&args.settings()?),
         ExperimentCommand::Ewc(args) => {

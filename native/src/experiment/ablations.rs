@@ -31,6 +31,7 @@ pub fn run(args: &ExperimentSettings) -> anyhow::Result<()> {
             urdf: &urdf,
             device: &device,
             out: &out,
+            seed: args.seed,
         };
         results.tasks.push(run.run(Task::BottleToSink, variant, true)?);
         write_json(&out.join("results.json"), &results)?;

@@ -89,6 +89,8 @@ pub struct SingleSettings {
     pub common: ExperimentSettings,
     /// The tasks; empty means all four.
     pub tasks: Vec<Task>,
+    /// Seeds run one after another, from `common.seed` up.
+    pub seeds: usize,
 }
 
 /// The appendix figure's run.

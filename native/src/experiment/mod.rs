@@ -166,6 +166,22 @@ fn out_dir(args: &ExperimentSettings, kind: &str) -> anyhow::Result<PathBuf> {
     Ok(dir)
 }
 
+/// The folder the `k`-th of `seeds` seeds (seed `seed`) writes into: the results folder itself
+/// when there is one seed, else its `seed-<s>` folder, made now and announced.
+fn seed_dir(out: &Path, seeds: usize, k: usize, seed: u64) -> anyhow::Result<PathBuf> {
+    if seeds == 1 {
+        return Ok(out.to_path_buf());
+    }
+    let dir = out.join(format!("seed-{seed}"));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    println!(
+        "\nseed {seed} ({} of {seeds}), results in {}",
+        k + 1,
+        dir.display()
+    );
+    Ok(dir)
+}
+
 fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
     let json = serde_json::to_vec_pretty(value)?;
     write_atomically(path, &json).with_context(|| format!("writing {}", path.display()))

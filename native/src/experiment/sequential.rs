@@ -55,19 +55,7 @@ pub fn run(args: &SequentialSettings) -> anyhow::Result<()> {
     let mut runs = Vec::new();
     for k in 0..args.seeds {
         let seed = args.common.seed + k as u64;
-        let dir = if args.seeds == 1 {
-            out.clone()
-        } else {
-            let dir = out.join(format!("seed-{seed}"));
-            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-            println!(
-                "\nseed {seed} ({} of {}), results in {}",
-                k + 1,
-                args.seeds,
-                dir.display()
-            );
-            dir
-        };
+        let dir = seed_dir(&out, args.seeds, k, seed)?;
         let run = SequentialRun {
             args,
             profile,

@@ -203,7 +203,17 @@ fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
         "{}",
         stderr(&out)
     );
-    let out = train("3", &["--mrp-locality-ramp", "4", "--target-shift", "0.04"]);
+    let out = train(
+        "3",
+        &[
+            "--mrp-locality-ramp",
+            "4",
+            "--target-shift",
+            "0.04",
+            "--colour-jitter",
+            "0.6",
+        ],
+    );
     assert!(out.status.success(), "stderr:\n{}", stderr(&out));
     let text = stdout(&out);
     assert!(text.contains("trained 3 steps"), "{text}");
@@ -255,6 +265,12 @@ fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
             && (shift["half_range"][2].as_f64().unwrap_or(0.0) - 0.02).abs() < 1e-6,
         "{state}"
     );
+    let jitter = &state["colour_jitter"];
+    assert!(
+        (jitter["gain"].as_f64().unwrap_or(0.0) - 0.6).abs() < 1e-6
+            && (jitter["offset"].as_f64().unwrap_or(0.0) - 0.3).abs() < 1e-6,
+        "{state}"
+    );
     let losses = std::fs::read_to_string(out_dir.join("losses.csv")).expect("the loss log");
     assert_eq!(
         losses.lines().count(),
@@ -293,6 +309,10 @@ fn sim_list_names_every_task_and_its_settings() {
     }
     assert_eq!(text.matches("out of distribution").count(), 12, "{text}");
     assert!(text.contains("unseen red oven"), "{text}");
+    assert!(
+        text.contains("probe-painted") && text.matches("probe (diagnostic)").count() == 15,
+        "every task's probes, apart from its scored settings:\n{text}"
+    );
 }
 
 #[test]
@@ -1101,6 +1121,10 @@ fn bad_experiment_sizes_are_refused_before_a_results_folder_exists() {
         (&["single", "--seeds", "0"][..], "--seeds must be at least 1"),
         (&["sequential", "--seeds", "0"][..], "--seeds must be at least 1"),
         (&["single", "--target-shift", "0.9"][..], "--target-shift must be"),
+        (
+            &["sequential", "--colour-jitter", "2"][..],
+            "--colour-jitter must be",
+        ),
         (
             &[
                 "sequential",

@@ -12,7 +12,7 @@ use saner_shared::learn::{
 };
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{APointNetConfig, AbipConfig, AbipVariant, CriticConfig};
-use saner_shared::pipeline::{CloudPipeline, PrismPose, TargetShift};
+use saner_shared::pipeline::{CloudPipeline, ColourJitter, PrismPose, TargetShift};
 use saner_shared::rng::Rng;
 use saner_shared::synthetic::SyntheticKitchen;
 use std::path::PathBuf;
@@ -193,12 +193,13 @@ fn a_clear_library_saves_and_loads_whole() {
     let device = device().autodiff();
     let store = store();
     // A pipeline off the default (the box cut at each frame's own pose, and the target's
-    // column moved in training), which the library must keep: the policy acts on the clouds
+    // column moved and the colours jittered in training), which the library must keep: the policy acts on the clouds
     // it learned from, and a learner resumed from it trains as it began.
     let mut each_frame = settings();
     each_frame.pipeline.prism_pose = PrismPose::EachFrame;
     let shift = TargetShift::up_to(0.06, 0.2);
     each_frame.pipeline.augmentation.target_shift = Some(shift);
+    each_frame.pipeline.augmentation.colour_jitter = Some(ColourJitter::up_to(0.5));
     let mut clear = Clear::new(
         ClearConfig {
             replay_ratio: 1,
@@ -228,6 +229,10 @@ fn a_clear_library_saves_and_loads_whole() {
         clear.settings.pipeline.augmentation
     );
     assert_eq!(back.settings.pipeline.augmentation.target_shift, Some(shift));
+    assert_eq!(
+        back.settings.pipeline.augmentation.colour_jitter,
+        Some(ColourJitter::up_to(0.5))
+    );
     assert_eq!(actions(&mut clear, &store), actions(loaded.as_mut(), &store));
 
     // What a killed writer can leave: the first generation renamed into place but no pointer

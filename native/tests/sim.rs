@@ -7,7 +7,7 @@ use saner_native::robot::{Action, Robot};
 use saner_native::sim::episode::{self, EpisodeEnd, ExpertPolicy, Policy, PolicyStep};
 use saner_native::sim::render::CameraModel;
 use saner_native::sim::scene::{COUNTER_TOP, Distractor, DistractorShape};
-use saner_native::sim::task::{Setting, Task, setting, settings};
+use saner_native::sim::task::{Setting, Task, probes, setting, settings};
 use saner_native::sim::world::{SimKitchen, SimOptions};
 use saner_shared::camera::{DepthRange, ImageOrientation, to_base_frame, unproject};
 use saner_shared::demo::Observation;
@@ -37,7 +37,8 @@ fn the_expert_scores_one_on_every_setting_of_every_task() {
     let urdf = urdf();
     let mut failures = Vec::new();
     for task in Task::ALL {
-        for s in settings(task) {
+        // The probes too: a probe a policy fails must be one the task can be done in.
+        for s in settings(task).into_iter().chain(probes(task)) {
             let report = expert_score(&urdf, &s);
             if report.score != 1.0 || report.end != EpisodeEnd::Completed {
                 failures.push(format!("{task} {}: {:?}", s.name, report));

@@ -48,6 +48,70 @@ pub struct Augmentation {
     /// Move the scene near a training sample's demonstrated position, and the position with
     /// it, against the rest of the scene (see [`TargetShift`]). Applied after the scene shift.
     pub target_shift: Option<TargetShift>,
+    /// Change a training sample's colours by one random map per colour channel (see
+    /// [`ColourJitter`]). Applied to a sample's two stream clouds together.
+    pub colour_jitter: Option<ColourJitter>,
+}
+
+/// Every scene point's colour in a training sample (both frames, both streams, not the
+/// gripper's lattice) mapped per channel by `c' = clamp(g·c + o)`, with one gain `g` within
+/// `1 ± gain` and one offset `o` within `± offset` (colour in `[0, 1]`) drawn for each channel
+/// and sample.
+///
+/// Why: the toaster ovens the demonstrations show are black and steel grey, and a policy
+/// trained on them fails a red one at the very place it opens a black one, and opens a black
+/// one moved as far as the unseen settings move theirs (RESULTS.md, "What an unseen oven
+/// changes"): it reads the oven by its colour. Drawing each channel apart turns grey into
+/// tints of every hue, red among them, so a policy must find the oven and its handle by
+/// their shape. One map for both frames keeps a sample's context and current frame the same
+/// scene, as they are at evaluation. The paper names no augmentation; this one is Saner's.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ColourJitter {
+    pub gain: f32,
+    pub offset: f32,
+}
+
+impl ColourJitter {
+    /// Gains within `1 ± max` and offsets within `± max / 2`: at 0.8 a steel grey becomes the
+    /// unseen oven's red (a red gain of 1.1, green and blue of 0.2) and black a dark red.
+    pub fn up_to(max: f32) -> Self {
+        Self {
+            gain: max,
+            offset: max / 2.0,
+        }
+    }
+
+    /// How a results table names it.
+    pub fn described(&self) -> String {
+        format!(
+            "colours jittered per channel (gain 1 ± {}, offset ± {})",
+            self.gain, self.offset
+        )
+    }
+
+    /// One sample's map.
+    pub fn draw(&self, rng: &mut Rng) -> ColourMap {
+        let gain = std::array::from_fn(|_| 1.0 + self.gain * rng.uniform_f32(-1.0, 1.0));
+        let offset = std::array::from_fn(|_| self.offset * rng.uniform_f32(-1.0, 1.0));
+        ColourMap { gain, offset }
+    }
+}
+
+/// One sample's colour change: per channel a gain and an offset (colour in `[0, 1]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ColourMap {
+    pub gain: [f32; 3],
+    pub offset: [f32; 3],
+}
+
+impl ColourMap {
+    /// `color` mapped, each channel clamped to what a camera can report.
+    pub fn apply(&self, color: [u8; 3]) -> [u8; 3] {
+        std::array::from_fn(|c| {
+            let v = self.gain[c] * (color[c] as f32 / 255.0) + self.offset[c];
+            (v.clamp(0.0, 1.0) * 255.0).round() as u8
+        })
+    }
 }
 
 /// A training sample's scene within `radius` of its demonstrated position (a vertical column,
@@ -107,6 +171,13 @@ impl StreamClouds {
         self.action
             .translate_column(centre, radius, offset, PointKind::EndEffector);
     }
+
+    /// Both streams' colours mapped by `map`, but for the end-effector lattice, whose colour
+    /// is the pipeline's own and not the camera's.
+    pub fn recolour(&mut self, map: &ColourMap) {
+        self.mrp.recolour(|c| map.apply(c), PointKind::EndEffector);
+        self.action.recolour(|c| map.apply(c), PointKind::EndEffector);
+    }
 }
 
 impl Augmentation {
@@ -119,7 +190,13 @@ impl Augmentation {
             point_dropout: Some(0.1),
             scene_shift: None,
             target_shift: None,
+            colour_jitter: None,
         }
+    }
+
+    /// The colour jitter's map for one sample, or `None` when it is off.
+    pub fn draw_colour_map(&self, rng: &mut Rng) -> Option<ColourMap> {
+        self.colour_jitter.map(|jitter| jitter.draw(rng))
     }
 
     /// The target shift's offset for one sample, or `None` when it is off.
@@ -458,6 +535,7 @@ mod tests {
                 point_dropout: Some(0.5),
                 scene_shift: None,
                 target_shift: None,
+                colour_jitter: None,
             },
             ..plain
         };

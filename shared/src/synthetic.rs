@@ -515,6 +515,7 @@ mod tests {
                     point_dropout: None,
                     scene_shift: None,
                     target_shift: None,
+                    colour_jitter: None,
                 },
                 ..CloudPipeline::default()
             };

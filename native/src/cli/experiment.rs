@@ -1,6 +1,6 @@
 //! `saner experiment …`: the flags of the paper's experiments, turned into their settings.
 
-use super::flags::TargetShiftFlags;
+use super::flags::{ColourJitterFlags, TargetShiftFlags};
 use crate::device::DeviceChoice;
 use crate::experiment::{
     self, EwcSettings, ExperimentSettings, MethodChoice, Profile, ProfileName, SequentialSettings,
@@ -69,6 +69,10 @@ pub struct CommonArgs {
     /// For every learner; the quick profile sets none.
     #[command(flatten)]
     pub target_shift: TargetShiftFlags,
+
+    /// For every learner; the quick profile sets none.
+    #[command(flatten)]
+    pub colour_jitter: ColourJitterFlags,
 
     /// The robot's URDF. Default: $SANER_STRETCH_URDF.
     #[arg(long, value_name = "FILE")]
@@ -179,6 +183,7 @@ impl CommonArgs {
             p.prism_pose = v;
         }
         p.target_shift = self.target_shift.resolve(p.target_shift)?;
+        p.colour_jitter = self.colour_jitter.resolve(p.colour_jitter)?;
         if p.steps_per_task < 4 {
             bail!("--steps-per-task must be at least one batch (4)");
         }

@@ -9,7 +9,7 @@ use crate::ros2::topics;
 use crate::sim::SimConfig;
 use anyhow::Context;
 use clap::Args;
-use saner_shared::pipeline::TargetShift;
+use saner_shared::pipeline::{ColourJitter, TargetShift};
 use std::net::IpAddr;
 use std::path::PathBuf;
 
@@ -59,6 +59,33 @@ impl TargetShiftFlags {
             Some(_) => None,
             None => default.map(|d| TargetShift { radius, ..d }),
         })
+    }
+}
+
+/// The training augmentation that recolours each sample's scene
+/// (`saner_shared::pipeline::ColourJitter`).
+#[derive(Debug, Clone, Default, Args)]
+pub struct ColourJitterFlags {
+    /// Train with each sample's scene colours changed by one random gain (within 1 ± this) and
+    /// offset (within ± half of it, colours in 0..1) per colour channel, the gripper's own
+    /// points left as they are: a policy trained on a black and a steel oven then finds a red
+    /// one by its shape rather than its colour (RESULTS.md measures it). 0 turns it off.
+    /// Default: off, or what the profile sets.
+    #[arg(long, value_name = "S")]
+    pub colour_jitter: Option<f32>,
+}
+
+impl ColourJitterFlags {
+    /// The jitter these flags give on top of `default` (what a profile has).
+    pub fn resolve(&self, default: Option<ColourJitter>) -> anyhow::Result<Option<ColourJitter>> {
+        match self.colour_jitter {
+            None => Ok(default),
+            Some(s) if !(s.is_finite() && (0.0..=1.0).contains(&s)) => {
+                anyhow::bail!("--colour-jitter must be between 0 and 1, not {s}")
+            }
+            Some(s) if s > 0.0 => Ok(Some(ColourJitter::up_to(s))),
+            Some(_) => Ok(None),
+        }
     }
 }
 
@@ -299,6 +326,30 @@ mod tests {
 
     /// Unset flags keep what the profile or the resumed run has; a size sets one with the
     /// radius given, kept or the default; 0 turns it off; a bad value is refused.
+    #[test]
+    fn colour_jitter_flags_override_a_default_only_where_given() {
+        let flags = |colour_jitter| ColourJitterFlags { colour_jitter };
+        let set = ColourJitter::up_to(0.5);
+        assert_eq!(flags(None).resolve(Some(set)).unwrap(), Some(set));
+        assert_eq!(flags(None).resolve(None).unwrap(), None);
+        assert_eq!(
+            flags(Some(0.0)).resolve(Some(set)).unwrap(),
+            None,
+            "0 turns it off"
+        );
+        assert_eq!(
+            flags(Some(0.8)).resolve(None).unwrap(),
+            Some(ColourJitter {
+                gain: 0.8,
+                offset: 0.4
+            })
+        );
+        for bad in [-0.1, 1.5, f32::NAN] {
+            let err = flags(Some(bad)).resolve(None).unwrap_err().to_string();
+            assert!(err.contains("--colour-jitter"), "{err}");
+        }
+    }
+
     #[test]
     fn target_shift_flags_override_a_default_only_where_given() {
         let set = TargetShift::up_to(0.06, 0.3);

@@ -5,7 +5,7 @@ use crate::device::{DeviceChoice, select};
 use crate::ros2::sim_server::SimServerConfig;
 use crate::sim::SimConfig;
 use crate::sim::episode::{self, EpisodeReport, ExpertPolicy, Policy, PolicyStep};
-use crate::sim::task::{Setting, Task, setting, settings};
+use crate::sim::task::{Setting, Task, probes, setting, settings};
 use crate::store::checkpoint::load_module;
 use crate::store::demonstrations::write_recorded;
 use crate::store::episode_recorder::{episode_status, run_recorded};
@@ -77,7 +77,7 @@ pub struct DemosArgs {
 
     /// Record the expert in these settings instead of the two demonstrations' (`demo-0`,
     /// `demo-1`): a setting's name (see `saner sim list`), `unseen` for every
-    /// out-of-distribution one, or `all`. Recordings of unseen settings measure how a policy
+    /// out-of-distribution one, `all`, or `probes` (the diagnostic settings). Recordings of unseen settings measure how a policy
     /// generalises (`saner train-policy --holdout`); a policy scored on those settings must
     /// never train on them.
     #[arg(long, value_name = "NAME")]
@@ -96,6 +96,7 @@ fn chosen_settings(task: Task, names: &[String]) -> anyhow::Result<Vec<Setting>>
     for name in names {
         let found: Vec<Setting> = match name.as_str() {
             "all" => settings(task),
+            "probes" => probes(task),
             "unseen" => settings(task)
                 .into_iter()
                 .filter(|s| !s.in_distribution)
@@ -103,7 +104,7 @@ fn chosen_settings(task: Task, names: &[String]) -> anyhow::Result<Vec<Setting>>
             one => vec![setting(task, one).with_context(|| {
                 let known: Vec<&str> = settings(task).iter().map(|s| s.name).collect();
                 format!(
-                    "{task} has no setting {one:?}; it has {}, or pass `unseen` or `all`",
+                    "{task} has no setting {one:?}; it has {}, or pass `unseen`, `all` or `probes`",
                     known.join(", ")
                 )
             })?],
@@ -131,7 +132,10 @@ pub struct EvalArgs {
     #[arg(long, value_enum)]
     pub task: Task,
 
-    /// A setting of the task (see `saner sim list`), or `all`.
+    /// A setting of the task (see `saner sim list`), `all` (the demonstrations' and the
+    /// unseen ones, as an experiment scores them) or `probes` (the diagnostic settings, each
+    /// one change of an unseen setting: which of them a policy fails says why it fails an
+    /// unseen one).
     #[arg(long, default_value = "all")]
     pub setting: String,
 
@@ -172,13 +176,15 @@ pub fn run(command: &SimCommand) -> anyhow::Result<()> {
         SimCommand::List => {
             for task in Task::ALL {
                 println!("{task}");
-                for s in settings(task) {
-                    let kind = if s.in_distribution {
+                for s in settings(task).into_iter().chain(probes(task)) {
+                    let kind = if s.probe {
+                        "probe (diagnostic)"
+                    } else if s.in_distribution {
                         "in distribution"
                     } else {
                         "out of distribution"
                     };
-                    println!("  {:<7} seed {:<5} {kind:<20} {}", s.name, s.seed, s.description);
+                    println!("  {:<14} seed {:<5} {kind:<20} {}", s.name, s.seed, s.description);
                 }
             }
             Ok(())
@@ -336,7 +342,8 @@ impl Policy for AbipPolicy {
 
 /// The setting `name` of `task`, or an error that lists the ones there are.
 fn find_setting(task: Task, name: &str) -> anyhow::Result<Setting> {
-    let names: Vec<&str> = settings(task).iter().map(|s| s.name).collect();
+    let known: Vec<Setting> = settings(task).into_iter().chain(probes(task)).collect();
+    let names: Vec<&str> = known.iter().map(|s| s.name).collect();
     setting(task, name)
         .with_context(|| format!("{task} has no setting {name:?}; it has {}", names.join(", ")))
 }
@@ -401,10 +408,10 @@ fn show(args: &ShowArgs) -> anyhow::Result<()> {
 
 fn eval(args: &EvalArgs) -> anyhow::Result<()> {
     let urdf = crate::sim::load_urdf(args.sim.urdf.as_deref())?;
-    let chosen: Vec<Setting> = if args.setting == "all" {
-        settings(args.task)
-    } else {
-        vec![find_setting(args.task, &args.setting)?]
+    let chosen: Vec<Setting> = match args.setting.as_str() {
+        "all" => settings(args.task),
+        "probes" => probes(args.task),
+        one => vec![find_setting(args.task, one)?],
     };
     if args.trials == 0 {
         anyhow::bail!("--trials must be at least 1");

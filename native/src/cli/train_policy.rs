@@ -3,7 +3,7 @@
 //!
 //! The output folder's layout and crash safety are [`crate::store::training`]'s.
 
-use super::flags::TargetShiftFlags;
+use super::flags::{ColourJitterFlags, TargetShiftFlags};
 use crate::device::{DeviceChoice, select};
 use crate::experiment::fit::{FitReport, fit_report};
 use crate::store::checkpoint::{load_module, load_optimiser};
@@ -103,6 +103,9 @@ pub struct TrainArgs {
 
     #[command(flatten)]
     pub target_shift: TargetShiftFlags,
+
+    #[command(flatten)]
+    pub colour_jitter: ColourJitterFlags,
 
     /// Where the end-effector box is cut from the context frame: `current` (the current pose,
     /// from both frames, as every learner does by default) or `each-frame` (each frame's own
@@ -253,6 +256,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         );
     }
     let target_shift = args.target_shift.resolve(None)?;
+    let colour_jitter = args.colour_jitter.resolve(None)?;
     if !(args.adam_epsilon.is_finite() && args.adam_epsilon > 0.0) {
         bail!(
             "--adam-epsilon must be a positive number, not {}",
@@ -325,6 +329,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             adam_epsilon: Some(adam_epsilon),
             scene_shift: Some(args.scene_shift),
             target_shift,
+            colour_jitter,
             prism_pose: args.prism_pose,
             loss_weights: Some(AbipLossWeights {
                 mrp_locality: args.mrp_locality_cost,

@@ -9,7 +9,7 @@ use saner_shared::cloud::EndEffectorPrism;
 use saner_shared::learn::{ClearConfig, EwcConfig, LearnerConfig, LearnerSettings, Networks, SanerConfig};
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipLossWeights, AbipVariant};
-use saner_shared::pipeline::{Augmentation, CloudPipeline, PrismPose, TargetShift};
+use saner_shared::pipeline::{Augmentation, CloudPipeline, ColourJitter, PrismPose, TargetShift};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -79,6 +79,10 @@ pub struct Profile {
     /// none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub target_shift: Option<TargetShift>,
+    /// Every learner's training samples recoloured (`ColourJitter`). Absent in results
+    /// written before it was a choice, which had none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub colour_jitter: Option<ColourJitter>,
 }
 
 impl Profile {
@@ -108,6 +112,7 @@ impl Profile {
                 // `--prism-pose` sets it.
                 prism_pose: PrismPose::Current,
                 target_shift: None,
+                colour_jitter: None,
             },
             ProfileName::Paper => Self {
                 name: ProfileName::Paper,
@@ -122,6 +127,7 @@ impl Profile {
                 mrp_locality: None,
                 prism_pose: PrismPose::Current,
                 target_shift: None,
+                colour_jitter: None,
             },
         }
     }
@@ -129,9 +135,11 @@ impl Profile {
     /// The training augmentation beyond the paper's noise and dropout, as a results table's
     /// header names it: empty when there is none.
     pub fn augmentation_described(&self) -> String {
-        self.target_shift
-            .map(|shift| format!(", {}", shift.described()))
-            .unwrap_or_default()
+        let shift = self.target_shift.map(|shift| format!(", {}", shift.described()));
+        let jitter = self
+            .colour_jitter
+            .map(|jitter| format!(", {}", jitter.described()));
+        [shift, jitter].into_iter().flatten().collect()
     }
 
     /// This run's timesteps per task over the paper's.
@@ -146,6 +154,7 @@ impl Profile {
                 context_voxel: self.context_voxel,
                 augmentation: Augmentation {
                     target_shift: self.target_shift,
+                    colour_jitter: self.colour_jitter,
                     ..Augmentation::training()
                 },
                 prism: EndEffectorPrism {
@@ -316,10 +325,10 @@ mod tests {
         }
     }
 
-    /// A profile's target shift reaches every learner's training pipeline beside the training
-    /// noise and dropout, and neither profile sets one unless told.
+    /// A profile's target shift and colour jitter reach every learner's training pipeline
+    /// beside the training noise and dropout, and neither profile sets one unless told.
     #[test]
-    fn a_target_shift_reaches_every_learners_training_pipeline() {
+    fn a_target_shift_and_a_colour_jitter_reach_every_learners_training_pipeline() {
         for name in [ProfileName::Quick, ProfileName::Paper] {
             let profile = Profile::named(name);
             assert_eq!(
@@ -327,18 +336,27 @@ mod tests {
                 Augmentation::training()
             );
             let shift = TargetShift::up_to(0.06, 0.15);
+            let jitter = ColourJitter::up_to(0.5);
             let set = Profile {
                 target_shift: Some(shift),
+                colour_jitter: Some(jitter),
                 ..profile
             };
             let augmentation = set.learner_settings().pipeline.augmentation;
             assert_eq!(augmentation.target_shift, Some(shift));
+            assert_eq!(augmentation.colour_jitter, Some(jitter));
             assert_eq!(
                 Augmentation {
                     target_shift: None,
+                    colour_jitter: None,
                     ..augmentation
                 },
                 Augmentation::training()
+            );
+            let described = set.augmentation_described();
+            assert!(
+                described.contains("moved with it") && described.contains("colours jittered"),
+                "{described}"
             );
         }
     }

@@ -1,5 +1,9 @@
 //! The paper's four tasks, their settings, the simulator's ground truth and the rubric
 //! scorer fed from it.
+//!
+//! Kept whole: the scored settings, the probes that vary one of their changes at a time and
+//! the scorer that reads them share the kitchen's layout constants; split, each part would
+//! restate the others' numbers.
 
 use super::scene::{
     BOTTLE_RADIUS, Bottle, COUNTER_BACK, COUNTER_FRONT, COUNTER_TOP, Distractor, Kitchen, Oven, Sink,
@@ -70,6 +74,8 @@ pub struct Setting {
     pub description: &'static str,
     pub seed: u64,
     pub in_distribution: bool,
+    /// A diagnostic setting ([`probes`]), never part of a score.
+    pub probe: bool,
     kind: SettingKind,
 }
 
@@ -93,6 +99,8 @@ enum OvenModel {
     Black,
     Steel,
     Red,
+    /// The black oven's shape in the red oven's colours, for a probe.
+    BlackPaintedRed,
 }
 
 impl Setting {
@@ -179,6 +187,15 @@ impl Setting {
                     OvenModel::Black => Oven::black(hinge),
                     OvenModel::Steel => Oven::steel(hinge),
                     OvenModel::Red => Oven::red(hinge),
+                    OvenModel::BlackPaintedRed => {
+                        let red = Oven::red(hinge);
+                        Oven {
+                            name: "black toaster oven painted red",
+                            body_rgba: red.body_rgba,
+                            door_rgba: red.door_rgba,
+                            ..Oven::black(hinge)
+                        }
+                    }
                 };
                 oven.door_range = DOOR_RANGE;
                 oven.door_angle = if self.task == Task::CloseOven {
@@ -284,6 +301,7 @@ pub fn settings(task: Task) -> Vec<Setting> {
         description,
         seed: base + seed,
         in_distribution,
+        probe: false,
         kind,
     };
     match task {
@@ -401,9 +419,101 @@ pub fn settings(task: Task) -> Vec<Setting> {
     }
 }
 
-/// Look a setting up by task and name.
+/// Diagnostic settings of `task`: each changes one thing of an unseen setting from a
+/// demonstration's, so an evaluation on them says which change a policy fails on (where the
+/// object is, what is under or beside it, what colour it is). None is in any score: an
+/// experiment evaluates on [`settings`] alone; `saner sim eval --setting probes` runs them.
+pub fn probes(task: Task) -> Vec<Setting> {
+    let base = 5000 + 1000 * Task::ALL.iter().position(|&t| t == task).unwrap_or(0) as u64;
+    let bottle = |shift: [f64; 3], board: bool, clutter: u8| SettingKind::Bottle {
+        shift,
+        board,
+        clutter,
+    };
+    let oven = |oven: OvenModel, shift: [f64; 3], clutter: u8| SettingKind::Oven { oven, shift, clutter };
+    let s = |name, description, seed, kind| Setting {
+        task,
+        name,
+        description,
+        seed: base + seed,
+        in_distribution: false,
+        probe: true,
+        kind,
+    };
+    match task {
+        Task::BottleToSink => vec![
+            s(
+                "probe-moved-1",
+                "bottle where ood-1 has it, on the bare counter",
+                0,
+                bottle([-0.05, 0.03, 0.0], false, 0),
+            ),
+            s(
+                "probe-moved-2",
+                "bottle where ood-2 has it, nothing beside it",
+                1,
+                bottle([0.06, -0.04, 0.0], false, 0),
+            ),
+            s(
+                "probe-board",
+                "bottle where demo-0 has it, raised on a cutting board",
+                2,
+                bottle([0.0, 0.0, 0.0], true, 0),
+            ),
+            s(
+                "probe-clutter",
+                "bottle where demo-0 has it, mug, can and cereal box around",
+                3,
+                bottle([0.0, 0.0, 0.0], false, 3),
+            ),
+        ],
+        Task::BottleFromSink => vec![s(
+            "probe-clutter",
+            "bottle where demo-0 has it, clutter on the counter",
+            0,
+            bottle([0.0, 0.0, 0.0], false, 3),
+        )],
+        Task::OpenOven | Task::CloseOven => vec![
+            s(
+                "probe-red-here",
+                "the unseen red oven where demo-1 has the steel one",
+                0,
+                oven(OvenModel::Red, [0.0, -0.02, 0.0], 0),
+            ),
+            s(
+                "probe-painted",
+                "the black oven in the red one's colours, where demo-0 has it",
+                1,
+                oven(OvenModel::BlackPaintedRed, [0.0, 0.0, 0.0], 0),
+            ),
+            s(
+                "probe-moved-1",
+                "the black oven where ood-1 has the red one",
+                2,
+                oven(OvenModel::Black, [0.05, -0.03, 0.0], 0),
+            ),
+            s(
+                "probe-moved-2",
+                "the black oven where ood-2 has the red one, raised on its board",
+                3,
+                oven(OvenModel::Black, [-0.04, -0.02, 0.03], 0),
+            ),
+            s(
+                "probe-moved-3",
+                "the black oven where ood-3 has the red one, among its clutter",
+                4,
+                oven(OvenModel::Black, [0.02, -0.04, 0.0], 3),
+            ),
+        ],
+    }
+}
+
+/// Look a setting (or a probe) up by task and name.
 pub fn setting(task: Task, name: &str) -> Option<Setting> {
-    settings(task).into_iter().find(|s| s.name == name)
+    settings(task)
+        .into_iter()
+        .chain(probes(task))
+        .find(|s| s.name == name)
 }
 
 /// What the task asks for, as the scorer checks it.

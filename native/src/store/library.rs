@@ -44,7 +44,7 @@ use saner_shared::learn::{
 };
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipConfig, AbipVariant, CriticConfig, CriticTrainer, PolicyTrainer};
-use saner_shared::pipeline::{Augmentation, CloudPipeline, PrismPose, TargetShift};
+use saner_shared::pipeline::{Augmentation, CloudPipeline, ColourJitter, PrismPose, TargetShift};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -69,6 +69,9 @@ struct PipelineSettings {
     /// Absent in libraries saved before it was a choice, and when off.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     target_shift: Option<TargetShift>,
+    /// Absent in libraries saved before it was a choice, and when off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    colour_jitter: Option<ColourJitter>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -219,10 +222,12 @@ fn pipeline_settings(s: &LearnerSettings) -> PipelineSettings {
         lattice_spacing: s.pipeline.prism.insertion_spacing,
         augment: Augmentation {
             target_shift: None,
+            colour_jitter: None,
             ..s.pipeline.augmentation
         } != Augmentation::default(),
         prism_pose: s.pipeline.prism_pose,
         target_shift: s.pipeline.augmentation.target_shift,
+        colour_jitter: s.pipeline.augmentation.colour_jitter,
     }
 }
 
@@ -237,6 +242,7 @@ fn learner_settings(p: &PipelineSettings) -> LearnerSettings {
             },
             augmentation: Augmentation {
                 target_shift: p.target_shift,
+                colour_jitter: p.colour_jitter,
                 ..if p.augment {
                     Augmentation::training()
                 } else {

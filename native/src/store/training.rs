@@ -19,7 +19,7 @@ use crate::store::checkpoint::{save_module, save_optimiser};
 use crate::store::write_atomically;
 use anyhow::{Context, bail};
 use saner_shared::model::{AbipLossWeights, AbipVariant, LocalityRamp, PolicyTrainer};
-use saner_shared::pipeline::{Augmentation, CloudPipeline, PrismPose, TargetShift};
+use saner_shared::pipeline::{Augmentation, CloudPipeline, ColourJitter, PrismPose, TargetShift};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -79,6 +79,10 @@ pub struct TrainingState {
     /// written before it existed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub target_shift: Option<TargetShift>,
+    /// The colour jitter (see `--colour-jitter`); absent when the run has none, as every run
+    /// written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub colour_jitter: Option<ColourJitter>,
     /// Adam's ε; absent in runs from before it was recorded, which used burn's 1e-5.
     #[serde(default)]
     pub adam_epsilon: Option<f32>,
@@ -129,6 +133,7 @@ impl TrainingState {
                 Augmentation {
                     scene_shift: self.scene_shift.filter(|&r| r > 0.0).map(|r| [r, r, r / 2.0]),
                     target_shift: self.target_shift,
+                    colour_jitter: self.colour_jitter,
                     ..Augmentation::training()
                 }
             } else {

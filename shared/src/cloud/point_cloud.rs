@@ -102,6 +102,15 @@ impl PointCloud {
         }
     }
 
+    /// Replace the colour of every point not of kind `except` by `map` of it.
+    pub fn recolour(&mut self, map: impl Fn([u8; 3]) -> [u8; 3], except: PointKind) {
+        for (c, k) in self.colors.iter_mut().zip(&self.kinds) {
+            if *k != except {
+                *c = map(*c);
+            }
+        }
+    }
+
     pub fn colors(&self) -> &[[u8; 3]] {
         &self.colors
     }

@@ -103,6 +103,9 @@ impl PreparedFrames {
                     clouds.translate_column([x, y], radius, offset);
                     target.position = moved(target.position, offset);
                 }
+                if let Some(map) = pipeline.augmentation.draw_colour_map(&mut rng) {
+                    clouds.recolour(&map);
+                }
                 Ok((clouds, target))
             })
             .collect::<Result<Vec<_>, PipelineError>>()?;
@@ -656,6 +659,60 @@ mod tests {
             kept_lattice_near > 0,
             "the gripper's lattice near the target stays put"
         );
+    }
+
+    /// A colour jitter changes the colours of a sample's scene points in both streams by one
+    /// map per sample (the same colour in, the same colour out, however many times it occurs),
+    /// a different map for different samples, and leaves every position, target and the
+    /// gripper's lattice as they were.
+    #[test]
+    fn a_colour_jitter_recolours_each_samples_scene_by_one_map_and_moves_nothing() {
+        use crate::cloud::PointKind;
+        use std::collections::HashMap;
+        let (a, b) = prepared_without_and_with(crate::pipeline::Augmentation {
+            colour_jitter: Some(crate::pipeline::ColourJitter::up_to(0.8)),
+            ..Default::default()
+        });
+        let mut maps: Vec<HashMap<[u8; 3], [u8; 3]>> = Vec::new();
+        for i in 0..a.len() {
+            assert_eq!(b.targets[i], a.targets[i]);
+            let mut map = HashMap::new();
+            let mut changed = 0;
+            for (after, before) in [
+                (&b.clouds[i].mrp, &a.clouds[i].mrp),
+                (&b.clouds[i].action, &a.clouds[i].action),
+            ] {
+                assert_eq!(after.positions(), before.positions());
+                assert_eq!(after.kinds(), before.kinds());
+                for ((new, old), kind) in after.colors().iter().zip(before.colors()).zip(before.kinds()) {
+                    if *kind == PointKind::EndEffector {
+                        assert_eq!(new, old, "the lattice keeps its colour");
+                        continue;
+                    }
+                    changed += usize::from(new != old);
+                    let seen = *map.entry(*old).or_insert(*new);
+                    assert_eq!(seen, *new, "one map for the whole sample: {old:?}");
+                }
+            }
+            assert!(changed > 0, "sample {i} kept every colour");
+            maps.push(map);
+        }
+        let differs = maps[1..].iter().any(|m| {
+            m.iter()
+                .any(|(old, new)| maps[0].get(old).is_some_and(|n| n != new))
+        });
+        assert!(differs, "every sample drew the same map");
+    }
+
+    #[test]
+    fn a_colour_map_scales_shifts_and_clamps_each_channel_apart() {
+        let map = crate::pipeline::ColourMap {
+            gain: [1.0, 0.5, 2.0],
+            offset: [0.0, 0.1, -0.2],
+        };
+        // 204 is 0.8: kept, 0.8 * 0.5 + 0.1 = 0.5, 0.8 * 2 - 0.2 = 1.4 clamped to 1.
+        assert_eq!(map.apply([204, 204, 204]), [204, 128, 255]);
+        assert_eq!(map.apply([0, 0, 0]), [0, 26, 0]);
     }
 
     #[test]

@@ -212,6 +212,8 @@ fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
             "0.04",
             "--colour-jitter",
             "0.6",
+            "--gripper-shift",
+            "0.02",
         ],
     );
     assert!(out.status.success(), "stderr:\n{}", stderr(&out));
@@ -269,6 +271,11 @@ fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
     assert!(
         (jitter["gain"].as_f64().unwrap_or(0.0) - 0.6).abs() < 1e-6
             && (jitter["offset"].as_f64().unwrap_or(0.0) - 0.3).abs() < 1e-6,
+        "{state}"
+    );
+    assert_eq!(
+        state["gripper_shift"],
+        serde_json::json!([0.02, 0.02, 0.02]),
         "{state}"
     );
     let losses = std::fs::read_to_string(out_dir.join("losses.csv")).expect("the loss log");

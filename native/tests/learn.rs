@@ -200,6 +200,7 @@ fn a_clear_library_saves_and_loads_whole() {
     let shift = TargetShift::up_to(0.06, 0.2);
     each_frame.pipeline.augmentation.target_shift = Some(shift);
     each_frame.pipeline.augmentation.colour_jitter = Some(ColourJitter::up_to(0.5));
+    each_frame.pipeline.augmentation.gripper_shift = Some([0.02, 0.02, 0.01]);
     let mut clear = Clear::new(
         ClearConfig {
             replay_ratio: 1,

@@ -171,6 +171,18 @@ impl CloudPipeline {
         current: &Observation,
         rng: &mut Rng,
     ) -> Result<StreamClouds, PipelineError> {
+        self.observation_clouds_with_gripper_at(context, current, &current.base_from_ee, rng)
+    }
+
+    /// [`Self::observation_clouds`] with the current gripper pose taken as `base_from_ee`
+    /// instead of `current`'s (the gripper shift of training).
+    pub fn observation_clouds_with_gripper_at(
+        &self,
+        context: &Observation,
+        current: &Observation,
+        base_from_ee: &Pose,
+        rng: &mut Rng,
+    ) -> Result<StreamClouds, PipelineError> {
         let (context_cloud, _) = self.frame_cloud(
             &context.image()?,
             &context.intrinsics,
@@ -189,7 +201,7 @@ impl CloudPipeline {
             &context_cloud,
             &context.base_from_ee,
             &current_cloud,
-            &current.base_from_ee,
+            base_from_ee,
             current.gripper,
         )?)
     }

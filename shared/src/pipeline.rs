@@ -51,6 +51,19 @@ pub struct Augmentation {
     /// Change a training sample's colours by one random map per colour channel (see
     /// [`ColourJitter`]). Applied to a sample's two stream clouds together.
     pub colour_jitter: Option<ColourJitter>,
+    /// Cut the gripper's box and place its lattice at a training sample's current gripper
+    /// pose moved by a random offset within these half-ranges (metres, base frame x y z),
+    /// the demonstrated next pose left as it is.
+    ///
+    /// Why: a policy that fits its demonstrations' frames within two centimetres still fails
+    /// their own settings in closed loop (RESULTS.md): its first step ends a few centimetres
+    /// from the demonstrated keyframe, and from there, a gripper pose no demonstration shows,
+    /// the next target misses the handle. The next keyframe is where the demonstrator went
+    /// whatever small error the arm had on the way, so a moved gripper keeps its label: the
+    /// samples teach reaching a keyframe from near the last one, not only from it. The box is
+    /// wider than the gripper by more than these offsets, so the real gripper's points stay
+    /// cut. The paper names no augmentation; this one is Saner's.
+    pub gripper_shift: Option<[f32; 3]>,
 }
 
 /// Every scene point's colour in a training sample (both frames, both streams, not the
@@ -191,7 +204,13 @@ impl Augmentation {
             scene_shift: None,
             target_shift: None,
             colour_jitter: None,
+            gripper_shift: None,
         }
+    }
+
+    /// The gripper shift's offset for one sample, or `None` when it is off.
+    pub fn draw_gripper_shift(&self, rng: &mut Rng) -> Option<[f32; 3]> {
+        self.gripper_shift.map(|half| draw_within(half, rng))
     }
 
     /// The colour jitter's map for one sample, or `None` when it is off.
@@ -536,6 +555,7 @@ mod tests {
                 scene_shift: None,
                 target_shift: None,
                 colour_jitter: None,
+                gripper_shift: None,
             },
             ..plain
         };

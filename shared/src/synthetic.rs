@@ -516,6 +516,7 @@ mod tests {
                     scene_shift: None,
                     target_shift: None,
                     colour_jitter: None,
+                    gripper_shift: None,
                 },
                 ..CloudPipeline::default()
             };

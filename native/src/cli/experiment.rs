@@ -1,6 +1,6 @@
 //! `saner experiment …`: the flags of the paper's experiments, turned into their settings.
 
-use super::flags::{ColourJitterFlags, TargetShiftFlags};
+use super::flags::{ColourJitterFlags, GripperShiftFlags, TargetShiftFlags};
 use crate::device::DeviceChoice;
 use crate::experiment::{
     self, EwcSettings, ExperimentSettings, MethodChoice, Profile, ProfileName, SequentialSettings,
@@ -73,6 +73,10 @@ pub struct CommonArgs {
     /// For every learner; the quick profile sets none.
     #[command(flatten)]
     pub colour_jitter: ColourJitterFlags,
+
+    /// For every learner; the quick profile sets none.
+    #[command(flatten)]
+    pub gripper_shift: GripperShiftFlags,
 
     /// The robot's URDF. Default: $SANER_STRETCH_URDF.
     #[arg(long, value_name = "FILE")]
@@ -184,6 +188,7 @@ impl CommonArgs {
         }
         p.target_shift = self.target_shift.resolve(p.target_shift)?;
         p.colour_jitter = self.colour_jitter.resolve(p.colour_jitter)?;
+        p.gripper_shift = self.gripper_shift.resolve(p.gripper_shift)?;
         if p.steps_per_task < 4 {
             bail!("--steps-per-task must be at least one batch (4)");
         }

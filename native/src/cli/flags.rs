@@ -89,6 +89,34 @@ impl ColourJitterFlags {
     }
 }
 
+/// The training augmentation that moves each sample's current gripper pose
+/// (`saner_shared::pipeline::Augmentation::gripper_shift`).
+#[derive(Debug, Clone, Default, Args)]
+pub struct GripperShiftFlags {
+    /// Train with each sample's current gripper pose (where its box is cut and its lattice
+    /// placed) moved by a random offset of up to this much on each axis (metres), the
+    /// demonstrated next pose left as it is: a policy learns to reach a keyframe from near the
+    /// last one, as its own steps leave it in closed loop (RESULTS.md measures it). At most
+    /// 0.03, which the gripper's box still covers. 0 turns it off. Default: off, or what the
+    /// profile sets.
+    #[arg(long, value_name = "M")]
+    pub gripper_shift: Option<f32>,
+}
+
+impl GripperShiftFlags {
+    /// The half-ranges these flags give on top of `default` (what a profile has).
+    pub fn resolve(&self, default: Option<[f32; 3]>) -> anyhow::Result<Option<[f32; 3]>> {
+        match self.gripper_shift {
+            None => Ok(default),
+            Some(m) if !(m.is_finite() && (0.0..=0.03).contains(&m)) => {
+                anyhow::bail!("--gripper-shift must be between 0 and 0.03 m, not {m}")
+            }
+            Some(m) if m > 0.0 => Ok(Some([m; 3])),
+            Some(_) => Ok(None),
+        }
+    }
+}
+
 /// Options every simulator command shares.
 #[derive(Debug, Clone, Args)]
 pub struct SimFlags {
@@ -347,6 +375,19 @@ mod tests {
         for bad in [-0.1, 1.5, f32::NAN] {
             let err = flags(Some(bad)).resolve(None).unwrap_err().to_string();
             assert!(err.contains("--colour-jitter"), "{err}");
+        }
+    }
+
+    #[test]
+    fn gripper_shift_flags_override_a_default_only_where_given() {
+        let flags = |gripper_shift| GripperShiftFlags { gripper_shift };
+        let set = Some([0.01; 3]);
+        assert_eq!(flags(None).resolve(set).unwrap(), set);
+        assert_eq!(flags(Some(0.0)).resolve(set).unwrap(), None, "0 turns it off");
+        assert_eq!(flags(Some(0.02)).resolve(None).unwrap(), Some([0.02; 3]));
+        for bad in [-0.01, 0.05, f32::INFINITY] {
+            let err = flags(Some(bad)).resolve(None).unwrap_err().to_string();
+            assert!(err.contains("--gripper-shift"), "{err}");
         }
     }
 

@@ -3,7 +3,7 @@
 //!
 //! The output folder's layout and crash safety are [`crate::store::training`]'s.
 
-use super::flags::{ColourJitterFlags, TargetShiftFlags};
+use super::flags::{ColourJitterFlags, GripperShiftFlags, TargetShiftFlags};
 use crate::device::{DeviceChoice, select};
 use crate::experiment::fit::{FitReport, fit_report};
 use crate::store::checkpoint::{load_module, load_optimiser};
@@ -106,6 +106,9 @@ pub struct TrainArgs {
 
     #[command(flatten)]
     pub colour_jitter: ColourJitterFlags,
+
+    #[command(flatten)]
+    pub gripper_shift: GripperShiftFlags,
 
     /// Where the end-effector box is cut from the context frame: `current` (the current pose,
     /// from both frames, as every learner does by default) or `each-frame` (each frame's own
@@ -257,6 +260,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     }
     let target_shift = args.target_shift.resolve(None)?;
     let colour_jitter = args.colour_jitter.resolve(None)?;
+    let gripper_shift = args.gripper_shift.resolve(None)?;
     if !(args.adam_epsilon.is_finite() && args.adam_epsilon > 0.0) {
         bail!(
             "--adam-epsilon must be a positive number, not {}",
@@ -330,6 +334,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             scene_shift: Some(args.scene_shift),
             target_shift,
             colour_jitter,
+            gripper_shift,
             prism_pose: args.prism_pose,
             loss_weights: Some(AbipLossWeights {
                 mrp_locality: args.mrp_locality_cost,

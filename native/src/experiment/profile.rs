@@ -83,6 +83,11 @@ pub struct Profile {
     /// written before it was a choice, which had none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub colour_jitter: Option<ColourJitter>,
+    /// Every learner's training samples with the current gripper pose moved (half-ranges,
+    /// m; `Augmentation::gripper_shift`). Absent in results written before it was a choice,
+    /// which had none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gripper_shift: Option<[f32; 3]>,
 }
 
 impl Profile {
@@ -113,6 +118,7 @@ impl Profile {
                 prism_pose: PrismPose::Current,
                 target_shift: None,
                 colour_jitter: None,
+                gripper_shift: None,
             },
             ProfileName::Paper => Self {
                 name: ProfileName::Paper,
@@ -128,6 +134,7 @@ impl Profile {
                 prism_pose: PrismPose::Current,
                 target_shift: None,
                 colour_jitter: None,
+                gripper_shift: None,
             },
         }
     }
@@ -139,7 +146,10 @@ impl Profile {
         let jitter = self
             .colour_jitter
             .map(|jitter| format!(", {}", jitter.described()));
-        [shift, jitter].into_iter().flatten().collect()
+        let gripper = self
+            .gripper_shift
+            .map(|half| format!(", the gripper's pose moved by up to {} m", half[0]));
+        [shift, jitter, gripper].into_iter().flatten().collect()
     }
 
     /// This run's timesteps per task over the paper's.
@@ -155,6 +165,7 @@ impl Profile {
                 augmentation: Augmentation {
                     target_shift: self.target_shift,
                     colour_jitter: self.colour_jitter,
+                    gripper_shift: self.gripper_shift,
                     ..Augmentation::training()
                 },
                 prism: EndEffectorPrism {
@@ -325,10 +336,10 @@ mod tests {
         }
     }
 
-    /// A profile's target shift and colour jitter reach every learner's training pipeline
+    /// A profile's target shift, colour jitter and gripper shift reach every learner's training pipeline
     /// beside the training noise and dropout, and neither profile sets one unless told.
     #[test]
-    fn a_target_shift_and_a_colour_jitter_reach_every_learners_training_pipeline() {
+    fn the_profiles_augmentations_reach_every_learners_training_pipeline() {
         for name in [ProfileName::Quick, ProfileName::Paper] {
             let profile = Profile::named(name);
             assert_eq!(
@@ -340,22 +351,27 @@ mod tests {
             let set = Profile {
                 target_shift: Some(shift),
                 colour_jitter: Some(jitter),
+                gripper_shift: Some([0.02; 3]),
                 ..profile
             };
             let augmentation = set.learner_settings().pipeline.augmentation;
             assert_eq!(augmentation.target_shift, Some(shift));
             assert_eq!(augmentation.colour_jitter, Some(jitter));
+            assert_eq!(augmentation.gripper_shift, Some([0.02; 3]));
             assert_eq!(
                 Augmentation {
                     target_shift: None,
                     colour_jitter: None,
+                    gripper_shift: None,
                     ..augmentation
                 },
                 Augmentation::training()
             );
             let described = set.augmentation_described();
             assert!(
-                described.contains("moved with it") && described.contains("colours jittered"),
+                described.contains("moved with it")
+                    && described.contains("colours jittered")
+                    && described.contains("gripper's pose moved"),
                 "{described}"
             );
         }

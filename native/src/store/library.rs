@@ -72,6 +72,9 @@ struct PipelineSettings {
     /// Absent in libraries saved before it was a choice, and when off.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     colour_jitter: Option<ColourJitter>,
+    /// Absent in libraries saved before it was a choice, and when off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    gripper_shift: Option<[f32; 3]>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -223,11 +226,13 @@ fn pipeline_settings(s: &LearnerSettings) -> PipelineSettings {
         augment: Augmentation {
             target_shift: None,
             colour_jitter: None,
+            gripper_shift: None,
             ..s.pipeline.augmentation
         } != Augmentation::default(),
         prism_pose: s.pipeline.prism_pose,
         target_shift: s.pipeline.augmentation.target_shift,
         colour_jitter: s.pipeline.augmentation.colour_jitter,
+        gripper_shift: s.pipeline.augmentation.gripper_shift,
     }
 }
 
@@ -243,6 +248,7 @@ fn learner_settings(p: &PipelineSettings) -> LearnerSettings {
             augmentation: Augmentation {
                 target_shift: p.target_shift,
                 colour_jitter: p.colour_jitter,
+                gripper_shift: p.gripper_shift,
                 ..if p.augment {
                     Augmentation::training()
                 } else {

@@ -83,6 +83,10 @@ pub struct TrainingState {
     /// written before it existed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub colour_jitter: Option<ColourJitter>,
+    /// The gripper shift's half-ranges (see `--gripper-shift`); absent when the run has
+    /// none, as every run written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gripper_shift: Option<[f32; 3]>,
     /// Adam's ε; absent in runs from before it was recorded, which used burn's 1e-5.
     #[serde(default)]
     pub adam_epsilon: Option<f32>,
@@ -134,6 +138,7 @@ impl TrainingState {
                     scene_shift: self.scene_shift.filter(|&r| r > 0.0).map(|r| [r, r, r / 2.0]),
                     target_shift: self.target_shift,
                     colour_jitter: self.colour_jitter,
+                    gripper_shift: self.gripper_shift,
                     ..Augmentation::training()
                 }
             } else {

@@ -92,7 +92,19 @@ impl PreparedFrames {
             .zip(seeds)
             .map(|(t, seed)| {
                 let mut rng = Rng::seed_from_u64(seed);
-                let mut clouds = pipeline.observation_clouds(t.context, t.current, &mut rng)?;
+                let mut clouds = match pipeline.augmentation.draw_gripper_shift(&mut rng) {
+                    None => pipeline.observation_clouds(t.context, t.current, &mut rng)?,
+                    Some(offset) => {
+                        let mut moved_gripper = t.current.base_from_ee;
+                        moved_gripper.translation.vector += nalgebra::Vector3::from(offset);
+                        pipeline.observation_clouds_with_gripper_at(
+                            t.context,
+                            t.current,
+                            &moved_gripper,
+                            &mut rng,
+                        )?
+                    }
+                };
                 let mut target = t.target;
                 if let Some(offset) = pipeline.augmentation.draw_scene_shift(&mut rng) {
                     clouds.translate(offset);
@@ -702,6 +714,48 @@ mod tests {
                 .any(|(old, new)| maps[0].get(old).is_some_and(|n| n != new))
         });
         assert!(differs, "every sample drew the same map");
+    }
+
+    /// A gripper shift places each sample's gripper lattice (and so its box) at the current
+    /// pose moved by one offset within the half-ranges, a different one per sample, and
+    /// leaves the demonstrated next pose as it was: the label of a keyframe does not depend on
+    /// where the last step ended.
+    #[test]
+    fn a_gripper_shift_moves_the_grippers_lattice_and_keeps_the_target() {
+        use crate::cloud::PointKind;
+        let half = [0.02, 0.02, 0.01];
+        let (a, b) = prepared_without_and_with(crate::pipeline::Augmentation {
+            gripper_shift: Some(half),
+            ..Default::default()
+        });
+        let lattice = |c: &crate::cloud::PointCloud| -> Vec<[f32; 3]> {
+            c.positions()
+                .iter()
+                .zip(c.kinds())
+                .filter(|(_, k)| **k == PointKind::EndEffector)
+                .map(|(p, _)| *p)
+                .collect()
+        };
+        let mut offsets = Vec::new();
+        for i in 0..a.len() {
+            assert_eq!(b.targets[i], a.targets[i]);
+            let (before, after) = (lattice(&a.clouds[i].action), lattice(&b.clouds[i].action));
+            assert!(!before.is_empty() && before.len() == after.len());
+            let offset: [f32; 3] = std::array::from_fn(|k| after[0][k] - before[0][k]);
+            assert!(
+                offset.iter().zip(half).all(|(d, h)| d.abs() <= h + 1e-5)
+                    && offset.iter().any(|d| d.abs() > 1e-4),
+                "{offset:?}"
+            );
+            for (p, q) in after.iter().zip(&before) {
+                assert!(
+                    (0..3).all(|k| (p[k] - q[k] - offset[k]).abs() < 1e-5),
+                    "{p:?} from {q:?}"
+                );
+            }
+            offsets.push(offset);
+        }
+        assert_ne!(offsets[0], offsets[1], "each sample draws its own offset");
     }
 
     #[test]

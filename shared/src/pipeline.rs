@@ -71,13 +71,14 @@ pub struct Augmentation {
 /// `1 ± gain` and one offset `o` within `± offset` (colour in `[0, 1]`) drawn for each channel
 /// and sample.
 ///
-/// Why: the toaster ovens the demonstrations show are black and steel grey, and a policy
-/// trained on them fails a red one at the very place it opens a black one, and opens a black
-/// one moved as far as the unseen settings move theirs (RESULTS.md, "What an unseen oven
-/// changes"): it reads the oven by its colour. Drawing each channel apart turns grey into
-/// tints of every hue, red among them, so a policy must find the oven and its handle by
-/// their shape. One map for both frames keeps a sample's context and current frame the same
-/// scene, as they are at evaluation. The paper names no augmentation; this one is Saner's.
+/// Why: the toaster ovens the demonstrations show are black and steel grey, the unseen ones
+/// red. A policy trained on them opens the black oven moved as far as the unseen ones stand,
+/// and fails the same black oven painted red at the very place it was shown (RESULTS.md, "The
+/// unseen ovens fail on their colour"): it reads the oven by its colour. Drawing each channel
+/// apart turns grey into tints of every hue, red among them, so the colour no longer tells
+/// one oven from another. One map for both frames keeps a sample's context and current frame
+/// the same scene, as they are at evaluation. The paper names no augmentation; this one is
+/// Saner's.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ColourJitter {
     pub gain: f32,

@@ -68,8 +68,9 @@ impl TargetShiftFlags {
 pub struct ColourJitterFlags {
     /// Train with each sample's scene colours changed by one random gain (within 1 ± this) and
     /// offset (within ± half of it, colours in 0..1) per colour channel, the gripper's own
-    /// points left as they are: a policy trained on a black and a steel oven then finds a red
-    /// one by its shape rather than its colour (RESULTS.md measures it). 0 turns it off.
+    /// points left as they are, so that a policy trained on a black and a steel oven cannot
+    /// tell an oven by its colour alone (RESULTS.md measures it on the unseen red one). 0
+    /// turns it off.
     /// Default: off, or what the profile sets.
     #[arg(long, value_name = "S")]
     pub colour_jitter: Option<f32>,

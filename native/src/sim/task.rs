@@ -280,6 +280,21 @@ impl Setting {
     }
 }
 
+/// A bottle setting: the bottle moved by `shift` from its demonstrated place, on a cutting
+/// board or not, with the first `clutter` distractors around it.
+fn bottle(shift: [f64; 3], board: bool, clutter: u8) -> SettingKind {
+    SettingKind::Bottle {
+        shift,
+        board,
+        clutter,
+    }
+}
+
+/// An oven setting: this oven, moved by `shift`, with the first `clutter` distractors.
+fn oven(oven: OvenModel, shift: [f64; 3], clutter: u8) -> SettingKind {
+    SettingKind::Oven { oven, shift, clutter }
+}
+
 /// Every setting of `task`: the two demonstrations' and the out-of-distribution ones of the
 /// paper's Figure 1 (objects displaced in all three dimensions, clutter, an unseen oven).
 pub fn settings(task: Task) -> Vec<Setting> {
@@ -289,12 +304,6 @@ pub fn settings(task: Task) -> Vec<Setting> {
         Task::OpenOven => 3000,
         Task::CloseOven => 4000,
     };
-    let bottle = |shift: [f64; 3], board: bool, clutter: u8| SettingKind::Bottle {
-        shift,
-        board,
-        clutter,
-    };
-    let oven = |oven: OvenModel, shift: [f64; 3], clutter: u8| SettingKind::Oven { oven, shift, clutter };
     let s = |name, description, seed, in_distribution, kind| Setting {
         task,
         name,
@@ -425,12 +434,6 @@ pub fn settings(task: Task) -> Vec<Setting> {
 /// experiment evaluates on [`settings`] alone; `saner sim eval --setting probes` runs them.
 pub fn probes(task: Task) -> Vec<Setting> {
     let base = 5000 + 1000 * Task::ALL.iter().position(|&t| t == task).unwrap_or(0) as u64;
-    let bottle = |shift: [f64; 3], board: bool, clutter: u8| SettingKind::Bottle {
-        shift,
-        board,
-        clutter,
-    };
-    let oven = |oven: OvenModel, shift: [f64; 3], clutter: u8| SettingKind::Oven { oven, shift, clutter };
     let s = |name, description, seed, kind| Setting {
         task,
         name,

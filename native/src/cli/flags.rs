@@ -70,8 +70,7 @@ pub struct ColourJitterFlags {
     /// offset (within ± half of it, colours in 0..1) per colour channel, the gripper's own
     /// points left as they are, so that a policy trained on a black and a steel oven cannot
     /// tell an oven by its colour alone (RESULTS.md measures it on the unseen red one). 0
-    /// turns it off.
-    /// Default: off, or what the profile sets.
+    /// turns it off. Default: off, or what the profile sets.
     #[arg(long, value_name = "S")]
     pub colour_jitter: Option<f32>,
 }

@@ -77,9 +77,9 @@ pub struct DemosArgs {
 
     /// Record the expert in these settings instead of the two demonstrations' (`demo-0`,
     /// `demo-1`): a setting's name (see `saner sim list`), `unseen` for every
-    /// out-of-distribution one, `all`, or `probes` (the diagnostic settings). Recordings of unseen settings measure how a policy
-    /// generalises (`saner train-policy --holdout`); a policy scored on those settings must
-    /// never train on them.
+    /// out-of-distribution one, `all`, or `probes` (the diagnostic settings). Recordings of
+    /// unseen settings measure how a policy generalises (`saner train-policy --holdout`); a
+    /// policy scored on those settings must never train on them.
     #[arg(long, value_name = "NAME")]
     pub setting: Vec<String>,
 

@@ -78,14 +78,14 @@ pub struct ColourJitterFlags {
 impl ColourJitterFlags {
     /// The jitter these flags give on top of `default` (what a profile has).
     pub fn resolve(&self, default: Option<ColourJitter>) -> anyhow::Result<Option<ColourJitter>> {
-        match self.colour_jitter {
-            None => Ok(default),
-            Some(s) if !(s.is_finite() && (0.0..=1.0).contains(&s)) => {
-                anyhow::bail!("--colour-jitter must be between 0 and 1, not {s}")
-            }
-            Some(s) if s > 0.0 => Ok(Some(ColourJitter::up_to(s))),
-            Some(_) => Ok(None),
-        }
+        augmentation_level(
+            self.colour_jitter,
+            default,
+            "--colour-jitter",
+            "",
+            1.0,
+            ColourJitter::up_to,
+        )
     }
 }
 
@@ -106,14 +106,29 @@ pub struct GripperShiftFlags {
 impl GripperShiftFlags {
     /// The half-ranges these flags give on top of `default` (what a profile has).
     pub fn resolve(&self, default: Option<[f32; 3]>) -> anyhow::Result<Option<[f32; 3]>> {
-        match self.gripper_shift {
-            None => Ok(default),
-            Some(m) if !(m.is_finite() && (0.0..=0.03).contains(&m)) => {
-                anyhow::bail!("--gripper-shift must be between 0 and 0.03 m, not {m}")
-            }
-            Some(m) if m > 0.0 => Ok(Some([m; 3])),
-            Some(_) => Ok(None),
+        augmentation_level(self.gripper_shift, default, "--gripper-shift", " m", 0.03, |m| {
+            [m; 3]
+        })
+    }
+}
+
+/// An augmentation flag's rule: unset keeps `default`, 0 turns it off, a level in `(0, max]`
+/// sets it through `make`, anything else is refused naming `flag`.
+fn augmentation_level<T>(
+    level: Option<f32>,
+    default: Option<T>,
+    flag: &str,
+    unit: &str,
+    max: f32,
+    make: impl Fn(f32) -> T,
+) -> anyhow::Result<Option<T>> {
+    match level {
+        None => Ok(default),
+        Some(v) if !(v.is_finite() && (0.0..=max).contains(&v)) => {
+            anyhow::bail!("{flag} must be between 0 and {max}{unit}, not {v}")
         }
+        Some(v) if v > 0.0 => Ok(Some(make(v))),
+        Some(_) => Ok(None),
     }
 }
 

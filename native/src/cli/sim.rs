@@ -102,10 +102,9 @@ fn chosen_settings(task: Task, names: &[String]) -> anyhow::Result<Vec<Setting>>
                 .filter(|s| !s.in_distribution)
                 .collect(),
             one => vec![setting(task, one).with_context(|| {
-                let known: Vec<&str> = settings(task).iter().map(|s| s.name).collect();
                 format!(
                     "{task} has no setting {one:?}; it has {}, or pass `unseen`, `all` or `probes`",
-                    known.join(", ")
+                    setting_names(task)
                 )
             })?],
         };
@@ -342,10 +341,18 @@ impl Policy for AbipPolicy {
 
 /// The setting `name` of `task`, or an error that lists the ones there are.
 fn find_setting(task: Task, name: &str) -> anyhow::Result<Setting> {
-    let known: Vec<Setting> = settings(task).into_iter().chain(probes(task)).collect();
-    let names: Vec<&str> = known.iter().map(|s| s.name).collect();
     setting(task, name)
-        .with_context(|| format!("{task} has no setting {name:?}; it has {}", names.join(", ")))
+        .with_context(|| format!("{task} has no setting {name:?}; it has {}", setting_names(task)))
+}
+
+/// Every setting's and probe's name of `task`, for an error that says what there is.
+fn setting_names(task: Task) -> String {
+    let names: Vec<&str> = settings(task)
+        .iter()
+        .chain(&probes(task))
+        .map(|s| s.name)
+        .collect();
+    names.join(", ")
 }
 
 fn show(args: &ShowArgs) -> anyhow::Result<()> {

@@ -573,12 +573,17 @@ mod tests {
     /// `half` on each axis and not nothing.
     fn target_offset(a: &PreparedFrames, b: &PreparedFrames, i: usize, half: [f32; 3]) -> [f32; 3] {
         let offset: [f32; 3] = std::array::from_fn(|k| b.targets[i].position[k] - a.targets[i].position[k]);
+        assert_drawn_within(offset, half, 1e-6);
+        offset
+    }
+
+    /// `offset` lies within `half` on each axis (up to `slack`) and is not nothing.
+    fn assert_drawn_within(offset: [f32; 3], half: [f32; 3], slack: f32) {
         assert!(
-            offset.iter().zip(half).all(|(d, h)| d.abs() <= h + 1e-6)
+            offset.iter().zip(half).all(|(d, h)| d.abs() <= h + slack)
                 && offset.iter().any(|d| d.abs() > 1e-4),
             "{offset:?}"
         );
-        offset
     }
 
     /// A scene shift moves a sample's two clouds and its demonstrated position by one
@@ -742,11 +747,7 @@ mod tests {
             let (before, after) = (lattice(&a.clouds[i].action), lattice(&b.clouds[i].action));
             assert!(!before.is_empty() && before.len() == after.len());
             let offset: [f32; 3] = std::array::from_fn(|k| after[0][k] - before[0][k]);
-            assert!(
-                offset.iter().zip(half).all(|(d, h)| d.abs() <= h + 1e-5)
-                    && offset.iter().any(|d| d.abs() > 1e-4),
-                "{offset:?}"
-            );
+            assert_drawn_within(offset, half, 1e-5);
             for (p, q) in after.iter().zip(&before) {
                 assert!(
                     (0..3).all(|k| (p[k] - q[k] - offset[k]).abs() < 1e-5),

@@ -1,7 +1,7 @@
 //! The learners' costs on the simulated kitchen's demonstrations (bottle to sink, the expert's
 //! two): one training step of CLEAR (4 new + 24 replayed frames through one ABIP) and of SANER
-//! (the policy on the 4 new frames, the critic on all 28), at the quick and the paper profile,
-//! and one SANER activation (every module's critic, 5 passes of one observation) with 1, 4
+//! (the policy on the 4 new frames, the critic on all 28), at the quick profile's old sizes
+//! ("quick"), at the main job's own ("main") and at the paper profile, and one SANER activation (every module's critic, 5 passes of one observation) with 1, 4
 //! and 16 modules.
 //!
 //! `cargo bench --profile dev --workspace --bench learn`. The networks run on flex, burn's
@@ -17,19 +17,24 @@ use saner_shared::rng::Rng;
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
+    // As the `saner` binary runs.
+    saner_native::allocator::keep_freed_memory();
     let urdf = saner_native::sim::load_urdf(None).expect("the Stretch URDF (run ./scripts/setup)");
     let device = Device::flex().autodiff();
     let mut group = c.benchmark_group("learn");
     group.sample_size(10);
-    for name in [ProfileName::Quick, ProfileName::Paper] {
+    for (label, name) in [
+        ("quick", ProfileName::Quick),
+        ("main", ProfileName::Quick),
+        ("paper", ProfileName::Paper),
+    ] {
         let mut profile = Profile::named(name);
-        if name == ProfileName::Quick {
+        if label == "quick" {
             // The sizes this bench has always timed as "quick", so BENCHMARKS.md's rows stay
             // comparable whatever the main job's profile is.
             profile.current_voxel = 0.06;
             profile.context_voxel = 0.12;
         }
-        let label = format!("{name:?}").to_lowercase();
         let (store, ids) = prepare_demos(&urdf, &profile.sim_config(None), &[Task::BottleToSink])
             .expect("the expert's demos");
         let mut stream = TaskStream::new(ids[0].clone(), 1);
@@ -73,7 +78,7 @@ fn bench(c: &mut Criterion) {
             })
         });
 
-        if name == ProfileName::Quick {
+        if label == "quick" {
             let frame = store
                 .transition(stream.next_batch(&store, 1).expect("a frame")[0])
                 .expect("a transition");

@@ -4,6 +4,7 @@
 //! subcommands, the end-to-end tests and the benchmarks reach the same code.
 
 pub mod agent;
+pub mod allocator;
 pub mod cli;
 pub mod clock;
 pub mod config;

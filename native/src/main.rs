@@ -3,6 +3,7 @@
 use saner_native::cli;
 
 fn main() -> anyhow::Result<()> {
+    saner_native::allocator::keep_freed_memory();
     let parsed = cli::parse(std::env::args_os().collect())?;
     init_logging(&parsed.cli.log);
     if let Some(file) = &parsed.file {

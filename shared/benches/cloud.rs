@@ -7,7 +7,7 @@
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use saner_shared::camera::ImageOrientation;
 use saner_shared::demo::Observation;
-use saner_shared::pipeline::{Augmentation, CloudPipeline, FrameRole};
+use saner_shared::pipeline::{Augmentation, CloudPipeline, FrameRole, FrameVoxelCache};
 use saner_shared::rng::Rng;
 use saner_shared::sampling::{
     FpsStart, furthest_point_sampling, furthest_point_sampling_reference, radius_query, sample_count,
@@ -72,6 +72,34 @@ fn frame_to_cloud(c: &mut Criterion) {
                         FrameRole::Current,
                         &mut rng,
                     )
+                    .expect("cloud")
+            })
+        });
+    }
+    // A stored training frame: the one pass over every pixel against a draw from the frame's
+    // voxel index, both with the training augmentation, at the paper's 1 cm and the main
+    // job's 3 cm (the index is built once, outside the timing, as a store keeps it).
+    for voxel in [0.01, 0.03] {
+        let pipeline = CloudPipeline {
+            current_voxel: voxel,
+            ..augmented
+        };
+        let cm = voxel * 100.0;
+        group.bench_function(format!("stored frame, augmented, {cm} cm: one pass"), |b| {
+            let mut rng = Rng::seed_from_u64(3);
+            b.iter(|| {
+                pipeline
+                    .stored_frame_cloud(&f, None, FrameRole::Current, &mut rng)
+                    .expect("cloud")
+            })
+        });
+        let cache = FrameVoxelCache::default();
+        cache.index(&pipeline, &f, FrameRole::Current).expect("an index");
+        group.bench_function(format!("stored frame, augmented, {cm} cm: voxel index"), |b| {
+            let mut rng = Rng::seed_from_u64(3);
+            b.iter(|| {
+                pipeline
+                    .stored_frame_cloud(&f, Some(&cache), FrameRole::Current, &mut rng)
                     .expect("cloud")
             })
         });

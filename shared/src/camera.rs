@@ -283,6 +283,26 @@ pub fn try_for_each_in_range<E>(
     Ok(())
 }
 
+/// The camera-frame point of the stored pixel `index`, with the arithmetic of
+/// [`try_for_each_in_range`] (the same ray factor times the same depth units), so a point
+/// computed alone is bit for bit the one the whole-image pass gives. `None` if `index` is
+/// outside the image.
+pub fn unproject_pixel(image: &RgbdImage<'_>, k: &Intrinsics, index: usize) -> Option<[f32; 3]> {
+    let d = *image.depth.get(index)?;
+    let (row, col) = (index / image.width, index % image.width);
+    let (u, v) = match image.orientation {
+        ImageOrientation::Sensor => (col, row),
+        // Stored (row, col) is sensor (u = row, v = sensor height - 1 - col); the sensor's
+        // height is the stored width.
+        ImageOrientation::RotatedClockwise => (row, image.width - 1 - col),
+    };
+    let scale = 1.0 / DEPTH_UNITS_PER_METRE;
+    let rx = (u as f32 - k.cx) / k.fx * scale;
+    let ry = (v as f32 - k.cy) / k.fy * scale;
+    let units = f32::from(d);
+    Some([rx * units, ry * units, units * scale])
+}
+
 /// Unproject every pixel whose depth lies in `range` to the camera optical frame (see
 /// [`try_for_each_in_range`]), keeping each point's colour and pixel.
 pub fn unproject(image: &RgbdImage<'_>, k: &Intrinsics, range: DepthRange) -> UnprojectedPixels {

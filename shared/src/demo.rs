@@ -7,7 +7,7 @@
 
 use crate::camera::{CameraError, ImageOrientation, Intrinsics, RgbdImage};
 use crate::geometry::{Pose, pose_to_translation_quaternion};
-use crate::pipeline::{CloudPipeline, FrameRole, PipelineError, StreamClouds};
+use crate::pipeline::{CloudPipeline, FrameRole, FrameVoxelCache, PipelineError, StreamClouds};
 use crate::rng::Rng;
 
 /// What the robot reports at one moment: the head camera's aligned RGB-D frame and its pose,
@@ -77,6 +77,10 @@ pub struct Transition<'a> {
     pub context: &'a Observation,
     pub current: &'a Observation,
     pub target: DemoAction,
+    /// The voxel indexes of the context and the current frame, where the transition comes
+    /// from a store that keeps them beside its unchanging frames (`learn::DemoStore`):
+    /// training then pools each frame from its index (`pipeline::VoxelIndex`).
+    pub voxel_caches: Option<[&'a FrameVoxelCache; 2]>,
 }
 
 /// Why demonstrations cannot be replayed.
@@ -122,10 +126,18 @@ impl<'a> DemoReplay<'a> {
     }
 
     pub fn sample(&mut self) -> Transition<'a> {
+        let (demo, step) = self.sample_index();
+        transition(self.demos, demo, step).unwrap_or_else(|| unreachable!("checked in new"))
+    }
+
+    /// The demonstration and start keyframe of the next sample, drawn as [`Self::sample`]
+    /// draws them, for a caller that looks the transition up in a store of the same
+    /// demonstrations.
+    pub fn sample_index(&mut self) -> (usize, usize) {
         let demo = self.rng.below(self.demos.len() as u64) as usize;
         let last_start = self.demos[demo].keyframes.len() - 2;
         let step = self.rng.below(last_start as u64 + 1) as usize;
-        transition(self.demos, demo, step).unwrap_or_else(|| unreachable!("checked in new"))
+        (demo, step)
     }
 }
 
@@ -152,6 +164,7 @@ pub fn transition(demos: &[Demonstration], demo: usize, step: usize) -> Option<T
             gripper: next.gripper,
             completion,
         },
+        voxel_caches: None,
     })
 }
 
@@ -169,18 +182,6 @@ impl CloudPipeline {
         &self,
         context: &Observation,
         current: &Observation,
-        rng: &mut Rng,
-    ) -> Result<StreamClouds, PipelineError> {
-        self.observation_clouds_with_gripper_at(context, current, &current.base_from_ee, rng)
-    }
-
-    /// [`Self::observation_clouds`] with the current gripper pose taken as `base_from_ee`
-    /// instead of `current`'s (the gripper shift of training).
-    pub fn observation_clouds_with_gripper_at(
-        &self,
-        context: &Observation,
-        current: &Observation,
-        base_from_ee: &Pose,
         rng: &mut Rng,
     ) -> Result<StreamClouds, PipelineError> {
         let (context_cloud, _) = self.frame_cloud(
@@ -201,8 +202,34 @@ impl CloudPipeline {
             &context_cloud,
             &context.base_from_ee,
             &current_cloud,
-            base_from_ee,
+            &current.base_from_ee,
             current.gripper,
+        )?)
+    }
+
+    /// The clouds of a training sample: [`Self::observation_clouds`] of `t`'s two frames with
+    /// the current gripper pose taken as `base_from_ee` instead of the frame's (the gripper
+    /// shift of training), each frame pooled from its voxel index where `t` has them.
+    pub fn transition_clouds(
+        &self,
+        t: &Transition<'_>,
+        base_from_ee: &Pose,
+        rng: &mut Rng,
+    ) -> Result<StreamClouds, PipelineError> {
+        let [context_cache, current_cache] = match t.voxel_caches {
+            Some([context, current]) => [Some(context), Some(current)],
+            None => [None, None],
+        };
+        let (context_cloud, _) =
+            self.stored_frame_cloud(t.context, context_cache, FrameRole::Context, rng)?;
+        let (current_cloud, _) =
+            self.stored_frame_cloud(t.current, current_cache, FrameRole::Current, rng)?;
+        Ok(self.stream_clouds(
+            &context_cloud,
+            &t.context.base_from_ee,
+            &current_cloud,
+            base_from_ee,
+            t.current.gripper,
         )?)
     }
 }

@@ -16,6 +16,9 @@ use crate::geometry::Pose;
 use crate::rng::Rng;
 use crate::voxel::VoxelReservoir;
 
+mod voxel_index;
+pub use voxel_index::{FrameVoxelCache, VoxelIndex};
+
 /// Which frame of the episode a cloud comes from; each has its own voxel size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FrameRole {
@@ -330,6 +333,20 @@ pub enum PipelineError {
     Cloud(#[from] CloudError),
     #[error("the camera pose contains a NaN or infinite value")]
     CameraPoseNotFinite,
+    #[error("a voxel index of a {indexed}-pixel frame was used to pool a {given}-pixel one")]
+    IndexOfAnotherFrame { indexed: usize, given: usize },
+}
+
+/// The intrinsics and the camera pose a frame is unprojected with, checked.
+fn check_camera(k: &Intrinsics, base_from_camera: &Pose) -> Result<(), PipelineError> {
+    k.validated()?;
+    let q = base_from_camera.rotation.quaternion();
+    let t = &base_from_camera.translation.vector;
+    if t.iter().chain(q.coords.iter()).all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(PipelineError::CameraPoseNotFinite)
+    }
 }
 
 /// What each stage of [`CloudPipeline::frame_cloud`] kept.
@@ -354,6 +371,14 @@ pub struct StreamClouds {
 }
 
 impl CloudPipeline {
+    /// The grid pooling voxel of a frame in `role`, metres.
+    pub fn voxel(&self, role: FrameRole) -> f32 {
+        match role {
+            FrameRole::Context => self.context_voxel,
+            FrameRole::Current => self.current_voxel,
+        }
+    }
+
     /// One frame to a cropped, pooled (and, if set, augmented) cloud in the base frame.
     pub fn frame_cloud(
         &self,
@@ -363,17 +388,7 @@ impl CloudPipeline {
         role: FrameRole,
         rng: &mut Rng,
     ) -> Result<(PointCloud, FrameReport), PipelineError> {
-        k.validated()?;
-        let q = base_from_camera.rotation.quaternion();
-        if !base_from_camera
-            .translation
-            .vector
-            .iter()
-            .chain(q.coords.iter())
-            .all(|v| v.is_finite())
-        {
-            return Err(PipelineError::CameraPoseNotFinite);
-        }
+        check_camera(k, base_from_camera)?;
         // Separate streams, so switching one augmentation does not change the others' draws.
         let mut noise_rng = rng.fork(1);
         let mut pool_rng = rng.fork(2);
@@ -384,10 +399,7 @@ impl CloudPipeline {
             with_depth: image.depth().iter().filter(|&&d| d != 0).count(),
             ..FrameReport::default()
         };
-        let voxel = match role {
-            FrameRole::Context => self.context_voxel,
-            FrameRole::Current => self.current_voxel,
-        };
+        let voxel = self.voxel(role);
         let inverse = checked_inverse(voxel)?;
         let noise = self
             .augmentation

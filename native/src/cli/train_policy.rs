@@ -16,6 +16,7 @@ use burn::prelude::*;
 use clap::Args;
 use saner_shared::camera::ImageOrientation;
 use saner_shared::demo::{DemoReplay, Demonstration, Transition};
+use saner_shared::learn::{DemoStore, FrameRef};
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{
     Abip, AbipConfig, AbipLossWeights, AbipVariant, LocalityRamp, PolicyTrainer, StepLosses, TrainingBatch,
@@ -360,6 +361,12 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     )?;
     let mut rng = Rng::seed_from_u64(args.seed).fork(trainer.steps);
     let plan = SamplingPlan::default();
+    // The same demonstrations in a store, which keeps each frame's voxel index: the batches
+    // pool each frame from it instead of from every pixel (`pipeline::VoxelIndex`).
+    let mut store = DemoStore::new();
+    for demo in &demos {
+        store.add(demo.clone()).context("storing the demonstrations")?;
+    }
 
     let mut losses_file = open_csv(
         &out.join("losses.csv"),
@@ -397,7 +404,16 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let first_step = trainer.steps;
     while trainer.steps < args.steps && !interrupted.load(Ordering::SeqCst) {
         let step_started = Instant::now();
-        let transitions: Vec<Transition<'_>> = (0..args.batch).map(|_| replay.sample()).collect();
+        let transitions: Vec<Transition<'_>> = (0..args.batch)
+            .map(|_| {
+                let (demo, step) = replay.sample_index();
+                store.transition(FrameRef {
+                    demo: demo as u32,
+                    step: step as u32,
+                })
+            })
+            .collect::<Result<_, _>>()
+            .context("drawing a training batch")?;
         let batch = TrainingBatch::new(&transitions, &pipeline, &plan, &mut rng, &train_device)
             .context("preparing a training batch")?;
         let losses = trainer.step(&batch);

@@ -5,6 +5,7 @@
 //! 640 x 480 RGB-D frame is 1.5 MB.
 
 use crate::demo::{Demonstration, Transition, transition};
+use crate::pipeline::FrameVoxelCache;
 
 /// One transition of a stored demonstration: keyframe `step` and the action to the next.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
@@ -27,6 +28,9 @@ pub enum StreamError {
 #[derive(Debug, Clone, Default)]
 pub struct DemoStore {
     demos: Vec<Demonstration>,
+    /// Beside each keyframe, its voxel indexes: the frames never change once stored, so an
+    /// index built once stays the frame's.
+    voxel_caches: Vec<Vec<FrameVoxelCache>>,
 }
 
 impl DemoStore {
@@ -42,6 +46,12 @@ impl DemoStore {
                 keyframes: demo.keyframes.len(),
             });
         }
+        self.voxel_caches.push(
+            demo.keyframes
+                .iter()
+                .map(|_| FrameVoxelCache::default())
+                .collect(),
+        );
         self.demos.push(demo);
         Ok((self.demos.len() - 1) as u32)
     }
@@ -67,6 +77,8 @@ impl DemoStore {
             },
         )?;
         t.demo = frame.demo as usize;
+        let caches = &self.voxel_caches[t.demo];
+        t.voxel_caches = Some([&caches[0], &caches[t.step]]);
         Ok(t)
     }
 

@@ -485,3 +485,37 @@ fn train_task_draws_to_the_task_length_and_stops_when_told() {
     assert_eq!(views[0].replay, clear.replay.items().copied().collect::<Vec<_>>());
     assert!(!views[0].replay.is_empty());
 }
+
+#[test]
+fn a_stores_transitions_pool_each_frame_from_its_own_index_built_once() {
+    let store = two_tasks();
+    let pipeline = settings().pipeline;
+    assert!(store.demonstrations()[1].keyframes.len() >= 3);
+    let mut rng = Rng::seed_from_u64(1);
+    let first = store.transition(FrameRef { demo: 1, step: 0 }).unwrap();
+    let [context, current] = first
+        .voxel_caches
+        .expect("a stored transition has its frames' indexes");
+    // At the first keyframe the context is the current frame: one cache, two poolings.
+    assert!(std::ptr::eq(context, current));
+    pipeline
+        .transition_clouds(&first, &first.current.base_from_ee, &mut rng)
+        .unwrap();
+    assert_eq!(context.len(), 2);
+    let later = store.transition(FrameRef { demo: 1, step: 1 }).unwrap();
+    let [later_context, later_current] = later.voxel_caches.unwrap();
+    pipeline
+        .transition_clouds(&later, &later.current.base_from_ee, &mut rng)
+        .unwrap();
+    assert!(std::ptr::eq(later_context, context));
+    assert_eq!((context.len(), later_current.len()), (2, 1));
+    // Another demonstration's frames have caches of their own; bare demonstrations none.
+    let other = store.transition(FrameRef { demo: 0, step: 1 }).unwrap();
+    assert!(!std::ptr::eq(other.voxel_caches.unwrap()[0], context));
+    assert!(
+        crate::demo::transition(store.demonstrations(), 1, 1)
+            .unwrap()
+            .voxel_caches
+            .is_none()
+    );
+}

@@ -92,19 +92,11 @@ impl PreparedFrames {
             .zip(seeds)
             .map(|(t, seed)| {
                 let mut rng = Rng::seed_from_u64(seed);
-                let mut clouds = match pipeline.augmentation.draw_gripper_shift(&mut rng) {
-                    None => pipeline.observation_clouds(t.context, t.current, &mut rng)?,
-                    Some(offset) => {
-                        let mut moved_gripper = t.current.base_from_ee;
-                        moved_gripper.translation.vector += nalgebra::Vector3::from(offset);
-                        pipeline.observation_clouds_with_gripper_at(
-                            t.context,
-                            t.current,
-                            &moved_gripper,
-                            &mut rng,
-                        )?
-                    }
-                };
+                let mut gripper = t.current.base_from_ee;
+                if let Some(offset) = pipeline.augmentation.draw_gripper_shift(&mut rng) {
+                    gripper.translation.vector += nalgebra::Vector3::from(offset);
+                }
+                let mut clouds = pipeline.transition_clouds(t, &gripper, &mut rng)?;
                 let mut target = t.target;
                 if let Some(offset) = pipeline.augmentation.draw_scene_shift(&mut rng) {
                     clouds.translate(offset);

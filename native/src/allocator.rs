@@ -7,8 +7,8 @@
 //! gradients and gathers are such blocks, so each step took its memory from the kernel again,
 //! page by page, zeroed: page faults, zeroing and unmapping were a tenth of a CLEAR or SANER
 //! update's samples, and keeping the memory made a learner's update 1.3 to 1.4 times faster
-//! alone on the cores (BENCHMARKS.md, "The continual learners"; the main job, two learners
-//! side by side, lost the page faults' system time but not its wall time). The cost is that
+//! alone on the cores (BENCHMARKS.md, "The continual learners"; a learner's whole run 1.3
+//! times, but the main job, two learners side by side, kept its wall time). The cost is that
 //! the process keeps its peak memory (a few hundred MiB at the paper's sizes) until it exits.
 
 /// Keep freed memory in the process for the next step: blocks up to 32 MiB (glibc's largest

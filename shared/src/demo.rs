@@ -184,27 +184,7 @@ impl CloudPipeline {
         current: &Observation,
         rng: &mut Rng,
     ) -> Result<StreamClouds, PipelineError> {
-        let (context_cloud, _) = self.frame_cloud(
-            &context.image()?,
-            &context.intrinsics,
-            &context.base_from_camera,
-            FrameRole::Context,
-            rng,
-        )?;
-        let (current_cloud, _) = self.frame_cloud(
-            &current.image()?,
-            &current.intrinsics,
-            &current.base_from_camera,
-            FrameRole::Current,
-            rng,
-        )?;
-        Ok(self.stream_clouds(
-            &context_cloud,
-            &context.base_from_ee,
-            &current_cloud,
-            &current.base_from_ee,
-            current.gripper,
-        )?)
+        self.clouds_of(context, None, current, None, &current.base_from_ee, rng)
     }
 
     /// The clouds of a training sample: [`Self::observation_clouds`] of `t`'s two frames with
@@ -220,16 +200,34 @@ impl CloudPipeline {
             Some([context, current]) => [Some(context), Some(current)],
             None => [None, None],
         };
-        let (context_cloud, _) =
-            self.stored_frame_cloud(t.context, context_cache, FrameRole::Context, rng)?;
-        let (current_cloud, _) =
-            self.stored_frame_cloud(t.current, current_cache, FrameRole::Current, rng)?;
+        self.clouds_of(
+            t.context,
+            context_cache,
+            t.current,
+            current_cache,
+            base_from_ee,
+            rng,
+        )
+    }
+
+    /// Both streams' clouds of two frames, each pooled from its voxel index where it has one.
+    fn clouds_of(
+        &self,
+        context: &Observation,
+        context_cache: Option<&FrameVoxelCache>,
+        current: &Observation,
+        current_cache: Option<&FrameVoxelCache>,
+        base_from_ee: &Pose,
+        rng: &mut Rng,
+    ) -> Result<StreamClouds, PipelineError> {
+        let (context_cloud, _) = self.stored_frame_cloud(context, context_cache, FrameRole::Context, rng)?;
+        let (current_cloud, _) = self.stored_frame_cloud(current, current_cache, FrameRole::Current, rng)?;
         Ok(self.stream_clouds(
             &context_cloud,
-            &t.context.base_from_ee,
+            &context.base_from_ee,
             &current_cloud,
             base_from_ee,
-            t.current.gripper,
+            current.gripper,
         )?)
     }
 }

@@ -10,13 +10,15 @@
 
 use crate::camera::{CameraError, DepthRange, Intrinsics, RgbdImage, RigidTransform, try_for_each_in_range};
 use crate::cloud::{
-    CloudError, EndEffectorPrism, PointCloud, PointKind, SmoothNoise, checked_inverse, drop_points, voxel_key,
+    CloudError, EndEffectorPrism, PointCloud, PointKind, SmoothNoise, checked_inverse, voxel_key,
 };
 use crate::geometry::Pose;
 use crate::rng::Rng;
 use crate::voxel::VoxelReservoir;
 
+mod frame_draws;
 mod voxel_index;
+use frame_draws::FrameDraws;
 pub use voxel_index::{FrameVoxelCache, VoxelIndex};
 
 /// Which frame of the episode a cloud comes from; each has its own voxel size.
@@ -389,11 +391,11 @@ impl CloudPipeline {
         rng: &mut Rng,
     ) -> Result<(PointCloud, FrameReport), PipelineError> {
         check_camera(k, base_from_camera)?;
-        // Separate streams, so switching one augmentation does not change the others' draws.
-        let mut noise_rng = rng.fork(1);
-        let mut pool_rng = rng.fork(2);
-        let mut dropout_rng = rng.fork(3);
-
+        let FrameDraws {
+            noise,
+            pool: mut pool_rng,
+            dropout: dropout_rng,
+        } = self.frame_draws(image, rng);
         let mut report = FrameReport {
             pixels: image.pixel_count(),
             with_depth: image.depth().iter().filter(|&&d| d != 0).count(),
@@ -401,10 +403,6 @@ impl CloudPipeline {
         };
         let voxel = self.voxel(role);
         let inverse = checked_inverse(voxel)?;
-        let noise = self
-            .augmentation
-            .smooth_noise
-            .map(|n| n.field(image.width(), image.height(), &mut noise_rng));
         let transform = RigidTransform::new(base_from_camera);
         // Unproject, perturb, transform and pool in one pass, so the full-resolution cloud is
         // never stored: only one point per voxel is. The result equals unproject, then
@@ -441,19 +439,8 @@ impl CloudPipeline {
             })
             .collect();
         let positions = kept.into_iter().map(|(p, _)| p).collect();
-        let mut cloud = PointCloud::of_kind(positions, colors, role.kind())?;
-        report.pooled = cloud.len();
-        if let Some(p) = self.augmentation.point_dropout {
-            cloud = drop_points(&cloud, p, &mut dropout_rng)?;
-            if cloud.is_empty() {
-                return Err(CloudError::Empty {
-                    stage: "point dropout",
-                }
-                .into());
-            }
-        }
-        report.after_dropout = cloud.len();
-        Ok((cloud, report))
+        let cloud = PointCloud::of_kind(positions, colors, role.kind())?;
+        self.drop_pooled(cloud, report, dropout_rng)
     }
 
     /// The MRP and action streams' clouds from the context and current clouds, the

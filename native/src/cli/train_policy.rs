@@ -272,7 +272,17 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     if args.resume && variant != args.variant {
         tracing::warn!(saved = ?variant, asked = ?args.variant, "resuming the saved run's variant");
     }
-    let (demos, source) = load_demonstrations(args)?;
+    let (loaded, source) = load_demonstrations(args)?;
+    // Checked before the store takes them, so a demonstration too short to train on is named
+    // with its task, as the replay below reports it.
+    DemoReplay::new(&loaded, args.seed)?;
+    // In a store, which keeps each frame's voxel index: the batches pool each frame from it
+    // instead of from every pixel (`pipeline::VoxelIndex`).
+    let mut store = DemoStore::new();
+    for demo in loaded {
+        store.add(demo).context("storing the demonstrations")?;
+    }
+    let demos = store.demonstrations();
     let holdout = match &args.holdout {
         Some(dir) if args.demos.as_deref().is_some_and(|d| same_folder(d, dir)) => {
             bail!(
@@ -356,17 +366,11 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let pipeline = state.pipeline();
     // A resumed run draws fresh samples instead of replaying the ones it already saw.
     let mut replay = DemoReplay::new(
-        &demos,
+        demos,
         args.seed ^ trainer.steps.wrapping_mul(0x9E37_79B9_7F4A_7C15),
     )?;
     let mut rng = Rng::seed_from_u64(args.seed).fork(trainer.steps);
     let plan = SamplingPlan::default();
-    // The same demonstrations in a store, which keeps each frame's voxel index: the batches
-    // pool each frame from it instead of from every pixel (`pipeline::VoxelIndex`).
-    let mut store = DemoStore::new();
-    for demo in &demos {
-        store.add(demo.clone()).context("storing the demonstrations")?;
-    }
 
     let mut losses_file = open_csv(
         &out.join("losses.csv"),
@@ -476,7 +480,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let elapsed = started.elapsed().as_secs_f64();
     let fit = fit_report(
         &trainer.model.valid(),
-        &demos,
+        demos,
         &pipeline,
         FIT_DRAWS,
         args.seed,

@@ -17,7 +17,7 @@
 
 use super::{CloudPipeline, FrameReport, FrameRole, PipelineError};
 use crate::camera::{Intrinsics, RgbdImage, RigidTransform, try_for_each_in_range, unproject_pixel};
-use crate::cloud::{CloudError, PointCloud, checked_inverse, drop_points, voxel_key};
+use crate::cloud::{CloudError, PointCloud, checked_inverse, voxel_key};
 use crate::demo::Observation;
 use crate::geometry::Pose;
 use crate::rng::Rng;
@@ -161,13 +161,11 @@ impl VoxelIndex {
                 given: image.pixel_count(),
             });
         }
-        let mut noise_rng = rng.fork(1);
-        let mut pool_rng = rng.fork(2);
-        let mut dropout_rng = rng.fork(3);
-        let noise = pipeline
-            .augmentation
-            .smooth_noise
-            .map(|n| n.field(image.width(), image.height(), &mut noise_rng));
+        let super::FrameDraws {
+            noise,
+            pool: mut pool_rng,
+            dropout: dropout_rng,
+        } = pipeline.frame_draws(image, rng);
         let transform = RigidTransform::new(base_from_camera);
         let rgb = image.rgb();
         let mut positions = Vec::with_capacity(self.voxels());
@@ -186,25 +184,14 @@ impl VoxelIndex {
             positions.push(transform.apply(p));
             colors.push([rgb[pixel * 3], rgb[pixel * 3 + 1], rgb[pixel * 3 + 2]]);
         }
-        let mut cloud = PointCloud::of_kind(positions, colors, role.kind())?;
-        let mut report = FrameReport {
+        let cloud = PointCloud::of_kind(positions, colors, role.kind())?;
+        let report = FrameReport {
             pixels: self.image_pixels,
             with_depth: self.with_depth,
             in_range: self.in_range(),
-            pooled: cloud.len(),
-            after_dropout: 0,
+            ..FrameReport::default()
         };
-        if let Some(p) = pipeline.augmentation.point_dropout {
-            cloud = drop_points(&cloud, p, &mut dropout_rng)?;
-            if cloud.is_empty() {
-                return Err(CloudError::Empty {
-                    stage: "point dropout",
-                }
-                .into());
-            }
-        }
-        report.after_dropout = cloud.len();
-        Ok((cloud, report))
+        pipeline.drop_pooled(cloud, report, dropout_rng)
     }
 }
 

@@ -3,7 +3,7 @@
 
 use burn::prelude::*;
 use burn::tensor::wgpu::WgpuBackend;
-use burn::tensor::wgpu::wgpu::DeviceType;
+use burn::tensor::wgpu::wgpu::{self, AdapterInfo, DeviceType};
 use clap::ValueEnum;
 
 /// Where the networks run.
@@ -114,11 +114,7 @@ pub fn select(choice: DeviceChoice) -> Result<SelectedDevice, DeviceError> {
             SelectedDevice { device, description }
         }
         DeviceChoice::Auto => match auto_gpu() {
-            Ok((
-                device,
-                description,
-                DeviceType::DiscreteGpu | DeviceType::IntegratedGpu | DeviceType::VirtualGpu,
-            )) => SelectedDevice { device, description },
+            Ok((device, description, kind)) if is_hardware(kind) => SelectedDevice { device, description },
             Ok((_, description, _)) => {
                 tracing::debug!(%description, "not a hardware GPU; using the CPU");
                 flex()
@@ -131,14 +127,59 @@ pub fn select(choice: DeviceChoice) -> Result<SelectedDevice, DeviceError> {
     })
 }
 
-/// The GPU `auto` tries first: CUDA where it is built in and answers, else wgpu's adapter.
+/// The GPU `auto` tries first: CUDA where it is built in and answers, else wgpu's adapter
+/// where the platform's compute API lists a hardware one.
 fn auto_gpu() -> Result<(Device, String, DeviceType), DeviceError> {
     #[cfg(feature = "cuda")]
     match cuda_device() {
         Ok((device, description)) => return Ok((device, description, DeviceType::DiscreteGpu)),
         Err(e) => tracing::debug!(error = %e, "no CUDA GPU; trying wgpu"),
     }
+    let adapters = native_adapters();
+    if !adapters.iter().any(|a| is_hardware(a.device_type)) {
+        let found: Vec<String> = adapters
+            .iter()
+            .map(|a| format!("{} ({:?})", a.name, a.device_type))
+            .collect();
+        return Err(DeviceError::Wgpu(if found.is_empty() {
+            "no adapter".to_owned()
+        } else {
+            format!("no hardware adapter, only {}", found.join(", "))
+        }));
+    }
     wgpu_device()
+}
+
+/// A GPU of its own, not a software rasterizer: a CPU emulating a GPU loses to flex.
+fn is_hardware(kind: DeviceType) -> bool {
+    matches!(
+        kind,
+        DeviceType::DiscreteGpu | DeviceType::IntegratedGpu | DeviceType::VirtualGpu
+    )
+}
+
+/// The adapters the platform's compute API lists, asked without making a device. Once made,
+/// a burn wgpu device lives as long as the process, with its server thread (which wakes to
+/// poll while idle) and, for a software adapter, the driver's worker threads: on a machine
+/// without a GPU `auto` would leave them running beside the CPU backend it then picks, which
+/// cost the main job about 5 % of the two cores (the thread's own processor time,
+/// BENCHMARKS.md, "Side by side").
+fn native_adapters() -> Vec<AdapterInfo> {
+    let backends = if cfg!(target_os = "macos") {
+        wgpu::Backends::METAL
+    } else if cfg!(target_os = "windows") {
+        wgpu::Backends::DX12
+    } else {
+        wgpu::Backends::VULKAN
+    };
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+        backends,
+        ..wgpu::InstanceDescriptor::new_without_display_handle()
+    });
+    futures::executor::block_on(instance.enumerate_adapters(backends))
+        .iter()
+        .map(wgpu::Adapter::get_info)
+        .collect()
 }
 
 /// burn 0.22 deprecates ndarray in favour of flex, but the issue tracker's CI contract names
@@ -146,4 +187,48 @@ fn auto_gpu() -> Result<(Device, String, DeviceType), DeviceError> {
 #[allow(deprecated)]
 pub fn ndarray() -> Device {
     Device::ndarray()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// This process's threads that serve a device: cubecl names them `DSU-…` and `DSD-…`.
+    fn device_server_threads() -> Vec<String> {
+        std::fs::read_dir("/proc/self/task")
+            .map(|tasks| {
+                tasks
+                    .flatten()
+                    .filter_map(|t| std::fs::read_to_string(t.path().join("comm")).ok())
+                    .map(|name| name.trim().to_owned())
+                    .filter(|name| name.starts_with("DSU-") || name.starts_with("DSD-"))
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
+    /// `auto` on a machine whose compute API offers no hardware adapter (here: none, or
+    /// Mesa's lavapipe, which the setup installs) settles on flex and leaves no wgpu device
+    /// behind it; before, it made one on the software adapter to read its kind, and that
+    /// device's server thread polled for the rest of the run. Where a GPU is listed, `auto`
+    /// takes it.
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn auto_without_a_hardware_gpu_runs_on_flex_and_starts_no_device_server() {
+        let selected = select(DeviceChoice::Auto).expect("auto always has a device");
+        if native_adapters().iter().any(|a| is_hardware(a.device_type)) {
+            assert!(
+                selected.description.starts_with("wgpu"),
+                "{}",
+                selected.description
+            );
+            return;
+        }
+        assert_eq!(selected.description, "flex (CPU)");
+        let sum = Tensor::<1>::ones([4], &selected.device)
+            .sum()
+            .into_scalar::<f32>();
+        assert_eq!(sum, 4.0);
+        assert_eq!(device_server_threads(), Vec::<String>::new());
+    }
 }

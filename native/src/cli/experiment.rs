@@ -59,6 +59,15 @@ pub struct CommonArgs {
     #[arg(long)]
     pub mrp_locality_cost: Option<f32>,
 
+    /// SANER's critic learning rate, in place of the profile's (quick 1e-3, paper 1e-4).
+    #[arg(long, value_name = "RATE")]
+    pub critic_learning_rate: Option<f64>,
+
+    /// SANER's consecutive drift checks that must find drift before a module is created, in
+    /// place of the profile's (quick 1, paper 2); RESULTS.md, "The drift check", measures both.
+    #[arg(long, value_name = "N")]
+    pub drift_checks: Option<usize>,
+
     /// Where the end-effector box is cut from the context frame, for every learner:
     /// `current` (the current pose, from both frames) or `each-frame` (each frame's own
     /// gripper pose, so the context keeps the object being grasped); overrides the profile
@@ -182,6 +191,18 @@ impl CommonArgs {
                 bail!("--mrp-locality-cost must be a finite, non-negative weight, not {v}");
             }
             p.mrp_locality = Some(v);
+        }
+        if let Some(v) = self.critic_learning_rate {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("--critic-learning-rate must be a finite, positive rate, not {v}");
+            }
+            p.critic_learning_rate = v;
+        }
+        if let Some(v) = self.drift_checks {
+            if v == 0 {
+                bail!("--drift-checks must be at least 1");
+            }
+            p.drift_checks = v;
         }
         if let Some(v) = self.prism_pose {
             p.prism_pose = v;

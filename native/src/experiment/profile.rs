@@ -88,6 +88,15 @@ pub struct Profile {
     /// which had none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gripper_shift: Option<[f32; 3]>,
+    /// SANER's consecutive drift checks to create a module
+    /// (`SanerConfig::drift_checks_to_create`). Absent in results written before it was a
+    /// choice, which made modules on one.
+    #[serde(default = "one_check")]
+    pub drift_checks: usize,
+}
+
+fn one_check() -> usize {
+    1
 }
 
 impl Profile {
@@ -102,9 +111,15 @@ impl Profile {
                 context_voxel: 0.06,
                 lattice_spacing: 0.04,
                 width: 320,
-                // A hundred updates per task instead of 2,500: the paper's rates would barely
-                // move the networks.
+                // A hundred updates per task instead of 2,500: the paper's rate would barely
+                // move the policy.
                 policy_learning_rate: 1e-3,
+                // Ten times the paper's, with the policy's. At the paper's 1e-4 and two checks
+                // to create, SANER made no module inside a task at 2,400 timesteps a task,
+                // where 1e-3 made four in the first; but at this profile's 600 the slow critic
+                // picked modules worse (a frozen one active on later tasks, so no policy
+                // learning) and SANER's R_final fell from 0.27 ± 0.11 to 0.08 ± 0.11 over
+                // the main job's three seeds (RESULTS.md, "The drift check").
                 critic_learning_rate: 1e-3,
                 // The paper's per-learner values. An MRP locality of 1e4 makes the MRP follow a
                 // moved bottle after 1,500 updates (RESULTS.md, "The MRP follows the object
@@ -119,6 +134,11 @@ impl Profile {
                 target_shift: None,
                 colour_jitter: None,
                 gripper_shift: None,
+                // One, as the paper's rule reads. Two put every module 80 timesteps after a
+                // switch and none inside a task, but left switches unseen and scored R_final
+                // 0.20 ± 0.13 against 0.27 ± 0.11 over the main job's three seeds, within
+                // their spread (RESULTS.md, "The drift check"); `--drift-checks` sets it.
+                drift_checks: 1,
             },
             ProfileName::Paper => Self {
                 name: ProfileName::Paper,
@@ -135,6 +155,10 @@ impl Profile {
                 target_shift: None,
                 colour_jitter: None,
                 gripper_shift: None,
+                // Two: at the paper's critic rate and 2,400 timesteps a task, one check made
+                // two modules inside the first task and two checks none (RESULTS.md, "The
+                // drift check"); the paper's 10,000 hold four times the checks.
+                drift_checks: 2,
             },
         }
     }
@@ -215,6 +239,7 @@ impl Profile {
             activation_decay: per_timestep(paper.activation_decay),
             upper_bound_decay: per_timestep(paper.upper_bound_decay),
             exchange_probability,
+            drift_checks_to_create: self.drift_checks,
             ..paper
         }
     }
@@ -288,6 +313,33 @@ mod tests {
     /// Timesteps until `factor`, decaying by `gamma` a timestep, falls below 1.
     fn until_below_one(factor: f64, gamma: f32) -> f64 {
         factor.ln() / -f64::from(gamma).ln()
+    }
+
+    /// `--drift-checks` reaches SANER; the quick profile keeps the paper's one check, the
+    /// paper profile two, and results written before the setting read as one.
+    #[test]
+    fn the_drift_checks_reach_saner_and_older_results_read_one() {
+        assert_eq!(
+            Profile::named(ProfileName::Quick)
+                .saner_config()
+                .drift_checks_to_create,
+            1
+        );
+        assert_eq!(
+            Profile::named(ProfileName::Paper)
+                .saner_config()
+                .drift_checks_to_create,
+            2
+        );
+        let set = Profile {
+            drift_checks: 3,
+            ..Profile::named(ProfileName::Quick)
+        };
+        assert_eq!(set.saner_config().drift_checks_to_create, 3);
+        let mut older = serde_json::to_value(Profile::named(ProfileName::Paper)).unwrap();
+        older.as_object_mut().unwrap().remove("drift_checks");
+        let read: Profile = serde_json::from_value(older).unwrap();
+        assert_eq!(read.drift_checks, 1);
     }
 
     /// `--mrp-locality-cost` gives every learner one MRP locality and keeps the rest of each

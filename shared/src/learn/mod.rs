@@ -168,6 +168,10 @@ pub enum LearnEvent {
         upper: f32,
         /// f_ub, which widens the upper bound.
         upper_bound_factor: f32,
+        /// Consecutive checks of this module, this one included, that found drift (0: none
+        /// now). A module is created when it reaches `SanerConfig::drift_checks_to_create`.
+        #[serde(default)]
+        drift_streak: usize,
     },
     /// The active module did better than its anchor expected: the anchor moved to it.
     AnchorUpdated {

@@ -71,6 +71,24 @@ pub struct SanerConfig {
     /// nothing, lags its quickly learning policy — the lag the factor exists for.
     #[serde(default)]
     pub first_module_is_new: bool,
+    /// Consecutive drift checks of the active module, each on its own step's new frames,
+    /// that must find drift before a module is created. 1 is the paper's rule as it reads;
+    /// more is chosen where the critic's readings are noisy: one check's two critics disagree
+    /// by more than the critic's predicted uncertainty every few checks within one task at
+    /// some rates, since the live critic's output moves by a few tenths between checks while
+    /// it trains and the anchor's frozen one does not, and the uncertainty on some frames is
+    /// a few hundredths. A task switch keeps the anchor above the bound on the checks after
+    /// it, so each further check costs one activation period of delay and nothing of the old
+    /// skill: creation puts the source back to its anchor. Measured (RESULTS.md, "The drift
+    /// check"): at the paper's critic rate and 2,400 timesteps a task, one check made two
+    /// modules inside the first task and two checks none; at the main job's 600 two checks
+    /// scored lower. The paper profile asks for two, the quick profile one.
+    #[serde(default = "one_check")]
+    pub drift_checks_to_create: usize,
+}
+
+fn one_check() -> usize {
+    1
 }
 
 impl Default for SanerConfig {
@@ -103,6 +121,7 @@ impl Default for SanerConfig {
             max_modules: 8,
             copy_replay_on_create: true,
             first_module_is_new: true,
+            drift_checks_to_create: 1,
         }
     }
 }
@@ -226,6 +245,9 @@ pub struct SanerState {
     pub period_timesteps: u64,
     /// The module chosen for the current evaluation episode.
     pub episode_module: Option<usize>,
+    /// Consecutive drift checks of the active module that found drift, with no creation yet.
+    #[serde(default)]
+    pub drift_streak: usize,
 }
 
 /// SANER (the paper's section 3): an ensemble of ABIP modules that picks, anchors, creates and
@@ -239,7 +261,8 @@ pub struct SanerState {
 ///    between creating a module and not; the batch's 4 make that decision on 20 clouds).
 ///    v_anchor < v - |u|: the anchor moves to the
 ///    module's current state. v_anchor > v + 2 (1 + f_ub) |u| (the anchor expected better
-///    than the module now manages even allowing for its uncertainty): a copy of the module
+///    than the module now manages even allowing for its uncertainty) on
+///    [`SanerConfig::drift_checks_to_create`] consecutive checks of it: a copy of the module
 ///    goes on learning as a new module (f_act += 100, f_ub += 5) and the module itself goes
 ///    back to its anchor, policy and critic, with its policy frozen (f_ub += 100, so it does
 ///    not fire again at once). Inferred: the paper says the clone's source is reset and frozen
@@ -262,6 +285,42 @@ pub struct Saner {
     pub state: SanerState,
     pub networks: Networks,
     device: Device,
+}
+
+/// What a drift check decides.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum DriftDecision {
+    /// The module did better than its anchor expected: the anchor moves to it.
+    MoveAnchor,
+    /// Drift, on enough consecutive checks: a module is created.
+    Create,
+    /// Neither, or drift not yet on enough checks.
+    Keep,
+}
+
+/// The drift check's rule on the anchor's score against the band `[lower, upper]`: below it
+/// the anchor moves, above it on `checks_to_create` consecutive checks (`streak` before this
+/// one) a module is created. Returns the decision and this check's streak (0 where it found
+/// no drift).
+pub(crate) fn drift_decision(
+    anchor_score: f32,
+    lower: f32,
+    upper: f32,
+    streak: usize,
+    checks_to_create: usize,
+) -> (DriftDecision, usize) {
+    if anchor_score < lower {
+        (DriftDecision::MoveAnchor, 0)
+    } else if anchor_score > upper {
+        let streak = streak + 1;
+        if streak >= checks_to_create.max(1) {
+            (DriftDecision::Create, streak)
+        } else {
+            (DriftDecision::Keep, streak)
+        }
+    } else {
+        (DriftDecision::Keep, 0)
+    }
 }
 
 /// The mean score and mean |uncertainty| over a batch of passes.
@@ -477,6 +536,18 @@ impl Saner {
         let (v_anchor, _) = mean_score(&module.anchor.critic.valid(), &cloud, &gripper)?;
         let lower = v - self.config.lower_bound_scale * u;
         let upper = v + self.config.upper_bound_scale * (1.0 + module.factors.upper_bound) * u;
+        let (decision, streak) = drift_decision(
+            v_anchor,
+            lower,
+            upper,
+            self.state.drift_streak,
+            self.config.drift_checks_to_create,
+        );
+        self.state.drift_streak = if decision == DriftDecision::Create {
+            0
+        } else {
+            streak
+        };
         let mut events = vec![LearnEvent::DriftChecked {
             timestep,
             module: active,
@@ -487,8 +558,9 @@ impl Saner {
             lower,
             upper,
             upper_bound_factor: module.factors.upper_bound,
+            drift_streak: streak,
         }];
-        if v_anchor < lower {
+        if decision == DriftDecision::MoveAnchor {
             let m = &mut self.modules[active];
             m.anchor = Anchor {
                 policy: m.policy.model.clone(),
@@ -501,7 +573,7 @@ impl Saner {
                 score: v,
                 anchor_score: v_anchor,
             });
-        } else if v_anchor > upper {
+        } else if decision == DriftDecision::Create {
             if self.modules.len() >= self.config.max_modules {
                 events.push(LearnEvent::CreationRefused {
                     timestep,
@@ -567,6 +639,10 @@ impl Saner {
                 module: active,
                 samples,
             });
+        }
+        if self.state.active != Some(active) {
+            // A streak is one module's: another module's checks start their own.
+            self.state.drift_streak = 0;
         }
         self.state.active = Some(active);
         self.state.next_activation = self.state.timesteps + self.config.activation_every.max(1);

@@ -519,3 +519,64 @@ fn a_stores_transitions_pool_each_frame_from_its_own_index_built_once() {
             .is_none()
     );
 }
+
+/// One check above the band does not create a module where the setting asks for two in a
+/// row; a check inside the band between two above it starts the count again; a check below
+/// the band moves the anchor and ends the streak. With one check (the paper's rule read
+/// literally) the first check above the band creates.
+#[test]
+fn a_module_is_created_only_after_the_checks_in_a_row_the_setting_asks_for() {
+    use super::saner::{DriftDecision, drift_decision};
+    let (lower, upper) = (1.0, 1.5);
+    let run = |anchor_scores: &[f32], checks: usize| -> Vec<(DriftDecision, usize)> {
+        let mut streak = 0;
+        anchor_scores
+            .iter()
+            .map(|&v_anchor| {
+                let (decision, this) = drift_decision(v_anchor, lower, upper, streak, checks);
+                streak = if decision == DriftDecision::Create {
+                    0
+                } else {
+                    this
+                };
+                (decision, this)
+            })
+            .collect()
+    };
+    use DriftDecision::{Create, Keep, MoveAnchor};
+    let checks = [1.6, 1.2, 1.7, 1.8, 1.9, 0.5, 1.6];
+    assert_eq!(
+        run(&checks, 2),
+        vec![
+            (Keep, 1),
+            (Keep, 0),
+            (Keep, 1),
+            (Create, 2),
+            (Keep, 1),
+            (MoveAnchor, 0),
+            (Keep, 1)
+        ]
+    );
+    assert_eq!(
+        run(&checks, 1),
+        vec![
+            (Create, 1),
+            (Keep, 0),
+            (Create, 1),
+            (Create, 1),
+            (Create, 1),
+            (MoveAnchor, 0),
+            (Create, 1)
+        ]
+    );
+    assert_eq!(SanerConfig::default().drift_checks_to_create, 1);
+    // A library saved before the setting existed made its modules on one check.
+    let mut saved = serde_json::to_value(SanerConfig {
+        drift_checks_to_create: 2,
+        ..SanerConfig::default()
+    })
+    .unwrap();
+    saved.as_object_mut().unwrap().remove("drift_checks_to_create");
+    let loaded: SanerConfig = serde_json::from_value(saved).unwrap();
+    assert_eq!(loaded.drift_checks_to_create, 1);
+}

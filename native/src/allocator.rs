@@ -20,9 +20,10 @@
 /// mapped and unmapped again within the step. Its pages faulted in on first touch, and in a
 /// process whose other threads run on the other cores every such fault also flushed their
 /// TLBs: the main job, two learners side by side, took 0.8 to 1.9 million page faults at 80
-/// timesteps a task and 0.13 million with a 64 MiB pad (BENCHMARKS.md, "Side by side"). The pad also makes the main heap grow by 64
-/// MiB at a time, which reserves address space, not memory. Call it first in `main`, before
-/// any thread starts. Does nothing where the allocator is not glibc's.
+/// timesteps a task and 0.13 million with a 64 MiB pad (BENCHMARKS.md, "Side by side"). The
+/// pad also makes the main heap grow by 64 MiB at a time, which reserves address space, not
+/// memory. Call it first in `main`, before any thread starts. Does nothing where the
+/// allocator is not glibc's.
 #[allow(unsafe_code)]
 pub fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]

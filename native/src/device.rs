@@ -165,12 +165,10 @@ fn is_hardware(kind: DeviceType) -> bool {
 /// cost the main job about 5 % of the two cores (the thread's own processor time,
 /// BENCHMARKS.md, "Side by side").
 fn native_adapters() -> Vec<AdapterInfo> {
-    let backends = if cfg!(target_os = "macos") {
-        wgpu::Backends::METAL
-    } else if cfg!(target_os = "windows") {
-        wgpu::Backends::DX12
-    } else {
-        wgpu::Backends::VULKAN
+    let backends = match native_api() {
+        WgpuBackend::Metal => wgpu::Backends::METAL,
+        WgpuBackend::Dx12 => wgpu::Backends::DX12,
+        _ => wgpu::Backends::VULKAN,
     };
     let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
         backends,

@@ -91,12 +91,8 @@ pub struct Profile {
     /// SANER's consecutive drift checks to create a module
     /// (`SanerConfig::drift_checks_to_create`). Absent in results written before it was a
     /// choice, which made modules on one.
-    #[serde(default = "one_check")]
+    #[serde(default = "saner_shared::learn::paper_drift_checks")]
     pub drift_checks: usize,
-}
-
-fn one_check() -> usize {
-    1
 }
 
 impl Profile {

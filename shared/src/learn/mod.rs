@@ -16,7 +16,9 @@ mod training;
 pub use clear::{Clear, ClearConfig};
 pub use ewc::{Ewc, EwcConfig, EwcTask, ParamVector, parameter_vectors};
 pub use reservoir::Reservoir;
-pub use saner::{Anchor, Saner, SanerConfig, SanerModule, SanerState, UncertaintyFactors};
+pub use saner::{
+    Anchor, Saner, SanerConfig, SanerModule, SanerState, UncertaintyFactors, paper_drift_checks,
+};
 pub use stream::{DemoStore, FrameRef, StreamError};
 pub use training::{BATCH, LearnerConfig, TaskProgress, task_rng, train_task};
 

@@ -83,11 +83,13 @@ pub struct SanerConfig {
     /// check"): at the paper's critic rate and 2,400 timesteps a task, one check made two
     /// modules inside the first task and two checks none; at the main job's 600 two checks
     /// scored lower. The paper profile asks for two, the quick profile one.
-    #[serde(default = "one_check")]
+    #[serde(default = "paper_drift_checks")]
     pub drift_checks_to_create: usize,
 }
 
-fn one_check() -> usize {
+/// The paper's rule: one drift check creates a module. What a config, library or results
+/// file written before [`SanerConfig::drift_checks_to_create`] existed ran.
+pub fn paper_drift_checks() -> usize {
     1
 }
 
@@ -121,7 +123,7 @@ impl Default for SanerConfig {
             max_modules: 8,
             copy_replay_on_create: true,
             first_module_is_new: true,
-            drift_checks_to_create: 1,
+            drift_checks_to_create: paper_drift_checks(),
         }
     }
 }

@@ -9,6 +9,7 @@ use crate::experiment::{
 use crate::sim::task::Task;
 use anyhow::bail;
 use clap::{Args, Subcommand};
+use saner_shared::learn::FrozenDrift;
 use saner_shared::pipeline::PrismPose;
 use std::path::PathBuf;
 
@@ -67,6 +68,13 @@ pub struct CommonArgs {
     /// place of the profile's (quick 1, paper 2); RESULTS.md, "The drift check", measures both.
     #[arg(long, value_name = "N")]
     pub drift_checks: Option<usize>,
+
+    /// What SANER does when the drift check finds drift on a frozen module: `create` (the
+    /// paper's rule as it reads: a copy of it learns on) or `reselect` (no module; the
+    /// activation picks again). Overrides the profile's (both profiles: reselect);
+    /// RESULTS.md, "A frozen module's drift", measures both.
+    #[arg(long, value_name = "RULE")]
+    pub frozen_drift: Option<FrozenDrift>,
 
     /// Where the end-effector box is cut from the context frame, for every learner:
     /// `current` (the current pose, from both frames) or `each-frame` (each frame's own
@@ -203,6 +211,9 @@ impl CommonArgs {
                 bail!("--drift-checks must be at least 1");
             }
             p.drift_checks = v;
+        }
+        if let Some(v) = self.frozen_drift {
+            p.frozen_drift = v;
         }
         if let Some(v) = self.prism_pose {
             p.prism_pose = v;

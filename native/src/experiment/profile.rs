@@ -6,7 +6,9 @@ use crate::robot::kinematics::IkOptions;
 use crate::sim::SimConfig;
 use clap::ValueEnum;
 use saner_shared::cloud::EndEffectorPrism;
-use saner_shared::learn::{ClearConfig, EwcConfig, LearnerConfig, LearnerSettings, Networks, SanerConfig};
+use saner_shared::learn::{
+    ClearConfig, EwcConfig, FrozenDrift, LearnerConfig, LearnerSettings, Networks, SanerConfig,
+};
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipLossWeights, AbipVariant};
 use saner_shared::pipeline::{Augmentation, CloudPipeline, ColourJitter, PrismPose, TargetShift};
@@ -93,6 +95,10 @@ pub struct Profile {
     /// choice, which made modules on one.
     #[serde(default = "saner_shared::learn::paper_drift_checks")]
     pub drift_checks: usize,
+    /// What SANER does on drift of a frozen module (`SanerConfig::frozen_drift`). Absent in
+    /// results written before it was a choice, which copied it.
+    #[serde(default)]
+    pub frozen_drift: FrozenDrift,
 }
 
 impl Profile {
@@ -135,6 +141,12 @@ impl Profile {
                 // 0.20 ± 0.13 against 0.27 ± 0.11 over the main job's three seeds, within
                 // their spread (RESULTS.md, "The drift check"); `--drift-checks` sets it.
                 drift_checks: 1,
+                // No copy of a frozen module: over the main job's three seeds SANER's R_final
+                // was 0.26 ± 0.04 against 0.27 ± 0.11 with the copies, its modules 5, 4, 4
+                // against 6, 4, 5 and none made from a frozen one (two were); at 2,400
+                // timesteps a task the copies took four of the seven modules created, three
+                // restarting the second task (RESULTS.md, "A frozen module's drift").
+                frozen_drift: FrozenDrift::Reselect,
             },
             ProfileName::Paper => Self {
                 name: ProfileName::Paper,
@@ -155,6 +167,10 @@ impl Profile {
                 // two modules inside the first task and two checks none (RESULTS.md, "The
                 // drift check"); the paper's 10,000 hold four times the checks.
                 drift_checks: 2,
+                // As the quick profile, for the reason that weighs more the longer a task is:
+                // each copy of a frozen module restarts the task it drifted on from the old
+                // skill and takes a place in the ensemble.
+                frozen_drift: FrozenDrift::Reselect,
             },
         }
     }
@@ -236,6 +252,7 @@ impl Profile {
             upper_bound_decay: per_timestep(paper.upper_bound_decay),
             exchange_probability,
             drift_checks_to_create: self.drift_checks,
+            frozen_drift: self.frozen_drift,
             ..paper
         }
     }
@@ -309,6 +326,28 @@ mod tests {
     /// Timesteps until `factor`, decaying by `gamma` a timestep, falls below 1.
     fn until_below_one(factor: f64, gamma: f32) -> f64 {
         factor.ln() / -f64::from(gamma).ln()
+    }
+
+    /// The frozen-drift rule reaches SANER; both profiles reselect, and results written
+    /// before the setting read as the paper's rule, which copied frozen modules.
+    #[test]
+    fn the_frozen_drift_rule_reaches_saner_and_older_results_read_the_papers() {
+        for name in [ProfileName::Quick, ProfileName::Paper] {
+            assert_eq!(
+                Profile::named(name).saner_config().frozen_drift,
+                FrozenDrift::Reselect
+            );
+        }
+        let set = Profile {
+            frozen_drift: FrozenDrift::Create,
+            ..Profile::named(ProfileName::Quick)
+        };
+        assert_eq!(set.saner_config().frozen_drift, FrozenDrift::Create);
+        let mut older = serde_json::to_value(Profile::named(ProfileName::Quick)).unwrap();
+        older.as_object_mut().unwrap().remove("frozen_drift");
+        let read: Profile = serde_json::from_value(older).unwrap();
+        assert_eq!(read.frozen_drift, FrozenDrift::Create);
+        assert_eq!(read.saner_config().frozen_drift, FrozenDrift::Create);
     }
 
     /// `--drift-checks` reaches SANER; the quick profile keeps the paper's one check, the

@@ -17,7 +17,7 @@ pub use clear::{Clear, ClearConfig};
 pub use ewc::{Ewc, EwcConfig, EwcTask, ParamVector, parameter_vectors};
 pub use reservoir::Reservoir;
 pub use saner::{
-    Anchor, Saner, SanerConfig, SanerModule, SanerState, UncertaintyFactors, paper_drift_checks,
+    Anchor, FrozenDrift, Saner, SanerConfig, SanerModule, SanerState, UncertaintyFactors, paper_drift_checks,
 };
 pub use stream::{DemoStore, FrameRef, StreamError};
 pub use training::{BATCH, LearnerConfig, TaskProgress, task_rng, train_task};
@@ -191,8 +191,15 @@ pub enum LearnEvent {
         score: f32,
         anchor_score: f32,
     },
-    /// Drift was detected but the ensemble is at its maximum size.
-    CreationRefused { timestep: u64, module: usize },
+    /// Drift was detected on `module` and no module was created, for `reason`.
+    CreationRefused {
+        timestep: u64,
+        module: usize,
+        /// Absent in events written before a frozen module's drift could be refused, when the
+        /// ensemble's size was the only reason.
+        #[serde(default)]
+        reason: CreationRefusal,
+    },
     /// The active module swapped `samples` replay frames with each other module.
     Exchanged {
         timestep: u64,
@@ -201,6 +208,17 @@ pub enum LearnEvent {
     },
     /// EWC closed a task: θ* and the Fisher diagonal are stored.
     TaskConsolidated { timestep: u64, task: usize },
+}
+
+/// Why a drift check's creation did not happen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CreationRefusal {
+    /// The ensemble is at `SanerConfig::max_modules`.
+    #[default]
+    EnsembleFull,
+    /// The module is frozen and `SanerConfig::frozen_drift` is `Reselect`.
+    FrozenModule,
 }
 
 /// What one training step did.

@@ -2,8 +2,8 @@
 // exchange) reads as the appendix gives it.
 
 use super::{
-    ContinualLearner, DemoStore, FrameRef, LearnError, LearnEvent, LearnerDecision, LearnerSettings, Method,
-    ModuleScore, Networks, Reservoir, StepReport, act_with, finite,
+    ContinualLearner, CreationRefusal, DemoStore, FrameRef, LearnError, LearnEvent, LearnerDecision,
+    LearnerSettings, Method, ModuleScore, Networks, Reservoir, StepReport, act_with, finite,
 };
 use crate::demo::Observation;
 use crate::model::batch::CloudBatch;
@@ -85,6 +85,63 @@ pub struct SanerConfig {
     /// scored lower. The paper profile asks for two, the quick profile one.
     #[serde(default = "paper_drift_checks")]
     pub drift_checks_to_create: usize,
+    /// What drift on a frozen module does. The paper's creation rule names no exception
+    /// ([`FrozenDrift::Create`], what a config written before this existed read); see
+    /// [`FrozenDrift::Reselect`] for why it is a choice.
+    #[serde(default)]
+    pub frozen_drift: FrozenDrift,
+}
+
+/// What a drift check that finds drift on a frozen module does.
+///
+/// A frozen module's policy no longer trains; its critic trains only while the module is
+/// active. So on a later task its critic, which has met that task's frames only through the
+/// few exchanged samples it never trains on while inactive, still expects its skill to work
+/// there, and once the learning module's activation bonus has faded the frozen module wins
+/// activations; while active its critic learns the truth and its score falls under its
+/// anchor's. The paper's rule then copies it: the copy starts the task again from the old
+/// skill and the module that was learning the task is passed over (RESULTS.md, "A frozen
+/// module's drift": at 2,400 timesteps a task four of the seven modules created came from
+/// frozen ones, three of them from the first, each restarting the second task).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FrozenDrift {
+    /// The paper's rule as it reads: drift on any active module creates a copy of it.
+    #[default]
+    Create,
+    /// Chosen: drift on a frozen module creates nothing (logged as a refused creation) and
+    /// the activation on the same step picks again, the frozen module's critic now lower.
+    /// Creation exists so that a learning policy's skill is kept before the new task
+    /// overwrites it; a frozen policy cannot be overwritten, so a copy of it keeps nothing the
+    /// ensemble does not have. A new task still makes a module, from the module that learns
+    /// it, as soon as that one is active and its own check finds the drift.
+    Reselect,
+}
+
+impl FrozenDrift {
+    pub const ALL: [Self; 2] = [Self::Create, Self::Reselect];
+
+    /// The name on the command line and in saved settings (serde's kebab-case).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Create => "create",
+            Self::Reselect => "reselect",
+        }
+    }
+}
+
+impl std::str::FromStr for FrozenDrift {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| {
+            let names: Vec<_> = Self::ALL.iter().map(|f| f.name()).collect();
+            format!(
+                "unknown frozen-drift rule {s:?}; the choices are {}",
+                names.join(", ")
+            )
+        })
+    }
 }
 
 /// The paper's rule: one drift check creates a module. What a config, library or results
@@ -124,6 +181,7 @@ impl Default for SanerConfig {
             copy_replay_on_create: true,
             first_module_is_new: true,
             drift_checks_to_create: paper_drift_checks(),
+            frozen_drift: FrozenDrift::Create,
         }
     }
 }
@@ -271,6 +329,8 @@ pub struct SanerState {
 ///    only implicitly ("once a module is cloned, we reset both ... Furthermore, we freeze the
 ///    policy"); resetting the source keeps the old skill as it was last known to work, while
 ///    the copy adapts to the new one.
+///    Drift on a frozen module does the same, or with [`FrozenDrift::Reselect`] nothing but
+///    end the period ([`SanerConfig::frozen_drift`]).
 /// 3. activation, on the same frames (fresh clouds of them): every module's critic, averaged
 ///    over 5 passes of each, gives `v + k_act (1 + f_act) |u|`; the highest wins.
 /// 4. with probability 0.1, the winner swaps a few replay frames with each other module.
@@ -576,10 +636,18 @@ impl Saner {
                 anchor_score: v_anchor,
             });
         } else if decision == DriftDecision::Create {
-            if self.modules.len() >= self.config.max_modules {
+            let refusal = if module.frozen && self.config.frozen_drift == FrozenDrift::Reselect {
+                Some(CreationRefusal::FrozenModule)
+            } else if self.modules.len() >= self.config.max_modules {
+                Some(CreationRefusal::EnsembleFull)
+            } else {
+                None
+            };
+            if let Some(reason) = refusal {
                 events.push(LearnEvent::CreationRefused {
                     timestep,
                     module: active,
+                    reason,
                 });
                 return Ok(events);
             }

@@ -580,3 +580,102 @@ fn a_module_is_created_only_after_the_checks_in_a_row_the_setting_asks_for() {
     let loaded: SanerConfig = serde_json::from_value(saved).unwrap();
     assert_eq!(loaded.drift_checks_to_create, 1);
 }
+
+/// Drift on a frozen module copies it under the paper's rule as it reads, and with
+/// `FrozenDrift::Reselect` creates nothing: the creation is refused with its reason, the
+/// frozen module's policy stays as it was, and the activation on the same step picks again.
+/// The bounds are set so that every check finds drift (an upper bound far below any score,
+/// a lower bound far below it), so the rule alone decides.
+#[test]
+fn drift_on_a_frozen_module_copies_it_only_under_the_rule_that_says_so() {
+    let store = two_tasks();
+    let run = |frozen_drift: FrozenDrift| {
+        let config = SanerConfig {
+            activation_every: 4,
+            lower_bound_scale: 1e6,
+            upper_bound_scale: -1e6,
+            frozen_drift,
+            ..SanerConfig::default()
+        };
+        let device = test_device().autodiff();
+        device.seed(23);
+        let mut saner = Saner::new(config, settings(), small_networks(), &device);
+        // Step 1 makes and activates module 0; step 2's check copies it (it is not frozen)
+        // and freezes it.
+        let first = train_for(&mut saner, &store, vec![0, 1], 2, 5);
+        assert_eq!(created(&first), 1, "{first:?}");
+        assert!(saner.modules[0].frozen && !saner.modules[1].frozen);
+        // The frozen module is the active one when the next check comes, as it is when it
+        // wins an activation on a later task.
+        saner.state.active = Some(0);
+        let frozen_policy = policy_positions(&saner.modules[0].policy.model, &store, &[2]);
+        let events = train_for(&mut saner, &store, vec![2, 3], 1, 6);
+        let checked = events
+            .iter()
+            .any(|e| matches!(e, LearnEvent::DriftChecked { module: 0, .. }));
+        assert!(checked, "the step checks the frozen module: {events:?}");
+        let after = policy_positions(&saner.modules[0].policy.model, &store, &[2]);
+        assert!(
+            largest_move(&frozen_policy, &after) < 1e-6,
+            "a frozen policy never moves"
+        );
+        (saner.modules.len(), events)
+    };
+    let (modules, events) = run(FrozenDrift::Create);
+    assert_eq!(
+        modules, 3,
+        "the paper's rule copies the frozen module: {events:?}"
+    );
+    assert!(events.iter().any(|e| matches!(
+        e,
+        LearnEvent::Created {
+            source: 0,
+            module: 2,
+            ..
+        }
+    )));
+
+    let (modules, events) = run(FrozenDrift::Reselect);
+    assert_eq!(modules, 2, "no copy of a frozen module: {events:?}");
+    assert_eq!(created(&events), 0);
+    assert!(events.iter().any(|e| matches!(
+        e,
+        LearnEvent::CreationRefused {
+            module: 0,
+            reason: CreationRefusal::FrozenModule,
+            ..
+        }
+    )));
+    assert!(
+        events.iter().any(|e| matches!(e, LearnEvent::Activated { .. })),
+        "the activation picks again on the same step: {events:?}"
+    );
+
+    // Settings and events written before the rule existed read as the paper's rule and as the
+    // only refusal there was.
+    let mut saved = serde_json::to_value(SanerConfig {
+        frozen_drift: FrozenDrift::Reselect,
+        ..SanerConfig::default()
+    })
+    .unwrap();
+    saved.as_object_mut().unwrap().remove("frozen_drift");
+    let loaded: SanerConfig = serde_json::from_value(saved).unwrap();
+    assert_eq!(loaded.frozen_drift, FrozenDrift::Create);
+    let older: LearnEvent =
+        serde_json::from_str(r#"{"event":"creation_refused","timestep":8,"module":3}"#).unwrap();
+    assert_eq!(
+        older,
+        LearnEvent::CreationRefused {
+            timestep: 8,
+            module: 3,
+            reason: CreationRefusal::EnsembleFull
+        }
+    );
+    assert_eq!("reselect".parse::<FrozenDrift>(), Ok(FrozenDrift::Reselect));
+    assert!(
+        "copy"
+            .parse::<FrozenDrift>()
+            .unwrap_err()
+            .contains("create, reselect")
+    );
+}

@@ -110,7 +110,8 @@ pub enum FrozenDrift {
     #[default]
     Create,
     /// Chosen: drift on a frozen module creates nothing (logged as a refused creation) and
-    /// the activation on the same step picks again, the frozen module's critic now lower.
+    /// the activation on the same step picks again among all modules, the frozen one with
+    /// the critic it trained while active.
     /// Creation exists so that a learning policy's skill is kept before the new task
     /// overwrites it; a frozen policy cannot be overwritten, so a copy of it keeps nothing the
     /// ensemble does not have. A new task still makes a module, from the module that learns

@@ -16,6 +16,7 @@ pub mod learn;
 pub mod metrics;
 #[cfg(feature = "model")]
 pub mod model;
+mod named_choice;
 pub mod pipeline;
 pub mod rng;
 pub mod ros;

@@ -291,10 +291,7 @@ impl std::str::FromStr for PrismPose {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::ALL.into_iter().find(|p| p.name() == s).ok_or_else(|| {
-            let names: Vec<_> = Self::ALL.iter().map(|p| p.name()).collect();
-            format!("unknown prism pose {s:?}; the choices are {}", names.join(", "))
-        })
+        crate::named_choice::parse(&Self::ALL, Self::name, s, "prism pose")
     }
 }
 

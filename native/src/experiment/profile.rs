@@ -144,8 +144,9 @@ impl Profile {
                 // No copy of a frozen module: over the main job's three seeds SANER's R_final
                 // was 0.26 ± 0.04 against 0.27 ± 0.11 with the copies, its modules 5, 4, 4
                 // against 6, 4, 5 and none made from a frozen one (two were); at 2,400
-                // timesteps a task the copies took four of the seven modules created, three
-                // restarting the second task (RESULTS.md, "A frozen module's drift").
+                // timesteps a task the copies were four to six of each seed's six or seven
+                // modules created, each restarting the second task, and scores were the same
+                // within their spread (RESULTS.md, "A frozen module's drift").
                 frozen_drift: FrozenDrift::Reselect,
             },
             ProfileName::Paper => Self {

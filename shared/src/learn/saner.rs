@@ -101,8 +101,8 @@ pub struct SanerConfig {
 /// activations; while active its critic learns the truth and its score falls under its
 /// anchor's. The paper's rule then copies it: the copy starts the task again from the old
 /// skill and the module that was learning the task is passed over (RESULTS.md, "A frozen
-/// module's drift": at 2,400 timesteps a task four of the seven modules created came from
-/// frozen ones, three of them from the first, each restarting the second task).
+/// module's drift": at 2,400 timesteps a task four to six of each seed's six or seven
+/// modules created came from frozen ones, each restarting the second task).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum FrozenDrift {
@@ -135,13 +135,7 @@ impl std::str::FromStr for FrozenDrift {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| {
-            let names: Vec<_> = Self::ALL.iter().map(|f| f.name()).collect();
-            format!(
-                "unknown frozen-drift rule {s:?}; the choices are {}",
-                names.join(", ")
-            )
-        })
+        crate::named_choice::parse(&Self::ALL, Self::name, s, "frozen-drift rule")
     }
 }
 

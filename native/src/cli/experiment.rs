@@ -9,7 +9,7 @@ use crate::experiment::{
 use crate::sim::task::Task;
 use anyhow::bail;
 use clap::{Args, Subcommand};
-use saner_shared::learn::FrozenDrift;
+use saner_shared::learn::{FrozenDrift, InactiveCritics};
 use saner_shared::pipeline::PrismPose;
 use std::path::PathBuf;
 
@@ -75,6 +75,14 @@ pub struct CommonArgs {
     /// RESULTS.md, "A frozen module's drift", measures both.
     #[arg(long, value_name = "RULE")]
     pub frozen_drift: Option<FrozenDrift>,
+
+    /// Whether the critics of SANER's inactive modules learn: `idle` (the paper's rule: only
+    /// the active module's critic trains) or `learn` (each step, every other module's critic
+    /// also trains on the new frames and as many of its own replay frames, towards its own
+    /// policy's score). Overrides the profile's; RESULTS.md, "Critics that learn while
+    /// inactive", measures both.
+    #[arg(long, value_name = "RULE")]
+    pub inactive_critics: Option<InactiveCritics>,
 
     /// Where the end-effector box is cut from the context frame, for every learner:
     /// `current` (the current pose, from both frames) or `each-frame` (each frame's own
@@ -214,6 +222,9 @@ impl CommonArgs {
         }
         if let Some(v) = self.frozen_drift {
             p.frozen_drift = v;
+        }
+        if let Some(v) = self.inactive_critics {
+            p.inactive_critics = v;
         }
         if let Some(v) = self.prism_pose {
             p.prism_pose = v;

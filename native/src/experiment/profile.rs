@@ -7,7 +7,8 @@ use crate::sim::SimConfig;
 use clap::ValueEnum;
 use saner_shared::cloud::EndEffectorPrism;
 use saner_shared::learn::{
-    ClearConfig, EwcConfig, FrozenDrift, LearnerConfig, LearnerSettings, Networks, SanerConfig,
+    ClearConfig, EwcConfig, FrozenDrift, InactiveCritics, LearnerConfig, LearnerSettings, Networks,
+    SanerConfig,
 };
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipLossWeights, AbipVariant};
@@ -99,6 +100,10 @@ pub struct Profile {
     /// results written before it was a choice, which copied it.
     #[serde(default)]
     pub frozen_drift: FrozenDrift,
+    /// Whether SANER's inactive critics learn (`SanerConfig::inactive_critics`). Absent in
+    /// results written before it was a choice, whose critics learned only while active.
+    #[serde(default)]
+    pub inactive_critics: InactiveCritics,
 }
 
 impl Profile {
@@ -148,6 +153,13 @@ impl Profile {
                 // modules created, each restarting the second task, and scores were the same
                 // within their spread (RESULTS.md, "A frozen module's drift").
                 frozen_drift: FrozenDrift::Reselect,
+                // The paper's rule. With every critic learning, over the main job's three
+                // seeds the frozen first module won 3 to 7 of the 60 activations against 11
+                // to 29 and the final evaluations ran each task's own modules, but SANER's
+                // R_final fell on every seed, 0.14 ± 0.02 against 0.26 ± 0.04: the close-oven
+                // modules close the unseen ovens less well than the first module's motion
+                // does (RESULTS.md, "Critics that learn while inactive").
+                inactive_critics: InactiveCritics::Idle,
             },
             ProfileName::Paper => Self {
                 name: ProfileName::Paper,
@@ -172,6 +184,8 @@ impl Profile {
                 // each copy of a frozen module restarts the task it drifted on from the old
                 // skill and takes a place in the ensemble.
                 frozen_drift: FrozenDrift::Reselect,
+                // The paper's rule, as the quick profile (which measured the other).
+                inactive_critics: InactiveCritics::Idle,
             },
         }
     }
@@ -254,6 +268,7 @@ impl Profile {
             exchange_probability,
             drift_checks_to_create: self.drift_checks,
             frozen_drift: self.frozen_drift,
+            inactive_critics: self.inactive_critics,
             ..paper
         }
     }
@@ -327,6 +342,28 @@ mod tests {
     /// Timesteps until `factor`, decaying by `gamma` a timestep, falls below 1.
     fn until_below_one(factor: f64, gamma: f32) -> f64 {
         factor.ln() / -f64::from(gamma).ln()
+    }
+
+    /// The inactive-critics rule reaches SANER; both profiles train the active critic alone,
+    /// and results written before the setting read the same.
+    #[test]
+    fn the_inactive_critics_rule_reaches_saner_and_older_results_read_the_papers() {
+        for name in [ProfileName::Quick, ProfileName::Paper] {
+            assert_eq!(
+                Profile::named(name).saner_config().inactive_critics,
+                InactiveCritics::Idle
+            );
+        }
+        let set = Profile {
+            inactive_critics: InactiveCritics::Learn,
+            ..Profile::named(ProfileName::Quick)
+        };
+        assert_eq!(set.saner_config().inactive_critics, InactiveCritics::Learn);
+        let mut older = serde_json::to_value(set).unwrap();
+        older.as_object_mut().unwrap().remove("inactive_critics");
+        let read: Profile = serde_json::from_value(older).unwrap();
+        assert_eq!(read.inactive_critics, InactiveCritics::Idle);
+        assert_eq!(read.saner_config().inactive_critics, InactiveCritics::Idle);
     }
 
     /// The frozen-drift rule reaches SANER; both profiles reselect, and results written

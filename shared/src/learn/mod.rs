@@ -17,7 +17,8 @@ pub use clear::{Clear, ClearConfig};
 pub use ewc::{Ewc, EwcConfig, EwcTask, ParamVector, parameter_vectors};
 pub use reservoir::Reservoir;
 pub use saner::{
-    Anchor, FrozenDrift, Saner, SanerConfig, SanerModule, SanerState, UncertaintyFactors, paper_drift_checks,
+    Anchor, FrozenDrift, INACTIVE_CRITIC_REPLAY_RATIO, InactiveCritics, Saner, SanerConfig, SanerModule,
+    SanerState, UncertaintyFactors, paper_drift_checks,
 };
 pub use stream::{DemoStore, FrameRef, StreamError};
 pub use training::{BATCH, LearnerConfig, TaskProgress, task_rng, train_task};

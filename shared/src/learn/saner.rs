@@ -8,8 +8,8 @@ use super::{
 use crate::demo::Observation;
 use crate::model::batch::CloudBatch;
 use crate::model::{
-    Abip, AbipLossWeights, Critic, CriticLossWeights, CriticTrainer, PolicyTrainer, PreparedFrames,
-    target_score,
+    Abip, AbipLossWeights, Critic, CriticLossWeights, CriticStepLosses, CriticTrainer, PolicyTrainer,
+    PreparedFrames, target_score,
 };
 use crate::rng::Rng;
 use burn::prelude::*;
@@ -90,6 +90,62 @@ pub struct SanerConfig {
     /// [`FrozenDrift::Reselect`] for why it is a choice.
     #[serde(default)]
     pub frozen_drift: FrozenDrift,
+    /// Whether the critics of the modules not active learn too. The paper trains the active
+    /// module's critic alone ([`InactiveCritics::Idle`], what a config written before this
+    /// existed read); see [`InactiveCritics::Learn`] for why it is a choice.
+    #[serde(default)]
+    pub inactive_critics: InactiveCritics,
+}
+
+/// Replay frames per new frame in an inactive critic's batch (chosen; see
+/// [`InactiveCritics::Learn`]).
+pub const INACTIVE_CRITIC_REPLAY_RATIO: usize = 1;
+
+/// Whether the critics of inactive modules train.
+///
+/// A module's critic is what the ensemble asks, at every activation and every evaluation
+/// episode, how well that module will do on the frames in front of the robot. Trained only
+/// while its module is active, a critic meets only the frames of the tasks it was active on,
+/// and on those its policy did well, so it predicts a high score on any frame: on a later
+/// task the first module, frozen, outbid the module learning that task at 11 to 29 of the
+/// main job's 60 activations (in which no policy trains), and at the end the modules of the
+/// first task ran 99 of the 108 final evaluation episodes over its three seeds, on every task
+/// (RESULTS.md, "Critics that learn while inactive").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InactiveCritics {
+    /// The paper's rule: only the active module's critic trains.
+    #[default]
+    Idle,
+    /// Chosen: every step, each inactive module's critic also trains, on the step's new
+    /// frames and [`INACTIVE_CRITIC_REPLAY_RATIO`] of its own replay frames each, towards
+    /// its own policy's target score. Its policy does not train: an inactive policy is fixed,
+    /// so its critic's targets are too, and the critic only has to learn the new frames
+    /// without forgetting its own (half of each batch); one replay frame per new frame
+    /// rather than the active critic's six keeps the cost per inactive module about a third
+    /// of the active critic's step. The demonstrations are labelled, so the true score of
+    /// every module on them is known at no cost but the forward pass.
+    Learn,
+}
+
+impl InactiveCritics {
+    pub const ALL: [Self; 2] = [Self::Idle, Self::Learn];
+
+    /// The name on the command line and in saved settings (serde's kebab-case).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Idle => "idle",
+            Self::Learn => "learn",
+        }
+    }
+}
+
+impl std::str::FromStr for InactiveCritics {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        crate::named_choice::parse(&Self::ALL, Self::name, s, "inactive-critics rule")
+    }
 }
 
 /// What a drift check that finds drift on a frozen module does.
@@ -177,6 +233,7 @@ impl Default for SanerConfig {
             first_module_is_new: true,
             drift_checks_to_create: paper_drift_checks(),
             frozen_drift: FrozenDrift::Create,
+            inactive_critics: InactiveCritics::Idle,
         }
     }
 }
@@ -332,8 +389,9 @@ pub struct SanerState {
 ///
 /// Each step trains the active module: its policy (unless frozen) on the new frames only,
 /// with SANER's loss weights; its critic on the new frames plus 6 replay frames each, towards
-/// the target score of the (just updated) policy's predictions. The new frames then enter the
-/// active module's reservoir.
+/// the target score of the (just updated) policy's predictions. With
+/// [`InactiveCritics::Learn`] every other module's critic then takes a step too, on the new
+/// frames and its own replay. The new frames then enter the active module's reservoir.
 #[derive(Debug)]
 pub struct Saner {
     pub config: SanerConfig,
@@ -378,6 +436,24 @@ pub(crate) fn drift_decision(
     } else {
         (DriftDecision::Keep, 0)
     }
+}
+
+/// One step of `module`'s critic on every frame of `prepared`, towards the target score of
+/// its policy's predictions as the policy is now.
+fn critic_step(
+    module: &mut SanerModule,
+    prepared: &PreparedFrames,
+    settings: &LearnerSettings,
+    seed: u64,
+    device: &Device,
+) -> Result<CriticStepLosses, LearnError> {
+    let batch = prepared.batch(0..prepared.len(), &settings.plan, seed, device)?;
+    let inference = batch.inner();
+    let prediction = module.policy.model.valid().forward(&inference.input);
+    let target = target_score(&prediction, &inference.target).autodiff();
+    Ok(module
+        .critic
+        .step(&batch.input.action, batch.input.gripper.clone(), target))
 }
 
 /// The mean score and mean |uncertainty| over a batch of passes.
@@ -791,16 +867,27 @@ impl ContinualLearner for Saner {
             finite("SANER policy", losses.total, self.state.timesteps)?;
             Some(losses)
         };
-        let critic_batch = prepared.batch(0..prepared.len(), &self.settings.plan, seed ^ 2, &self.device)?;
-        let inference = critic_batch.inner();
-        let prediction = module.policy.model.valid().forward(&inference.input);
-        let target = target_score(&prediction, &inference.target).autodiff();
-        let critic = module.critic.step(
-            &critic_batch.input.action,
-            critic_batch.input.gripper.clone(),
-            target,
-        );
+        let critic = critic_step(module, &prepared, &self.settings, seed ^ 2, &self.device)?;
         finite("SANER critic", critic.total, self.state.timesteps)?;
+        if self.config.inactive_critics == InactiveCritics::Learn {
+            // Before the new frames enter the active module's reservoir, so every inactive
+            // critic meets them as new frames and not also as replay.
+            for i in (0..self.modules.len()).filter(|&i| i != active) {
+                let module = &mut self.modules[i];
+                let mut frames = new.to_vec();
+                frames.extend(
+                    module
+                        .replay
+                        .sample(new.len() * INACTIVE_CRITIC_REPLAY_RATIO, rng),
+                );
+                let transitions = store.transitions(&frames)?;
+                let prepared = PreparedFrames::new(&transitions, &self.settings.pipeline, rng)?;
+                let seed = rng.next_u64();
+                let losses = critic_step(module, &prepared, &self.settings, seed, &self.device)?;
+                finite("SANER inactive critic", losses.total, self.state.timesteps)?;
+            }
+        }
+        let module = &mut self.modules[active];
         for &frame in new {
             module.replay.offer(frame, rng);
         }

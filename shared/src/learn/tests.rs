@@ -1,6 +1,8 @@
 //! The learners on a small synthetic stream of two conflicting tasks: the same kitchen, one
 //! object different (the toaster oven is there or not), and actions 30 cm apart (reach the bottle,
 //! reach the oven's handle), as the paper's bottle and oven tasks share one kitchen.
+//! Kept whole: every learner's tests share that stream and its probes (policy positions,
+//! critic errors); split, each part would repeat them.
 
 use super::*;
 use crate::camera::ImageOrientation;
@@ -677,5 +679,101 @@ fn drift_on_a_frozen_module_copies_it_only_under_the_rule_that_says_so() {
             .parse::<FrozenDrift>()
             .unwrap_err()
             .contains("create, reselect")
+    );
+}
+
+/// How far `module`'s critic is from the truth on `demos`' frames: the mean over the frames
+/// of |predicted score − the target score of the module's own policy|, both on the same
+/// clouds.
+fn critic_error(module: &SanerModule, store: &DemoStore, demos: &[u32]) -> f32 {
+    let device = test_device().autodiff();
+    let frames = store.all_frames(demos.iter().copied());
+    let transitions = store.transitions(&frames).unwrap();
+    let mut rng = Rng::seed_from_u64(41);
+    let prepared = crate::model::PreparedFrames::new(&transitions, &settings().pipeline, &mut rng).unwrap();
+    let batch = prepared
+        .batch(0..prepared.len(), &settings().plan, 43, &device)
+        .unwrap()
+        .inner();
+    let prediction = module.policy.model.valid().forward(&batch.input);
+    let target = crate::model::target_score(&prediction, &batch.target);
+    let score = module
+        .critic
+        .model
+        .valid()
+        .forward(&batch.input.action, batch.input.gripper.clone())
+        .score;
+    (score - target).abs().mean().into_scalar()
+}
+
+/// With `InactiveCritics::Learn` a frozen module's critic, while another module trains on a
+/// new task, learns what its own policy scores on that task's frames; under the paper's rule
+/// (`Idle`) it does not change at all. The frozen policy moves under neither.
+#[test]
+fn an_inactive_critic_learns_the_new_tasks_frames_only_under_the_rule_that_says_so() {
+    let store = two_tasks();
+    let run = |inactive_critics: InactiveCritics| {
+        let device = test_device().autodiff();
+        device.seed(29);
+        let config = SanerConfig {
+            critic_learning_rate: 1e-3,
+            activation_every: 1_000_000,
+            inactive_critics,
+            ..SanerConfig::default()
+        };
+        let mut saner = Saner::new(config, settings(), small_networks(), &device);
+        train_for(&mut saner, &store, vec![0, 1], 12, 5);
+        // The next step's check finds drift whatever the scores (as in the frozen-drift test
+        // above): module 0 is frozen and its copy, module 1, trains task B from then on.
+        saner.config.lower_bound_scale = 1e6;
+        saner.config.upper_bound_scale = -1e6;
+        saner.state.next_activation = saner.state.timesteps;
+        let switch = train_for(&mut saner, &store, vec![2, 3], 1, 6);
+        assert_eq!(created(&switch), 1, "{switch:?}");
+        assert!(saner.modules[0].frozen);
+        assert_eq!(saner.state.active, Some(1));
+        saner.config.lower_bound_scale = SanerConfig::default().lower_bound_scale;
+        saner.config.upper_bound_scale = SanerConfig::default().upper_bound_scale;
+        saner.state.next_activation = u64::MAX;
+
+        let before = critic_error(&saner.modules[0], &store, &[2, 3]);
+        let policy = policy_positions(&saner.modules[0].policy.model, &store, &[2]);
+        train_for(&mut saner, &store, vec![2, 3], 20, 7);
+        assert_eq!(saner.state.active, Some(1), "task B trained module 1 throughout");
+        let after = critic_error(&saner.modules[0], &store, &[2, 3]);
+        let moved = largest_move(
+            &policy,
+            &policy_positions(&saner.modules[0].policy.model, &store, &[2]),
+        );
+        assert!(moved < 1e-6, "a frozen policy never moves ({moved})");
+        (before, after)
+    };
+    let (before, after) = run(InactiveCritics::Idle);
+    assert!(
+        (after - before).abs() < 1e-6,
+        "under the paper's rule an inactive critic does not train: {before} -> {after}"
+    );
+    let (before, after) = run(InactiveCritics::Learn);
+    eprintln!("frozen critic's error on task B: {before} -> {after}");
+    assert!(
+        after < 0.5 * before,
+        "an inactive critic learns its own policy's score on the new task: {before} -> {after}"
+    );
+
+    // Settings written before the rule existed read as the paper's.
+    let mut saved = serde_json::to_value(SanerConfig {
+        inactive_critics: InactiveCritics::Learn,
+        ..SanerConfig::default()
+    })
+    .unwrap();
+    saved.as_object_mut().unwrap().remove("inactive_critics");
+    let loaded: SanerConfig = serde_json::from_value(saved).unwrap();
+    assert_eq!(loaded.inactive_critics, InactiveCritics::Idle);
+    assert_eq!("learn".parse::<InactiveCritics>(), Ok(InactiveCritics::Learn));
+    assert!(
+        "all"
+            .parse::<InactiveCritics>()
+            .unwrap_err()
+            .contains("idle, learn")
     );
 }

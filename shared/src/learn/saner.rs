@@ -870,8 +870,8 @@ impl ContinualLearner for Saner {
         let critic = critic_step(module, &prepared, &self.settings, seed ^ 2, &self.device)?;
         finite("SANER critic", critic.total, self.state.timesteps)?;
         if self.config.inactive_critics == InactiveCritics::Learn {
-            // Before the new frames enter the active module's reservoir, so every inactive
-            // critic meets them as new frames and not also as replay.
+            // Each draws from its own reservoir; the policies stay as they are, so each
+            // critic's targets are what its module would score if it acted now.
             for i in (0..self.modules.len()).filter(|&i| i != active) {
                 let module = &mut self.modules[i];
                 let mut frames = new.to_vec();

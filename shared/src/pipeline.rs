@@ -267,31 +267,18 @@ pub enum PrismPose {
     EachFrame,
 }
 
+crate::named_choice::named_choice!(PrismPose, "prism pose", {
+    Current => "current",
+    EachFrame => "each-frame",
+});
+
 impl PrismPose {
-    pub const ALL: [Self; 2] = [Self::Current, Self::EachFrame];
-
-    /// The name on the command line and in saved settings (serde's kebab-case).
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Current => "current",
-            Self::EachFrame => "each-frame",
-        }
-    }
-
     /// In words, for reports: where the box is cut.
     pub fn described(self) -> &'static str {
         match self {
             Self::Current => "the current pose",
             Self::EachFrame => "each frame's own pose",
         }
-    }
-}
-
-impl std::str::FromStr for PrismPose {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        crate::named_choice::parse(&Self::ALL, Self::name, s, "prism pose")
     }
 }
 

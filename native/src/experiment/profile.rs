@@ -339,6 +339,14 @@ impl Profile {
 mod tests {
     use super::*;
 
+    /// `profile` as a results file written before `field` existed reads: saved, the field
+    /// taken out, read.
+    fn read_without(profile: Profile, field: &str) -> Profile {
+        let mut saved = serde_json::to_value(profile).unwrap();
+        saved.as_object_mut().unwrap().remove(field);
+        serde_json::from_value(saved).unwrap()
+    }
+
     /// Timesteps until `factor`, decaying by `gamma` a timestep, falls below 1.
     fn until_below_one(factor: f64, gamma: f32) -> f64 {
         factor.ln() / -f64::from(gamma).ln()
@@ -359,9 +367,7 @@ mod tests {
             ..Profile::named(ProfileName::Quick)
         };
         assert_eq!(set.saner_config().inactive_critics, InactiveCritics::Learn);
-        let mut older = serde_json::to_value(set).unwrap();
-        older.as_object_mut().unwrap().remove("inactive_critics");
-        let read: Profile = serde_json::from_value(older).unwrap();
+        let read = read_without(set, "inactive_critics");
         assert_eq!(read.inactive_critics, InactiveCritics::Idle);
         assert_eq!(read.saner_config().inactive_critics, InactiveCritics::Idle);
     }
@@ -381,9 +387,7 @@ mod tests {
             ..Profile::named(ProfileName::Quick)
         };
         assert_eq!(set.saner_config().frozen_drift, FrozenDrift::Create);
-        let mut older = serde_json::to_value(Profile::named(ProfileName::Quick)).unwrap();
-        older.as_object_mut().unwrap().remove("frozen_drift");
-        let read: Profile = serde_json::from_value(older).unwrap();
+        let read = read_without(Profile::named(ProfileName::Quick), "frozen_drift");
         assert_eq!(read.frozen_drift, FrozenDrift::Create);
         assert_eq!(read.saner_config().frozen_drift, FrozenDrift::Create);
     }
@@ -409,9 +413,7 @@ mod tests {
             ..Profile::named(ProfileName::Quick)
         };
         assert_eq!(set.saner_config().drift_checks_to_create, 3);
-        let mut older = serde_json::to_value(Profile::named(ProfileName::Paper)).unwrap();
-        older.as_object_mut().unwrap().remove("drift_checks");
-        let read: Profile = serde_json::from_value(older).unwrap();
+        let read = read_without(Profile::named(ProfileName::Paper), "drift_checks");
         assert_eq!(read.drift_checks, 1);
     }
 

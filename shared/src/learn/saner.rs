@@ -128,25 +128,10 @@ pub enum InactiveCritics {
     Learn,
 }
 
-impl InactiveCritics {
-    pub const ALL: [Self; 2] = [Self::Idle, Self::Learn];
-
-    /// The name on the command line and in saved settings (serde's kebab-case).
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Idle => "idle",
-            Self::Learn => "learn",
-        }
-    }
-}
-
-impl std::str::FromStr for InactiveCritics {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        crate::named_choice::parse(&Self::ALL, Self::name, s, "inactive-critics rule")
-    }
-}
+crate::named_choice::named_choice!(InactiveCritics, "inactive-critics rule", {
+    Idle => "idle",
+    Learn => "learn",
+});
 
 /// What a drift check that finds drift on a frozen module does.
 ///
@@ -175,25 +160,10 @@ pub enum FrozenDrift {
     Reselect,
 }
 
-impl FrozenDrift {
-    pub const ALL: [Self; 2] = [Self::Create, Self::Reselect];
-
-    /// The name on the command line and in saved settings (serde's kebab-case).
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Create => "create",
-            Self::Reselect => "reselect",
-        }
-    }
-}
-
-impl std::str::FromStr for FrozenDrift {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        crate::named_choice::parse(&Self::ALL, Self::name, s, "frozen-drift rule")
-    }
-}
+crate::named_choice::named_choice!(FrozenDrift, "frozen-drift rule", {
+    Create => "create",
+    Reselect => "reselect",
+});
 
 /// The paper's rule: one drift check creates a module. What a config, library or results
 /// file written before [`SanerConfig::drift_checks_to_create`] existed ran.

@@ -128,6 +128,13 @@ fn largest_move(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
     a.iter().zip(b).map(|(x, y)| distance(*x, *y)).fold(0.0, f32::max)
 }
 
+/// `config` as a file saved before `field` existed reads: saved, the field taken out, read.
+fn read_without(config: SanerConfig, field: &str) -> SanerConfig {
+    let mut saved = serde_json::to_value(config).unwrap();
+    saved.as_object_mut().unwrap().remove(field);
+    serde_json::from_value(saved).unwrap()
+}
+
 fn created(events: &[LearnEvent]) -> usize {
     events
         .iter()
@@ -573,13 +580,13 @@ fn a_module_is_created_only_after_the_checks_in_a_row_the_setting_asks_for() {
     );
     assert_eq!(SanerConfig::default().drift_checks_to_create, 1);
     // A library saved before the setting existed made its modules on one check.
-    let mut saved = serde_json::to_value(SanerConfig {
-        drift_checks_to_create: 2,
-        ..SanerConfig::default()
-    })
-    .unwrap();
-    saved.as_object_mut().unwrap().remove("drift_checks_to_create");
-    let loaded: SanerConfig = serde_json::from_value(saved).unwrap();
+    let loaded = read_without(
+        SanerConfig {
+            drift_checks_to_create: 2,
+            ..SanerConfig::default()
+        },
+        "drift_checks_to_create",
+    );
     assert_eq!(loaded.drift_checks_to_create, 1);
 }
 
@@ -655,13 +662,13 @@ fn drift_on_a_frozen_module_copies_it_only_under_the_rule_that_says_so() {
 
     // Settings and events written before the rule existed read as the paper's rule and as the
     // only refusal there was.
-    let mut saved = serde_json::to_value(SanerConfig {
-        frozen_drift: FrozenDrift::Reselect,
-        ..SanerConfig::default()
-    })
-    .unwrap();
-    saved.as_object_mut().unwrap().remove("frozen_drift");
-    let loaded: SanerConfig = serde_json::from_value(saved).unwrap();
+    let loaded = read_without(
+        SanerConfig {
+            frozen_drift: FrozenDrift::Reselect,
+            ..SanerConfig::default()
+        },
+        "frozen_drift",
+    );
     assert_eq!(loaded.frozen_drift, FrozenDrift::Create);
     let older: LearnEvent =
         serde_json::from_str(r#"{"event":"creation_refused","timestep":8,"module":3}"#).unwrap();
@@ -761,13 +768,13 @@ fn an_inactive_critic_learns_the_new_tasks_frames_only_under_the_rule_that_says_
     );
 
     // Settings written before the rule existed read as the paper's.
-    let mut saved = serde_json::to_value(SanerConfig {
-        inactive_critics: InactiveCritics::Learn,
-        ..SanerConfig::default()
-    })
-    .unwrap();
-    saved.as_object_mut().unwrap().remove("inactive_critics");
-    let loaded: SanerConfig = serde_json::from_value(saved).unwrap();
+    let loaded = read_without(
+        SanerConfig {
+            inactive_critics: InactiveCritics::Learn,
+            ..SanerConfig::default()
+        },
+        "inactive_critics",
+    );
     assert_eq!(loaded.inactive_critics, InactiveCritics::Idle);
     assert_eq!("learn".parse::<InactiveCritics>(), Ok(InactiveCritics::Learn));
     assert!(

@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 use burn::prelude::*;
-use saner_native::store::library;
+use saner_native::store::{checkpoint, library};
 use saner_shared::camera::ImageOrientation;
 use saner_shared::learn::{
     Clear, ClearConfig, ContinualLearner, DemoStore, LearnerRef, LearnerSettings, Networks, Saner,
@@ -105,6 +105,13 @@ fn a_saner_library_saves_and_loads_whole() {
     second.frozen = true;
     second.factors.upper_bound = 42.0;
     second.source = Some(0);
+    // The state kept at a passed drift check (`CreationReset::LastPassedCheck`): the first
+    // module's trained weights, so the file is not the fresh module's.
+    second.last_passed = Some(saner_shared::learn::Anchor {
+        timestep: 8,
+        ..saner.modules[0].anchor.clone()
+    });
+    second.last_passed.as_mut().unwrap().policy = saner.modules[0].policy.model.clone();
     saner.modules.push(second);
 
     let dir = scratch("saner").join("library");
@@ -127,7 +134,21 @@ fn a_saner_library_saves_and_loads_whole() {
         );
         assert_eq!(a.replay, b.replay);
         assert_eq!(a.policy.steps, b.policy.steps);
+        let passed = |m: &saner_shared::learn::SanerModule| m.last_passed.as_ref().map(|p| p.timestep);
+        assert_eq!(passed(a), passed(b));
     }
+    assert_eq!(back.modules[0].last_passed.as_ref().map(|p| p.timestep), None);
+    // The kept state's weights come back as they were saved.
+    let weights = |m: &saner_shared::learn::SanerModule, name: &str| {
+        let path = scratch("saner-passed").join(name);
+        let kept = m.last_passed.as_ref().unwrap();
+        checkpoint::save_module(kept.policy.clone(), &path).unwrap();
+        std::fs::read(&path).unwrap()
+    };
+    assert_eq!(
+        weights(&saner.modules[1], "saved"),
+        weights(&back.modules[1], "loaded")
+    );
     assert_eq!(actions(&mut saner, &store), actions(loaded.as_mut(), &store));
     // It goes on training from where it was.
     let before = loaded.timesteps();

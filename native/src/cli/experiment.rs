@@ -9,7 +9,7 @@ use crate::experiment::{
 use crate::sim::task::Task;
 use anyhow::bail;
 use clap::{Args, Subcommand};
-use saner_shared::learn::{FrozenDrift, InactiveCritics};
+use saner_shared::learn::{CreationReset, FrozenDrift, InactiveCritics};
 use saner_shared::pipeline::PrismPose;
 use std::path::PathBuf;
 
@@ -83,6 +83,14 @@ pub struct CommonArgs {
     /// inactive", measures both.
     #[arg(long, value_name = "RULE")]
     pub inactive_critics: Option<InactiveCritics>,
+
+    /// Which state SANER's creation puts the drifted module back to before freezing it:
+    /// `anchor` (the paper's rule: its state at its anchor's last update) or
+    /// `last-passed-check` (its state at its last drift check that found no drift).
+    /// Overrides the profile's (both profiles: anchor); RESULTS.md, "The state a creation
+    /// freezes", measures both.
+    #[arg(long, value_name = "RULE")]
+    pub creation_reset: Option<CreationReset>,
 
     /// Where the end-effector box is cut from the context frame, for every learner:
     /// `current` (the current pose, from both frames) or `each-frame` (each frame's own
@@ -225,6 +233,9 @@ impl CommonArgs {
         }
         if let Some(v) = self.inactive_critics {
             p.inactive_critics = v;
+        }
+        if let Some(v) = self.creation_reset {
+            p.creation_reset = v;
         }
         if let Some(v) = self.prism_pose {
             p.prism_pose = v;

@@ -7,8 +7,8 @@ use crate::sim::SimConfig;
 use clap::ValueEnum;
 use saner_shared::cloud::EndEffectorPrism;
 use saner_shared::learn::{
-    ClearConfig, EwcConfig, FrozenDrift, InactiveCritics, LearnerConfig, LearnerSettings, Networks,
-    SanerConfig,
+    ClearConfig, CreationReset, EwcConfig, FrozenDrift, InactiveCritics, LearnerConfig, LearnerSettings,
+    Networks, SanerConfig,
 };
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipLossWeights, AbipVariant};
@@ -104,6 +104,10 @@ pub struct Profile {
     /// results written before it was a choice, whose critics learned only while active.
     #[serde(default)]
     pub inactive_critics: InactiveCritics,
+    /// Which state SANER's creation freezes its source at (`SanerConfig::creation_reset`).
+    /// Absent in results written before it was a choice, which froze the anchor's.
+    #[serde(default)]
+    pub creation_reset: CreationReset,
 }
 
 impl Profile {
@@ -160,6 +164,10 @@ impl Profile {
                 // modules close the unseen ovens less well than the first module's motion
                 // does (RESULTS.md, "Critics that learn while inactive").
                 inactive_critics: InactiveCritics::Idle,
+                // The paper's rule. Freezing at the last passed check instead lowered SANER's
+                // R_final over the main job's three seeds, 0.18 ± 0.02 against 0.26 ± 0.04
+                // (RESULTS.md, "The state a creation freezes").
+                creation_reset: CreationReset::Anchor,
             },
             ProfileName::Paper => Self {
                 name: ProfileName::Paper,
@@ -186,6 +194,8 @@ impl Profile {
                 frozen_drift: FrozenDrift::Reselect,
                 // The paper's rule, as the quick profile (which measured the other).
                 inactive_critics: InactiveCritics::Idle,
+                // The paper's rule; at 2,400 timesteps a task the other was level with it.
+                creation_reset: CreationReset::Anchor,
             },
         }
     }
@@ -269,6 +279,7 @@ impl Profile {
             drift_checks_to_create: self.drift_checks,
             frozen_drift: self.frozen_drift,
             inactive_critics: self.inactive_critics,
+            creation_reset: self.creation_reset,
             ..paper
         }
     }
@@ -370,6 +381,26 @@ mod tests {
         let read = read_without(set, "inactive_critics");
         assert_eq!(read.inactive_critics, InactiveCritics::Idle);
         assert_eq!(read.saner_config().inactive_critics, InactiveCritics::Idle);
+    }
+
+    /// The creation-reset rule reaches SANER; both profiles keep the paper's, and results
+    /// written before the setting read the same.
+    #[test]
+    fn the_creation_reset_rule_reaches_saner_and_older_results_read_the_papers() {
+        for name in [ProfileName::Quick, ProfileName::Paper] {
+            assert_eq!(
+                Profile::named(name).saner_config().creation_reset,
+                CreationReset::Anchor
+            );
+        }
+        let set = Profile {
+            creation_reset: CreationReset::LastPassedCheck,
+            ..Profile::named(ProfileName::Quick)
+        };
+        assert_eq!(set.saner_config().creation_reset, CreationReset::LastPassedCheck);
+        let read = read_without(set, "creation_reset");
+        assert_eq!(read.creation_reset, CreationReset::Anchor);
+        assert_eq!(read.saner_config().creation_reset, CreationReset::Anchor);
     }
 
     /// The frozen-drift rule reaches SANER; both profiles reselect, and results written

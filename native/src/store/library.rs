@@ -14,6 +14,8 @@
 //!     library.json.crc32     the CRC-32 of library.json, so a damaged manifest is caught
 //!     module-<i>/policy.bpk, critic.bpk, anchor-policy.bpk, anchor-critic.bpk,
 //!               policy-optimiser.bpk, critic-optimiser.bpk              (SANER)
+//!               passed-policy.bpk, passed-critic.bpk  (SANER, the state at its last passed
+//!                                                      drift check, where one is kept)
 //!     policy.bpk, policy-optimiser.bpk                                 (CLEAR)
 //!   gen-000000000450/        the generation before, kept as a spare
 //! ```
@@ -110,6 +112,10 @@ struct ModuleState {
     policy_learning_rate: f64,
     critic_learning_rate: f64,
     anchor_timestep: u64,
+    /// The timestep of the state kept at the module's last passed drift check, where one is
+    /// (`CreationReset::LastPassedCheck`); absent in libraries written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    last_passed_timestep: Option<u64>,
     replay: ReplayState,
 }
 
@@ -284,6 +290,11 @@ fn write_learner(
                 save_optimiser(&m.policy.optimiser, &d.join("policy-optimiser.bpk"))?;
                 save_optimiser(&m.critic.optimiser, &d.join("critic-optimiser.bpk"))?;
                 written.extend(SANER_MODULE_FILES.iter().map(|f| format!("{name}/{f}")));
+                if let Some(passed) = &m.last_passed {
+                    save_module(passed.policy.clone(), &d.join(PASSED_POLICY))?;
+                    save_module(passed.critic.clone(), &d.join(PASSED_CRITIC))?;
+                    written.extend([PASSED_POLICY, PASSED_CRITIC].map(|f| format!("{name}/{f}")));
+                }
                 modules.push(ModuleState {
                     frozen: m.frozen,
                     factors: m.factors,
@@ -295,6 +306,7 @@ fn write_learner(
                     policy_learning_rate: m.policy.learning_rate,
                     critic_learning_rate: m.critic.learning_rate,
                     anchor_timestep: m.anchor.timestep,
+                    last_passed_timestep: m.last_passed.as_ref().map(|p| p.timestep),
                     replay: ReplayState::of(&m.replay),
                 });
             }
@@ -368,6 +380,8 @@ const SANER_MODULE_FILES: [&str; 6] = [
     "policy-optimiser.bpk",
     "critic-optimiser.bpk",
 ];
+const PASSED_POLICY: &str = "passed-policy.bpk";
+const PASSED_CRITIC: &str = "passed-critic.bpk";
 const CLEAR_FILES: [&str; 2] = ["policy.bpk", "policy-optimiser.bpk"];
 
 impl FileSeal {
@@ -717,6 +731,22 @@ fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibra
                     critic: sealed_module(networks.critic(device), &file, &format!("{d}/anchor-critic.bpk"))?,
                     timestep: s.anchor_timestep,
                 };
+                let last_passed = match s.last_passed_timestep {
+                    Some(timestep) => Some(Anchor {
+                        policy: sealed_module(
+                            networks.policy(device),
+                            &file,
+                            &format!("{d}/{PASSED_POLICY}"),
+                        )?,
+                        critic: sealed_module(
+                            networks.critic(device),
+                            &file,
+                            &format!("{d}/{PASSED_CRITIC}"),
+                        )?,
+                        timestep,
+                    }),
+                    None => None,
+                };
                 let weights = variant.weights(config.policy_weights);
                 loaded.push(SanerModule {
                     policy: PolicyTrainer {
@@ -736,6 +766,7 @@ fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibra
                         steps: s.critic_steps,
                     },
                     anchor,
+                    last_passed,
                     frozen: s.frozen,
                     factors: s.factors,
                     replay: s.replay.restore(),

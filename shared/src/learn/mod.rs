@@ -17,8 +17,8 @@ pub use clear::{Clear, ClearConfig};
 pub use ewc::{Ewc, EwcConfig, EwcTask, ParamVector, parameter_vectors};
 pub use reservoir::Reservoir;
 pub use saner::{
-    Anchor, FrozenDrift, INACTIVE_CRITIC_REPLAY_RATIO, InactiveCritics, Saner, SanerConfig, SanerModule,
-    SanerState, UncertaintyFactors, paper_drift_checks,
+    Anchor, CreationReset, FrozenDrift, INACTIVE_CRITIC_REPLAY_RATIO, InactiveCritics, Saner, SanerConfig,
+    SanerModule, SanerState, UncertaintyFactors, paper_drift_checks,
 };
 pub use stream::{DemoStore, FrameRef, StreamError};
 pub use training::{BATCH, LearnerConfig, TaskProgress, task_rng, train_task};
@@ -184,13 +184,18 @@ pub enum LearnEvent {
         anchor_score: f32,
     },
     /// Drift: `source` did worse than its anchor allowed. `module` is the new copy that goes on
-    /// learning; `source` went back to its anchor and its policy is frozen.
+    /// learning; `source` went back to an earlier state of itself (its anchor under the
+    /// paper's rule, `SanerConfig::creation_reset`) and its policy is frozen.
     Created {
         timestep: u64,
         source: usize,
         module: usize,
         score: f32,
         anchor_score: f32,
+        /// The timestep of the state `source` went back to. Absent in events written before
+        /// it was recorded, when it was always the anchor's last update.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        frozen_state: Option<u64>,
     },
     /// Drift was detected on `module` and no module was created, for `reason`.
     CreationRefused {

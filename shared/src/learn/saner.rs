@@ -95,7 +95,52 @@ pub struct SanerConfig {
     /// existed read); see [`InactiveCritics::Learn`] for why it is a choice.
     #[serde(default)]
     pub inactive_critics: InactiveCritics,
+    /// Which state a creation puts its source back to before freezing it. The paper's is its
+    /// anchor's ([`CreationReset::Anchor`], what a config written before this existed read);
+    /// see [`CreationReset::LastPassedCheck`] for why it is a choice.
+    #[serde(default)]
+    pub creation_reset: CreationReset,
 }
+
+/// The state a creation puts its source module back to, policy and critic, before freezing
+/// its policy.
+///
+/// The paper resets to "their states at the last time the anchor was updated, which is
+/// effectively our last known good state". The anchor moves only when the live critic beats
+/// the anchor's score by more than the critic's uncertainty, which late in a task, once the
+/// critic has caught up with its policy, is rare: over the committed runs the state a
+/// creation froze was 40 to 1,400 timesteps older than the creation (a median of a third of
+/// a task at the main job's length), and on one seed at 2,400 timesteps a task it threw away
+/// everything the module learned of bottle to sink after timestep 1,120, 0.44 out of
+/// distribution at the task's end and 0.00 frozen (RESULTS.md, "Four times the updates").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CreationReset {
+    /// The paper's rule: the source goes back to its anchor.
+    #[default]
+    Anchor,
+    /// Chosen: the source goes back to its state at its last drift check that found no
+    /// drift (the check's anchor score inside the band, or below it, moving the anchor),
+    /// or to its anchor where no check of it has passed since it was made. That is the
+    /// latest state the same test that creates modules called good: a creation needs
+    /// [`SanerConfig::drift_checks_to_create`] failed checks in a row, so the state kept is
+    /// one activation period before the first of them, and the drift it missed is at most
+    /// that period's training. Each passing check keeps one copy of the module's policy and
+    /// critic, which the skill library stores. Measured (RESULTS.md, "The state a creation
+    /// freezes"): the state kept was 40 to 120 timesteps older than the creation where the
+    /// anchor's was 40 to 1,400, mostly the state at the task switch itself; SANER's R_final
+    /// fell at the main job's length (0.18 ± 0.02 against 0.26 ± 0.04: the anchor's older
+    /// states generalised better on two seeds) and hardly moved at 2,400 timesteps a task
+    /// (0.16 ± 0.03 against 0.14 ± 0.06), where seed 9 lost bottle to sink (0.44 to 0.00) from
+    /// the state 40 timesteps after the switch as it did from the anchor's: one period of
+    /// the next task's training is enough to lose it.
+    LastPassedCheck,
+}
+
+crate::named_choice::named_choice!(CreationReset, "creation-reset rule", {
+    Anchor => "anchor",
+    LastPassedCheck => "last-passed-check",
+});
 
 /// Replay frames per new frame in an inactive critic's batch (chosen; see
 /// [`InactiveCritics::Learn`]).
@@ -204,6 +249,7 @@ impl Default for SanerConfig {
             drift_checks_to_create: paper_drift_checks(),
             frozen_drift: FrozenDrift::Create,
             inactive_critics: InactiveCritics::Idle,
+            creation_reset: CreationReset::Anchor,
         }
     }
 }
@@ -215,8 +261,8 @@ pub struct UncertaintyFactors {
     pub upper_bound: f32,
 }
 
-/// A module's last known good state: policy and critic as they were at the anchor's last
-/// update.
+/// A module's policy and critic as they were at one timestep: its anchor (the state at the
+/// anchor's last update) or its last passed drift check ([`CreationReset::LastPassedCheck`]).
 #[derive(Debug, Clone)]
 pub struct Anchor {
     pub policy: Abip,
@@ -231,6 +277,9 @@ pub struct SanerModule {
     pub policy: PolicyTrainer,
     pub critic: CriticTrainer,
     pub anchor: Anchor,
+    /// Its state at its last drift check that found no drift, kept only under
+    /// [`CreationReset::LastPassedCheck`].
+    pub last_passed: Option<Anchor>,
     /// A frozen policy no longer trains; its critic still does while it is active.
     pub frozen: bool,
     pub factors: UncertaintyFactors,
@@ -267,6 +316,7 @@ impl SanerModule {
                 steps: 0,
             },
             anchor,
+            last_passed: None,
             frozen: false,
             factors: UncertaintyFactors::default(),
             replay: Reservoir::new(config.replay_frames),
@@ -301,6 +351,7 @@ impl SanerModule {
                 critic: self.critic.model.clone(),
                 timestep,
             },
+            last_passed: None,
             frozen: false,
             factors: UncertaintyFactors::default(),
             replay: if config.copy_replay_on_create {
@@ -347,7 +398,8 @@ pub struct SanerState {
 ///    [`SanerConfig::drift_checks_to_create`] consecutive checks of it: a copy of the module
 ///    goes on learning as a new module (f_act += 100, f_ub += 5) and the module itself goes
 ///    back to its anchor, policy and critic, with its policy frozen (f_ub += 100, so it does
-///    not fire again at once). Inferred: the paper says the clone's source is reset and frozen
+///    not fire again at once); with [`CreationReset::LastPassedCheck`] back to its state at
+///    its last check that found no drift instead ([`SanerConfig::creation_reset`]). Inferred: the paper says the clone's source is reset and frozen
 ///    only implicitly ("once a module is cloned, we reset both ... Furthermore, we freeze the
 ///    policy"); resetting the source keeps the old skill as it was last known to work, while
 ///    the copy adapts to the new one.
@@ -663,6 +715,15 @@ impl Saner {
             upper_bound_factor: module.factors.upper_bound,
             drift_streak: streak,
         }];
+        let frozen = module.frozen;
+        if streak == 0 && self.config.creation_reset == CreationReset::LastPassedCheck {
+            let m = &mut self.modules[active];
+            m.last_passed = Some(Anchor {
+                policy: m.policy.model.clone(),
+                critic: m.critic.model.clone(),
+                timestep,
+            });
+        }
         if decision == DriftDecision::MoveAnchor {
             let m = &mut self.modules[active];
             m.anchor = Anchor {
@@ -677,7 +738,7 @@ impl Saner {
                 anchor_score: v_anchor,
             });
         } else if decision == DriftDecision::Create {
-            let refusal = if module.frozen && self.config.frozen_drift == FrozenDrift::Reselect {
+            let refusal = if frozen && self.config.frozen_drift == FrozenDrift::Reselect {
                 Some(CreationRefusal::FrozenModule)
             } else if self.modules.len() >= self.config.max_modules {
                 Some(CreationRefusal::EnsembleFull)
@@ -698,8 +759,12 @@ impl Saner {
             // The source's Adam moments are kept: its policy is frozen and never steps again,
             // and its critic's moments re-adapt within a few steps of its next activation.
             let source = &mut self.modules[active];
-            source.policy.model = source.anchor.policy.clone();
-            source.critic.model = source.anchor.critic.clone();
+            let kept = match (self.config.creation_reset, source.last_passed.take()) {
+                (CreationReset::LastPassedCheck, Some(passed)) => passed,
+                _ => source.anchor.clone(),
+            };
+            source.policy.model = kept.policy;
+            source.critic.model = kept.critic;
             source.frozen = true;
             source.factors.activation += self.config.source_bump.activation;
             source.factors.upper_bound += self.config.source_bump.upper_bound;
@@ -710,6 +775,7 @@ impl Saner {
                 module: self.modules.len() - 1,
                 score: v,
                 anchor_score: v_anchor,
+                frozen_state: Some(kept.timestep),
             });
         }
         Ok(events)

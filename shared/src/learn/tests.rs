@@ -784,3 +784,113 @@ fn an_inactive_critic_learns_the_new_tasks_frames_only_under_the_rule_that_says_
             .contains("idle, learn")
     );
 }
+
+/// A creation puts its source back to its anchor under the paper's rule, and under
+/// `CreationReset::LastPassedCheck` to its state at its last drift check that found no drift.
+/// The bounds first keep every check passing and the anchor where the module was made (a
+/// lower bound far below any score, an upper bound far above it), so the anchor is the
+/// untrained module and the checks' states are later ones; then an upper bound far below any
+/// score makes the next check find drift.
+#[test]
+fn a_creation_freezes_its_source_at_its_last_passed_check_only_under_the_rule_that_says_so() {
+    let store = two_tasks();
+    let run = |creation_reset: CreationReset| {
+        let config = SanerConfig {
+            activation_every: 4,
+            lower_bound_scale: 1e6,
+            upper_bound_scale: 1e6,
+            creation_reset,
+            ..SanerConfig::default()
+        };
+        let device = test_device().autodiff();
+        device.seed(29);
+        let mut saner = Saner::new(config, settings(), small_networks(), &device);
+        let mut stream = TaskStream::new(vec![0, 1], 7);
+        let mut rng = Rng::seed_from_u64(8);
+        // The policy's outputs as each step begins: a check at a step's start reads the state
+        // the step before left.
+        let mut passed = None;
+        for _ in 0..4 {
+            let before = saner
+                .modules
+                .first()
+                .map(|m| policy_positions(&m.policy.model, &store, &[0, 1]));
+            let batch = stream.next_batch(&store, 4).unwrap();
+            let report = saner.train(&store, &batch, &mut rng).unwrap();
+            for e in &report.events {
+                if let LearnEvent::DriftChecked {
+                    timestep,
+                    drift_streak: 0,
+                    ..
+                } = e
+                {
+                    passed = Some((*timestep, before.clone().unwrap()));
+                }
+            }
+        }
+        assert!(!saner.modules[0].frozen);
+        saner.config.upper_bound_scale = -1e6;
+        let batch = stream.next_batch(&store, 4).unwrap();
+        let report = saner.train(&store, &batch, &mut rng).unwrap();
+        let frozen_state = report.events.iter().find_map(|e| match e {
+            LearnEvent::Created {
+                source: 0,
+                frozen_state,
+                ..
+            } => Some(*frozen_state),
+            _ => None,
+        });
+        assert!(saner.modules[0].frozen, "{:?}", report.events);
+        let frozen = policy_positions(&saner.modules[0].policy.model, &store, &[0, 1]);
+        let anchor = policy_positions(&saner.modules[0].anchor.policy, &store, &[0, 1]);
+        let (passed_at, passed) = passed.unwrap();
+        (frozen, anchor, passed_at, passed, frozen_state.unwrap())
+    };
+    let (frozen, anchor, _, passed, frozen_state) = run(CreationReset::Anchor);
+    assert_eq!(
+        frozen_state,
+        Some(0),
+        "the anchor never moved from the module's making"
+    );
+    assert!(
+        largest_move(&frozen, &anchor) < 1e-6,
+        "{frozen:?} against {anchor:?}"
+    );
+    assert!(
+        largest_move(&passed, &anchor) > 1e-4,
+        "the last passed check's state is a trained one, not the anchor's"
+    );
+
+    let (frozen, anchor, passed_at, passed, frozen_state) = run(CreationReset::LastPassedCheck);
+    assert_eq!(frozen_state, Some(passed_at));
+    assert!(passed_at >= 8, "the last of several passed checks: {passed_at}");
+    assert!(
+        largest_move(&frozen, &passed) < 1e-6,
+        "{frozen:?} against {passed:?}"
+    );
+    assert!(largest_move(&frozen, &anchor) > 1e-4);
+
+    let loaded = read_without(
+        SanerConfig {
+            creation_reset: CreationReset::LastPassedCheck,
+            ..SanerConfig::default()
+        },
+        "creation_reset",
+    );
+    assert_eq!(loaded.creation_reset, CreationReset::Anchor);
+    let older: LearnEvent = serde_json::from_str(
+        r#"{"event":"created","timestep":8,"source":0,"module":1,"score":1.0,"anchor_score":2.0}"#,
+    )
+    .unwrap();
+    assert!(matches!(
+        older,
+        LearnEvent::Created {
+            frozen_state: None,
+            ..
+        }
+    ));
+    assert_eq!(
+        "last-passed-check".parse::<CreationReset>(),
+        Ok(CreationReset::LastPassedCheck)
+    );
+}

@@ -127,8 +127,9 @@ pub enum CreationReset {
     /// one activation period before the first of them, and the drift it missed is at most
     /// that period's training. Each passing check keeps one copy of the module's policy and
     /// critic, which the skill library stores. Measured (RESULTS.md, "The state a creation
-    /// freezes"): the state kept was 40 to 120 timesteps older than the creation where the
-    /// anchor's was 40 to 1,400, mostly the state at the task switch itself; SANER's R_final
+    /// freezes"): the state kept was 40 to 360 timesteps older than the creation (40 at 8 of
+    /// the main job's 10) where the anchor's was 40 to 1,400, mostly the state at a task
+    /// switch or one period after it; SANER's R_final
     /// fell at the main job's length (0.18 ± 0.02 against 0.26 ± 0.04: the anchor's older
     /// states generalised better on two seeds) and hardly moved at 2,400 timesteps a task
     /// (0.16 ± 0.03 against 0.14 ± 0.06), where seed 9 lost bottle to sink (0.44 to 0.00) from
@@ -267,7 +268,7 @@ pub struct UncertaintyFactors {
 pub struct Anchor {
     pub policy: Abip,
     pub critic: Critic,
-    /// Timestep of the update.
+    /// The timestep of that state.
     pub timestep: u64,
 }
 
@@ -399,9 +400,10 @@ pub struct SanerState {
 ///    goes on learning as a new module (f_act += 100, f_ub += 5) and the module itself goes
 ///    back to its anchor, policy and critic, with its policy frozen (f_ub += 100, so it does
 ///    not fire again at once); with [`CreationReset::LastPassedCheck`] back to its state at
-///    its last check that found no drift instead ([`SanerConfig::creation_reset`]). Inferred: the paper says the clone's source is reset and frozen
-///    only implicitly ("once a module is cloned, we reset both ... Furthermore, we freeze the
-///    policy"); resetting the source keeps the old skill as it was last known to work, while
+///    its last check that found no drift instead ([`SanerConfig::creation_reset`]).
+///    Inferred: the paper says the clone's source is reset and frozen only implicitly
+///    ("once a module is cloned, we reset both ... Furthermore, we freeze the policy");
+///    resetting the source keeps the old skill as it was last known to work, while
 ///    the copy adapts to the new one.
 ///    Drift on a frozen module does the same, or with [`FrozenDrift::Reselect`] nothing but
 ///    end the period ([`SanerConfig::frozen_drift`]).

@@ -363,64 +363,67 @@ mod tests {
         factor.ln() / -f64::from(gamma).ln()
     }
 
+    /// A SANER rule of the profile: `in_profiles` in both profiles; set to `other`, it reaches
+    /// SANER's config; and a results file written before `field` existed reads `older`, in
+    /// the profile and in SANER's config.
+    fn check_saner_rule<T: PartialEq + std::fmt::Debug + Copy>(
+        field: &str,
+        [in_profiles, other, older]: [T; 3],
+        of_profile: fn(&mut Profile) -> &mut T,
+        of_config: fn(&SanerConfig) -> T,
+    ) {
+        for name in [ProfileName::Quick, ProfileName::Paper] {
+            assert_eq!(
+                of_config(&Profile::named(name).saner_config()),
+                in_profiles,
+                "{field}"
+            );
+        }
+        let mut set = Profile::named(ProfileName::Quick);
+        *of_profile(&mut set) = other;
+        assert_eq!(of_config(&set.saner_config()), other, "{field}");
+        let mut read = read_without(set, field);
+        assert_eq!(*of_profile(&mut read), older, "{field}");
+        assert_eq!(of_config(&read.saner_config()), older, "{field}");
+    }
+
     /// The inactive-critics rule reaches SANER; both profiles train the active critic alone,
     /// and results written before the setting read the same.
     #[test]
     fn the_inactive_critics_rule_reaches_saner_and_older_results_read_the_papers() {
-        for name in [ProfileName::Quick, ProfileName::Paper] {
-            assert_eq!(
-                Profile::named(name).saner_config().inactive_critics,
-                InactiveCritics::Idle
-            );
-        }
-        let set = Profile {
-            inactive_critics: InactiveCritics::Learn,
-            ..Profile::named(ProfileName::Quick)
-        };
-        assert_eq!(set.saner_config().inactive_critics, InactiveCritics::Learn);
-        let read = read_without(set, "inactive_critics");
-        assert_eq!(read.inactive_critics, InactiveCritics::Idle);
-        assert_eq!(read.saner_config().inactive_critics, InactiveCritics::Idle);
+        use InactiveCritics::{Idle, Learn};
+        check_saner_rule(
+            "inactive_critics",
+            [Idle, Learn, Idle],
+            |p| &mut p.inactive_critics,
+            |c| c.inactive_critics,
+        );
     }
 
     /// The creation-reset rule reaches SANER; both profiles keep the paper's, and results
     /// written before the setting read the same.
     #[test]
     fn the_creation_reset_rule_reaches_saner_and_older_results_read_the_papers() {
-        for name in [ProfileName::Quick, ProfileName::Paper] {
-            assert_eq!(
-                Profile::named(name).saner_config().creation_reset,
-                CreationReset::Anchor
-            );
-        }
-        let set = Profile {
-            creation_reset: CreationReset::LastPassedCheck,
-            ..Profile::named(ProfileName::Quick)
-        };
-        assert_eq!(set.saner_config().creation_reset, CreationReset::LastPassedCheck);
-        let read = read_without(set, "creation_reset");
-        assert_eq!(read.creation_reset, CreationReset::Anchor);
-        assert_eq!(read.saner_config().creation_reset, CreationReset::Anchor);
+        use CreationReset::{Anchor, LastPassedCheck};
+        check_saner_rule(
+            "creation_reset",
+            [Anchor, LastPassedCheck, Anchor],
+            |p| &mut p.creation_reset,
+            |c| c.creation_reset,
+        );
     }
 
     /// The frozen-drift rule reaches SANER; both profiles reselect, and results written
     /// before the setting read as the paper's rule, which copied frozen modules.
     #[test]
     fn the_frozen_drift_rule_reaches_saner_and_older_results_read_the_papers() {
-        for name in [ProfileName::Quick, ProfileName::Paper] {
-            assert_eq!(
-                Profile::named(name).saner_config().frozen_drift,
-                FrozenDrift::Reselect
-            );
-        }
-        let set = Profile {
-            frozen_drift: FrozenDrift::Create,
-            ..Profile::named(ProfileName::Quick)
-        };
-        assert_eq!(set.saner_config().frozen_drift, FrozenDrift::Create);
-        let read = read_without(Profile::named(ProfileName::Quick), "frozen_drift");
-        assert_eq!(read.frozen_drift, FrozenDrift::Create);
-        assert_eq!(read.saner_config().frozen_drift, FrozenDrift::Create);
+        use FrozenDrift::{Create, Reselect};
+        check_saner_rule(
+            "frozen_drift",
+            [Reselect, Create, Create],
+            |p| &mut p.frozen_drift,
+            |c| c.frozen_drift,
+        );
     }
 
     /// `--drift-checks` reaches SANER; the quick profile keeps the paper's one check, the

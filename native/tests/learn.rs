@@ -107,11 +107,11 @@ fn a_saner_library_saves_and_loads_whole() {
     second.source = Some(0);
     // The state kept at a passed drift check (`CreationReset::LastPassedCheck`): the first
     // module's trained weights, so the file is not the fresh module's.
-    second.last_passed = Some(saner_shared::learn::Anchor {
+    second.last_passed = Some(saner_shared::learn::KeptState {
+        policy: saner.modules[0].policy.model.clone(),
+        critic: saner.modules[0].critic.model.clone(),
         timestep: 8,
-        ..saner.modules[0].anchor.clone()
     });
-    second.last_passed.as_mut().unwrap().policy = saner.modules[0].policy.model.clone();
     saner.modules.push(second);
 
     let dir = scratch("saner").join("library");
@@ -139,8 +139,9 @@ fn a_saner_library_saves_and_loads_whole() {
     }
     assert_eq!(back.modules[0].last_passed.as_ref().map(|p| p.timestep), None);
     // The kept state's weights come back as they were saved.
+    let weights_dir = scratch("saner-passed");
     let weights = |m: &saner_shared::learn::SanerModule, name: &str| {
-        let path = scratch("saner-passed").join(name);
+        let path = weights_dir.join(name);
         let kept = m.last_passed.as_ref().unwrap();
         checkpoint::save_module(kept.policy.clone(), &path).unwrap();
         std::fs::read(&path).unwrap()

@@ -41,8 +41,8 @@ use anyhow::{Context, bail};
 use burn::prelude::*;
 use burn::tensor::Bytes;
 use saner_shared::learn::{
-    Anchor, Clear, ClearConfig, ContinualLearner, FrameRef, LearnerRef, LearnerSettings, Networks, Reservoir,
-    Saner, SanerConfig, SanerModule, SanerState, UncertaintyFactors,
+    Clear, ClearConfig, ContinualLearner, FrameRef, KeptState, LearnerRef, LearnerSettings, Networks,
+    Reservoir, Saner, SanerConfig, SanerModule, SanerState, UncertaintyFactors,
 };
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{AbipConfig, AbipVariant, CriticConfig, CriticTrainer, PolicyTrainer};
@@ -285,15 +285,13 @@ fn write_learner(
                 std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
                 save_module(m.policy.model.clone(), &d.join("policy.bpk"))?;
                 save_module(m.critic.model.clone(), &d.join("critic.bpk"))?;
-                save_module(m.anchor.policy.clone(), &d.join("anchor-policy.bpk"))?;
-                save_module(m.anchor.critic.clone(), &d.join("anchor-critic.bpk"))?;
+                save_kept_state(&m.anchor, &d, ANCHOR_FILES)?;
                 save_optimiser(&m.policy.optimiser, &d.join("policy-optimiser.bpk"))?;
                 save_optimiser(&m.critic.optimiser, &d.join("critic-optimiser.bpk"))?;
                 written.extend(SANER_MODULE_FILES.iter().map(|f| format!("{name}/{f}")));
                 if let Some(passed) = &m.last_passed {
-                    save_module(passed.policy.clone(), &d.join(PASSED_POLICY))?;
-                    save_module(passed.critic.clone(), &d.join(PASSED_CRITIC))?;
-                    written.extend([PASSED_POLICY, PASSED_CRITIC].map(|f| format!("{name}/{f}")));
+                    save_kept_state(passed, &d, PASSED_FILES)?;
+                    written.extend(PASSED_FILES.map(|f| format!("{name}/{f}")));
                 }
                 modules.push(ModuleState {
                     frozen: m.frozen,
@@ -375,13 +373,22 @@ fn write_learner(
 const SANER_MODULE_FILES: [&str; 6] = [
     "policy.bpk",
     "critic.bpk",
-    "anchor-policy.bpk",
-    "anchor-critic.bpk",
+    ANCHOR_FILES[0],
+    ANCHOR_FILES[1],
     "policy-optimiser.bpk",
     "critic-optimiser.bpk",
 ];
-const PASSED_POLICY: &str = "passed-policy.bpk";
-const PASSED_CRITIC: &str = "passed-critic.bpk";
+/// A kept state's policy and critic files: the anchor's, and the last passed check's (written
+/// only where a module keeps one).
+const ANCHOR_FILES: [&str; 2] = ["anchor-policy.bpk", "anchor-critic.bpk"];
+const PASSED_FILES: [&str; 2] = ["passed-policy.bpk", "passed-critic.bpk"];
+
+/// `state`'s policy and critic into `folder` as `files` (policy, critic).
+fn save_kept_state(state: &KeptState, folder: &Path, [policy, critic]: [&str; 2]) -> anyhow::Result<()> {
+    save_module(state.policy.clone(), &folder.join(policy))?;
+    save_module(state.critic.clone(), &folder.join(critic))?;
+    Ok(())
+}
 const CLEAR_FILES: [&str; 2] = ["policy.bpk", "policy-optimiser.bpk"];
 
 impl FileSeal {
@@ -726,27 +733,18 @@ fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibra
                 let d = format!("module-{i}");
                 let policy = sealed_module(networks.policy(device), &file, &format!("{d}/policy.bpk"))?;
                 let critic = sealed_module(networks.critic(device), &file, &format!("{d}/critic.bpk"))?;
-                let anchor = Anchor {
-                    policy: sealed_module(networks.policy(device), &file, &format!("{d}/anchor-policy.bpk"))?,
-                    critic: sealed_module(networks.critic(device), &file, &format!("{d}/anchor-critic.bpk"))?,
-                    timestep: s.anchor_timestep,
-                };
-                let last_passed = match s.last_passed_timestep {
-                    Some(timestep) => Some(Anchor {
-                        policy: sealed_module(
-                            networks.policy(device),
-                            &file,
-                            &format!("{d}/{PASSED_POLICY}"),
-                        )?,
-                        critic: sealed_module(
-                            networks.critic(device),
-                            &file,
-                            &format!("{d}/{PASSED_CRITIC}"),
-                        )?,
+                let kept = |[policy, critic]: [&str; 2], timestep| -> anyhow::Result<KeptState> {
+                    Ok(KeptState {
+                        policy: sealed_module(networks.policy(device), &file, &format!("{d}/{policy}"))?,
+                        critic: sealed_module(networks.critic(device), &file, &format!("{d}/{critic}"))?,
                         timestep,
-                    }),
-                    None => None,
+                    })
                 };
+                let anchor = kept(ANCHOR_FILES, s.anchor_timestep)?;
+                let last_passed = s
+                    .last_passed_timestep
+                    .map(|timestep| kept(PASSED_FILES, timestep))
+                    .transpose()?;
                 let weights = variant.weights(config.policy_weights);
                 loaded.push(SanerModule {
                     policy: PolicyTrainer {

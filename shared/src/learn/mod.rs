@@ -17,7 +17,7 @@ pub use clear::{Clear, ClearConfig};
 pub use ewc::{Ewc, EwcConfig, EwcTask, ParamVector, parameter_vectors};
 pub use reservoir::Reservoir;
 pub use saner::{
-    Anchor, CreationReset, FrozenDrift, INACTIVE_CRITIC_REPLAY_RATIO, InactiveCritics, Saner, SanerConfig,
+    CreationReset, FrozenDrift, INACTIVE_CRITIC_REPLAY_RATIO, InactiveCritics, KeptState, Saner, SanerConfig,
     SanerModule, SanerState, UncertaintyFactors, paper_drift_checks,
 };
 pub use stream::{DemoStore, FrameRef, StreamError};

@@ -129,12 +129,12 @@ pub enum CreationReset {
     /// critic, which the skill library stores. Measured (RESULTS.md, "The state a creation
     /// freezes"): the state kept was 40 to 360 timesteps older than the creation (40 at 8 of
     /// the main job's 10) where the anchor's was 40 to 1,400, mostly the state at a task
-    /// switch or one period after it; SANER's R_final
-    /// fell at the main job's length (0.18 ± 0.02 against 0.26 ± 0.04: the anchor's older
-    /// states generalised better on two seeds) and hardly moved at 2,400 timesteps a task
-    /// (0.16 ± 0.03 against 0.14 ± 0.06), where seed 9 lost bottle to sink (0.44 to 0.00) from
-    /// the state 40 timesteps after the switch as it did from the anchor's: one period of
-    /// the next task's training is enough to lose it.
+    /// switch or one period after it; SANER's R_final fell at the main job's length (0.18 ±
+    /// 0.02 against 0.26 ± 0.04: the anchor's older states generalised better on two seeds)
+    /// and hardly moved at 2,400 timesteps a task (0.16 ± 0.03 against 0.14 ± 0.06), where
+    /// seed 9 lost bottle to sink (0.44 to 0.00) from the state 40 timesteps after the switch
+    /// as it did from the anchor's: one period of the next task's training is enough to lose
+    /// it.
     LastPassedCheck,
 }
 
@@ -265,7 +265,7 @@ pub struct UncertaintyFactors {
 /// A module's policy and critic as they were at one timestep: its anchor (the state at the
 /// anchor's last update) or its last passed drift check ([`CreationReset::LastPassedCheck`]).
 #[derive(Debug, Clone)]
-pub struct Anchor {
+pub struct KeptState {
     pub policy: Abip,
     pub critic: Critic,
     /// The timestep of that state.
@@ -277,10 +277,10 @@ pub struct Anchor {
 pub struct SanerModule {
     pub policy: PolicyTrainer,
     pub critic: CriticTrainer,
-    pub anchor: Anchor,
+    pub anchor: KeptState,
     /// Its state at its last drift check that found no drift, kept only under
     /// [`CreationReset::LastPassedCheck`].
-    pub last_passed: Option<Anchor>,
+    pub last_passed: Option<KeptState>,
     /// A frozen policy no longer trains; its critic still does while it is active.
     pub frozen: bool,
     pub factors: UncertaintyFactors,
@@ -294,7 +294,7 @@ pub struct SanerModule {
 
 impl SanerModule {
     fn fresh(config: &SanerConfig, policy: Abip, critic: Critic) -> Self {
-        let anchor = Anchor {
+        let anchor = KeptState {
             policy: policy.clone(),
             critic: critic.clone(),
             timestep: 0,
@@ -327,6 +327,15 @@ impl SanerModule {
         }
     }
 
+    /// Its policy and critic as they are now, kept as the state at `timestep`.
+    fn state_now(&self, timestep: u64) -> KeptState {
+        KeptState {
+            policy: self.policy.model.clone(),
+            critic: self.critic.model.clone(),
+            timestep,
+        }
+    }
+
     /// A copy that goes on learning: the current weights and optimiser states, an anchor at
     /// those current weights (as SANE's `duplicate` sets `new.prototype := src`), and (if asked)
     /// the replay frames.
@@ -347,11 +356,7 @@ impl SanerModule {
                 weights: self.critic.weights,
                 steps: self.critic.steps,
             },
-            anchor: Anchor {
-                policy: self.policy.model.clone(),
-                critic: self.critic.model.clone(),
-                timestep,
-            },
+            anchor: self.state_now(timestep),
             last_passed: None,
             frozen: false,
             factors: UncertaintyFactors::default(),
@@ -720,19 +725,11 @@ impl Saner {
         let frozen = module.frozen;
         if streak == 0 && self.config.creation_reset == CreationReset::LastPassedCheck {
             let m = &mut self.modules[active];
-            m.last_passed = Some(Anchor {
-                policy: m.policy.model.clone(),
-                critic: m.critic.model.clone(),
-                timestep,
-            });
+            m.last_passed = Some(m.state_now(timestep));
         }
         if decision == DriftDecision::MoveAnchor {
             let m = &mut self.modules[active];
-            m.anchor = Anchor {
-                policy: m.policy.model.clone(),
-                critic: m.critic.model.clone(),
-                timestep,
-            };
+            m.anchor = m.state_now(timestep);
             events.push(LearnEvent::AnchorUpdated {
                 timestep,
                 module: active,

@@ -148,10 +148,19 @@ impl ColourMap {
 /// table; moved up it is a small raised board, as two of the bottle's unseen settings have.
 /// The paper says it avoids overfitting "through a mixture of augmentation and design" and
 /// names no augmentation; this one is Saner's, measured in RESULTS.md.
+///
+/// A column with a hard edge cuts whatever crosses it: an oven's handle and the door around it
+/// move alone, and the sink's basin is torn from its rim. With a `taper` the points beyond
+/// `radius` move too, by a share of the offset that falls smoothly (a half cosine) to nothing
+/// at `radius + taper`, so a surface that crosses the edge bends instead of breaking.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TargetShift {
     pub radius: f32,
     pub half_range: [f32; 3],
+    /// The width of the band beyond `radius` over which the shift fades out; 0, a hard
+    /// edge, in results written before it was a choice.
+    #[serde(default)]
+    pub taper: f32,
 }
 
 impl TargetShift {
@@ -162,13 +171,38 @@ impl TargetShift {
         Self {
             radius,
             half_range: [max, max, max / 2.0],
+            taper: 0.0,
+        }
+    }
+
+    /// The same shift fading out over `taper` beyond its radius.
+    pub fn with_taper(self, taper: f32) -> Self {
+        Self { taper, ..self }
+    }
+
+    /// The share of the offset a point at horizontal distance `distance` from the target
+    /// moves by: all of it within the radius, none beyond the taper, and a half cosine
+    /// between, so the moved surface has no kink at either edge.
+    pub fn weight_at(&self, distance: f32) -> f32 {
+        if distance <= self.radius {
+            1.0
+        } else if self.taper > 0.0 && distance < self.radius + self.taper {
+            let t = (distance - self.radius) / self.taper;
+            0.5 * (1.0 + (std::f32::consts::PI * t).cos())
+        } else {
+            0.0
         }
     }
 
     /// How a results table names it.
     pub fn described(&self) -> String {
+        let taper = if self.taper > 0.0 {
+            format!(", fading out over {} m beyond", self.taper)
+        } else {
+            String::new()
+        };
         format!(
-            "the scene within {} m of each sample's target moved with it by up to {} m",
+            "the scene within {} m of each sample's target moved with it by up to {} m{taper}",
             self.radius,
             self.half_range[0].max(self.half_range[1])
         )
@@ -182,13 +216,25 @@ impl StreamClouds {
         self.action.translate(offset);
     }
 
-    /// Both streams' points within `radius` (in x and y) of `centre` moved by `offset`, but
-    /// for the end-effector lattice, which stays with the gripper.
-    pub fn translate_column(&mut self, centre: [f32; 2], radius: f32, offset: [f32; 3]) {
+    /// Both streams' points near `centre` (in x and y) moved by `offset`, each by the share
+    /// `shift` gives its distance ([`TargetShift::weight_at`]), but for the end-effector
+    /// lattice, which stays with the gripper.
+    pub fn translate_column(&mut self, centre: [f32; 2], shift: &TargetShift, offset: [f32; 3]) {
+        // Inside the radius the test is on the squared distance, as it was before the taper,
+        // so a hard-edged shift moves exactly the points it always moved.
+        let inner = shift.radius * shift.radius;
+        let weight = |squared: f32| {
+            if squared <= inner {
+                1.0
+            } else {
+                shift.weight_at(squared.sqrt())
+            }
+        };
+        let reach = shift.radius + shift.taper.max(0.0);
         self.mrp
-            .translate_column(centre, radius, offset, PointKind::EndEffector);
+            .translate_column(centre, reach, weight, offset, PointKind::EndEffector);
         self.action
-            .translate_column(centre, radius, offset, PointKind::EndEffector);
+            .translate_column(centre, reach, weight, offset, PointKind::EndEffector);
     }
 
     /// Both streams' colours mapped by `map`, but for the end-effector lattice, whose colour
@@ -224,10 +270,10 @@ impl Augmentation {
         self.colour_jitter.map(|jitter| jitter.draw(rng))
     }
 
-    /// The target shift's offset for one sample, or `None` when it is off.
-    pub fn draw_target_shift(&self, rng: &mut Rng) -> Option<(f32, [f32; 3])> {
+    /// The target shift and its offset for one sample, or `None` when it is off.
+    pub fn draw_target_shift(&self, rng: &mut Rng) -> Option<(TargetShift, [f32; 3])> {
         self.target_shift
-            .map(|shift| (shift.radius, draw_within(shift.half_range, rng)))
+            .map(|shift| (shift, draw_within(shift.half_range, rng)))
     }
 
     /// The scene shift's offset for one sample, or `None` when it is off.

@@ -31,6 +31,13 @@ pub struct TargetShiftFlags {
     /// already set.
     #[arg(long, value_name = "M")]
     pub target_shift_radius: Option<f32>,
+
+    /// A band beyond the column's radius, in metres, over which --target-shift fades out
+    /// (a half cosine from the whole offset to none), so a surface crossing the column's
+    /// edge, an oven door around its handle or a sink's basin, bends instead of being cut.
+    /// Default: 0 (a hard edge), or the taper already set.
+    #[arg(long, value_name = "M")]
+    pub target_shift_taper: Option<f32>,
 }
 
 /// The radius of the column moved when nothing else sets one: a bottle and the table under
@@ -50,14 +57,23 @@ impl TargetShiftFlags {
         {
             anyhow::bail!("--target-shift-radius must be a positive length in metres, not {radius}");
         }
+        if let Some(taper) = self.target_shift_taper
+            && !(taper.is_finite() && taper >= 0.0)
+        {
+            anyhow::bail!("--target-shift-taper must be 0 or a positive length in metres, not {taper}");
+        }
         let radius = self
             .target_shift_radius
             .or(default.map(|d| d.radius))
             .unwrap_or(DEFAULT_TARGET_SHIFT_RADIUS);
+        let taper = self
+            .target_shift_taper
+            .or(default.map(|d| d.taper))
+            .unwrap_or(0.0);
         Ok(match self.target_shift {
-            Some(max) if max > 0.0 => Some(TargetShift::up_to(max, radius)),
+            Some(max) if max > 0.0 => Some(TargetShift::up_to(max, radius).with_taper(taper)),
             Some(_) => None,
-            None => default.map(|d| TargetShift { radius, ..d }),
+            None => default.map(|d| TargetShift { radius, taper, ..d }),
         })
     }
 }
@@ -364,6 +380,7 @@ mod tests {
         TargetShiftFlags {
             target_shift,
             target_shift_radius,
+            target_shift_taper: None,
         }
     }
 
@@ -415,7 +432,8 @@ mod tests {
             flags(Some(0.04), None).resolve(None).unwrap(),
             Some(TargetShift {
                 radius: DEFAULT_TARGET_SHIFT_RADIUS,
-                half_range: [0.04, 0.04, 0.02]
+                half_range: [0.04, 0.04, 0.02],
+                taper: 0.0,
             })
         );
         assert_eq!(
@@ -427,10 +445,26 @@ mod tests {
             Some(TargetShift::up_to(0.06, 0.1))
         );
         assert_eq!(flags(Some(0.0), None).resolve(Some(set)).unwrap(), None);
+        let tapered = |taper| TargetShiftFlags {
+            target_shift_taper: Some(taper),
+            ..flags(Some(0.04), None)
+        };
+        assert_eq!(
+            tapered(0.1).resolve(None).unwrap(),
+            Some(TargetShift::up_to(0.04, DEFAULT_TARGET_SHIFT_RADIUS).with_taper(0.1))
+        );
+        let set_tapered = set.with_taper(0.1);
+        assert_eq!(
+            flags(None, Some(0.2)).resolve(Some(set_tapered)).unwrap(),
+            Some(TargetShift::up_to(0.06, 0.2).with_taper(0.1)),
+            "a taper already set is kept"
+        );
         for (bad, flag) in [
             (flags(Some(0.9), None), "--target-shift must be"),
             (flags(Some(f32::NAN), None), "--target-shift must be"),
             (flags(Some(0.05), Some(0.0)), "--target-shift-radius must be"),
+            (tapered(-0.1), "--target-shift-taper must be"),
+            (tapered(f32::NAN), "--target-shift-taper must be"),
         ] {
             let err = bad.resolve(None).unwrap_err().to_string();
             assert!(err.contains(flag), "{err}");

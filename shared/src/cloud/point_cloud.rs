@@ -88,15 +88,24 @@ impl PointCloud {
         }
     }
 
-    /// Move by `offset` every point that is not of kind `except` and lies within `radius`
-    /// (horizontally, in x and y) of `centre`.
-    pub fn translate_column(&mut self, centre: [f32; 2], radius: f32, offset: [f32; 3], except: PointKind) {
-        let r2 = radius * radius;
+    /// Move every point that is not of kind `except` and lies within `reach` (horizontally,
+    /// in x and y) of `centre` by `offset` times `weight` of its squared distance.
+    pub fn translate_column(
+        &mut self,
+        centre: [f32; 2],
+        reach: f32,
+        weight: impl Fn(f32) -> f32,
+        offset: [f32; 3],
+        except: PointKind,
+    ) {
+        let r2 = reach * reach;
         for (p, k) in self.positions.iter_mut().zip(&self.kinds) {
             let (dx, dy) = (p[0] - centre[0], p[1] - centre[1]);
-            if *k != except && dx * dx + dy * dy <= r2 {
+            let d2 = dx * dx + dy * dy;
+            if *k != except && d2 <= r2 {
+                let share = weight(d2);
                 for (v, d) in p.iter_mut().zip(offset) {
-                    *v += d;
+                    *v += d * share;
                 }
             }
         }

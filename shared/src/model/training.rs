@@ -102,9 +102,9 @@ impl PreparedFrames {
                     clouds.translate(offset);
                     target.position = moved(target.position, offset);
                 }
-                if let Some((radius, offset)) = pipeline.augmentation.draw_target_shift(&mut rng) {
+                if let Some((shift, offset)) = pipeline.augmentation.draw_target_shift(&mut rng) {
                     let [x, y, _] = target.position;
-                    clouds.translate_column([x, y], radius, offset);
+                    clouds.translate_column([x, y], &shift, offset);
                     target.position = moved(target.position, offset);
                 }
                 if let Some(map) = pipeline.augmentation.draw_colour_map(&mut rng) {
@@ -616,16 +616,61 @@ mod tests {
     /// not the scene beyond the radius, and not the gripper's lattice however near.
     #[test]
     fn a_target_shift_moves_the_scene_near_the_target_and_nothing_else() {
-        use crate::cloud::PointKind;
-        let shift = crate::pipeline::TargetShift {
+        let counts = check_target_shift(crate::pipeline::TargetShift {
             radius: 0.15,
             half_range: [0.05, 0.04, 0.02],
-        };
+            taper: 0.0,
+        });
+        assert_eq!(
+            counts.partly_moved, 0,
+            "a hard edge moves a point wholly or not at all"
+        );
+    }
+
+    /// With a taper the points beyond the radius move by a share of the offset that falls
+    /// from all of it at the radius to none at the taper's end, along a half cosine; the
+    /// column inside moves whole and the lattice stays, as without one.
+    #[test]
+    fn a_tapered_target_shift_fades_out_beyond_its_radius() {
+        let counts = check_target_shift(crate::pipeline::TargetShift {
+            radius: 0.1,
+            half_range: [0.05, 0.04, 0.02],
+            taper: 0.15,
+        });
+        assert!(counts.partly_moved > 0, "no point in the band: {counts:?}");
+    }
+
+    #[derive(Debug)]
+    struct ShiftCounts {
+        moved: usize,
+        partly_moved: usize,
+        kept: usize,
+    }
+
+    /// Checks every point of both streams against the share of the offset its distance to
+    /// the target gives under `shift`, computed here from the definition.
+    fn check_target_shift(shift: crate::pipeline::TargetShift) -> ShiftCounts {
+        use crate::cloud::PointKind;
         let (a, b) = prepared_without_and_with(crate::pipeline::Augmentation {
             target_shift: Some(shift),
             ..Default::default()
         });
-        let (mut moved_points, mut kept_points, mut kept_lattice_near) = (0, 0, 0);
+        let share = |distance: f32| -> f32 {
+            if distance <= shift.radius {
+                1.0
+            } else if distance >= shift.radius + shift.taper {
+                0.0
+            } else {
+                let t = (distance - shift.radius) / shift.taper;
+                (1.0 + (std::f32::consts::PI * t).cos()) / 2.0
+            }
+        };
+        let mut counts = ShiftCounts {
+            moved: 0,
+            partly_moved: 0,
+            kept: 0,
+        };
+        let mut kept_lattice_near = 0;
         for i in 0..a.len() {
             let target = a.targets[i].position;
             let offset = target_offset(&a, &b, i, shift.half_range);
@@ -641,33 +686,37 @@ mod tests {
                     .zip(before.positions())
                     .zip(before.kinds())
                 {
-                    let near = (q[0] - target[0]).powi(2) + (q[1] - target[1]).powi(2) <= 0.15f32.powi(2);
-                    let expected: [f32; 3] = if near && *kind != PointKind::EndEffector {
-                        moved_points += 1;
-                        std::array::from_fn(|k| q[k] + offset[k])
-                    } else {
-                        kept_points += 1;
-                        if near {
+                    let distance = ((q[0] - target[0]).powi(2) + (q[1] - target[1]).powi(2)).sqrt();
+                    let weight = if *kind == PointKind::EndEffector {
+                        if distance <= shift.radius {
                             kept_lattice_near += 1;
                         }
-                        *q
+                        0.0
+                    } else {
+                        share(distance)
                     };
+                    if weight == 1.0 {
+                        counts.moved += 1;
+                    } else if weight == 0.0 {
+                        counts.kept += 1;
+                    } else {
+                        counts.partly_moved += 1;
+                    }
+                    let expected: [f32; 3] = std::array::from_fn(|k| q[k] + offset[k] * weight);
                     assert!(
                         (0..3).all(|k| (p[k] - expected[k]).abs() < 1e-5),
-                        "{p:?} from {q:?}, near the target: {near}, offset {offset:?}"
+                        "{p:?} from {q:?}, {distance} m from the target, offset {offset:?}"
                     );
                 }
             }
             assert_eq!(b.targets[i].quaternion, a.targets[i].quaternion);
         }
-        assert!(
-            moved_points > 0 && kept_points > 0,
-            "{moved_points} moved, {kept_points} kept"
-        );
+        assert!(counts.moved > 0 && counts.kept > 0, "{counts:?}");
         assert!(
             kept_lattice_near > 0,
             "the gripper's lattice near the target stays put"
         );
+        counts
     }
 
     /// A colour jitter changes the colours of a sample's scene points in both streams by one

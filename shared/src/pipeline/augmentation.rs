@@ -146,18 +146,27 @@ impl TargetShift {
         Self { taper, ..self }
     }
 
-    /// The share of the offset a point at horizontal distance `distance` from the target
-    /// moves by: all of it within the radius, none beyond the taper, and a half cosine
-    /// between, so the moved surface has no kink at either edge.
-    pub fn weight_at(&self, distance: f32) -> f32 {
-        if distance <= self.radius {
-            1.0
-        } else if self.taper > 0.0 && distance < self.radius + self.taper {
+    /// The share of the offset a point moves by, given its squared horizontal distance from
+    /// the target: all of it within the radius, none beyond the taper, and a half cosine
+    /// between, so the moved surface has no kink at either edge. The radius is tested on the
+    /// squared distance, as before the taper, so a hard-edged shift moves exactly the points
+    /// it always moved.
+    pub fn share_at(&self, squared_distance: f32) -> f32 {
+        if squared_distance <= self.radius * self.radius {
+            return 1.0;
+        }
+        let distance = squared_distance.sqrt();
+        if self.taper > 0.0 && distance < self.radius + self.taper {
             let t = (distance - self.radius) / self.taper;
             0.5 * (1.0 + (std::f32::consts::PI * t).cos())
         } else {
             0.0
         }
+    }
+
+    /// The horizontal distance beyond which nothing moves.
+    pub fn reach(&self) -> f32 {
+        self.radius + self.taper.max(0.0)
     }
 
     /// How a results table names it.
@@ -183,24 +192,13 @@ impl StreamClouds {
     }
 
     /// Both streams' points near `centre` (in x and y) moved by `offset`, each by the share
-    /// `shift` gives its distance ([`TargetShift::weight_at`]), but for the end-effector
+    /// `shift` gives its distance ([`TargetShift::share_at`]), but for the end-effector
     /// lattice, which stays with the gripper.
     pub fn translate_column(&mut self, centre: [f32; 2], shift: &TargetShift, offset: [f32; 3]) {
-        // Inside the radius the test is on the squared distance, as it was before the taper,
-        // so a hard-edged shift moves exactly the points it always moved.
-        let inner = shift.radius * shift.radius;
-        let weight = |squared: f32| {
-            if squared <= inner {
-                1.0
-            } else {
-                shift.weight_at(squared.sqrt())
-            }
-        };
-        let reach = shift.radius + shift.taper.max(0.0);
-        self.mrp
-            .translate_column(centre, reach, weight, offset, PointKind::EndEffector);
-        self.action
-            .translate_column(centre, reach, weight, offset, PointKind::EndEffector);
+        let share = |squared: f32| shift.share_at(squared);
+        for cloud in [&mut self.mrp, &mut self.action] {
+            cloud.translate_column(centre, shift.reach(), share, offset, PointKind::EndEffector);
+        }
     }
 
     /// Both streams' colours mapped by `map`, but for the end-effector lattice, whose colour

@@ -157,45 +157,54 @@ fn act_runs_a_policy_and_its_checkpoint_round_trips() {
     std::fs::remove_dir_all(&dir).expect("clean up");
 }
 
+/// A fresh folder `name` with two synthetic demonstrations in `demos/` (written by `saner
+/// demos synth`): the folder, the demonstrations' path and the training run's folder.
+fn two_synthetic_demos(name: &str) -> (std::path::PathBuf, String, std::path::PathBuf) {
+    let dir = fresh_dir(name);
+    let demos = dir.join("demos").to_str().expect("utf-8").to_owned();
+    let out = saner(&["demos", "synth", &demos, "--count", "2"]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let run = dir.join("run");
+    (dir, demos, run)
+}
+
+/// `saner train-policy` on `demos` into `out` for `steps` in all, a checkpoint every 2 steps;
+/// coarse voxels keep each step to a fraction of a second on a CPU.
+fn train_policy(demos: &str, out: &str, steps: &str, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "train-policy",
+        "--demos",
+        demos,
+        "--out",
+        out,
+        "--steps",
+        steps,
+        "--checkpoint-every",
+        "2",
+        "--current-voxel",
+        "0.05",
+        "--context-voxel",
+        "0.08",
+        "--device",
+        "flex",
+    ];
+    args.extend_from_slice(extra);
+    saner(&args)
+}
+
 /// `saner demos synth` writes demonstrations, `saner train` learns from them with
 /// checkpoints, `--resume` continues where it stopped, and `saner act` runs the result.
 #[test]
 fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
-    let dir = fresh_dir("train");
-    let demos = dir.join("demos");
-    let out_dir = dir.join("run");
-    let (demos_arg, out_arg) = (demos.to_str().expect("utf-8"), out_dir.to_str().expect("utf-8"));
-
-    let out = saner(&["demos", "synth", demos_arg, "--count", "2"]);
-    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let (dir, demos_arg, out_dir) = two_synthetic_demos("train");
+    let (demos_arg, out_arg) = (demos_arg.as_str(), out_dir.to_str().expect("utf-8"));
     let listed = stdout(&saner(&["demos", "list", demos_arg]));
     assert!(
         listed.contains("2 demonstrations") && listed.contains("3 keyframes"),
         "{listed}"
     );
 
-    // Coarse voxels keep each step to a fraction of a second on a CPU.
-    let train = |steps: &str, extra: &[&str]| {
-        let mut args = vec![
-            "train-policy",
-            "--demos",
-            demos_arg,
-            "--out",
-            out_arg,
-            "--steps",
-            steps,
-            "--checkpoint-every",
-            "2",
-            "--current-voxel",
-            "0.05",
-            "--context-voxel",
-            "0.08",
-            "--device",
-            "flex",
-        ];
-        args.extend_from_slice(extra);
-        saner(&args)
-    };
+    let train = |steps: &str, extra: &[&str]| train_policy(demos_arg, out_arg, steps, extra);
     let out = train("3", &["--target-shift", "0.9"]);
     assert!(!out.status.success());
     assert!(
@@ -303,6 +312,67 @@ fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
     ]);
     assert!(!out.status.success());
     assert!(stderr(&out).contains("absent"), "{}", stderr(&out));
+    std::fs::remove_dir_all(&dir).expect("clean up");
+}
+
+/// `saner train-policy --weight-average` keeps the averaged weights beside the trained ones in
+/// every checkpoint, a resumed run goes on averaging them, and a training folder hands the
+/// average to `saner act`.
+#[test]
+fn train_policy_keeps_a_weight_average_through_a_resume() {
+    let (dir, demos_arg, out_dir) = two_synthetic_demos("train-average");
+    let (demos_arg, out_arg) = (demos_arg.as_str(), out_dir.to_str().expect("utf-8"));
+    let train = |steps: &str, extra: &[&str]| train_policy(demos_arg, out_arg, steps, extra);
+    let out = train("3", &["--weight-average", "1"]);
+    assert!(!out.status.success(), "a decay of 1 would never move the average");
+    assert!(
+        stderr(&out).contains("--weight-average must be"),
+        "{}",
+        stderr(&out)
+    );
+    let out = train("3", &["--weight-average", "0.9"]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let state = |d: &std::path::Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(d.join("training.json")).expect("the training state"))
+            .expect("JSON")
+    };
+    let first = state(&out_dir);
+    assert_eq!(first["average"], "average-00000003.bpk", "{first}");
+    assert!(
+        (first["weight_average"].as_f64().unwrap_or(0.0) - 0.9).abs() < 1e-6,
+        "{first}"
+    );
+    let bytes = |name: &str| std::fs::read(out_dir.join(name)).expect("a checkpoint file");
+    assert_ne!(
+        bytes("average-00000003.bpk"),
+        bytes("policy-00000003.bpk"),
+        "the average lags the trained weights"
+    );
+
+    // Resumed without the flag, the run keeps its average and the previous generation's
+    // files, the average's too, are gone.
+    let out = train("5", &["--resume"]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    let resumed = state(&out_dir);
+    assert_eq!(resumed["average"], "average-00000005.bpk", "{resumed}");
+    let mut names: Vec<String> = std::fs::read_dir(&out_dir)
+        .expect("the run folder")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "average-00000005.bpk",
+            "losses.csv",
+            "optimiser-00000005.bpk",
+            "policy-00000005.bpk",
+            "training.json"
+        ]
+    );
+    let out = saner(&["act", "--policy", out_arg, "--device", "flex"]);
+    assert!(out.status.success(), "stderr:\n{}", stderr(&out));
+    assert!(stdout(&out).contains("average-00000005.bpk"), "{}", stdout(&out));
     std::fs::remove_dir_all(&dir).expect("clean up");
 }
 

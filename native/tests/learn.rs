@@ -223,9 +223,11 @@ fn a_clear_library_saves_and_loads_whole() {
     each_frame.pipeline.augmentation.target_shift = Some(shift);
     each_frame.pipeline.augmentation.colour_jitter = Some(ColourJitter::up_to(0.5));
     each_frame.pipeline.augmentation.gripper_shift = Some([0.02, 0.02, 0.01]);
+    // And a running average of the weights, which acts and must come back as it was.
     let mut clear = Clear::new(
         ClearConfig {
             replay_ratio: 1,
+            weight_average: Some(0.9),
             ..ClearConfig::default()
         },
         each_frame,
@@ -256,7 +258,20 @@ fn a_clear_library_saves_and_loads_whole() {
         back.settings.pipeline.augmentation.colour_jitter,
         Some(ColourJitter::up_to(0.5))
     );
-    assert_eq!(actions(&mut clear, &store), actions(loaded.as_mut(), &store));
+    assert_eq!(back.config.weight_average, Some(0.9));
+    assert_eq!(
+        back.trainer.average.as_ref().map(|a| a.updates),
+        Some(clear.trainer.steps)
+    );
+    let acted = actions(&mut clear, &store);
+    assert_eq!(acted, actions(loaded.as_mut(), &store));
+    let average = clear.trainer.average.take();
+    assert_ne!(
+        actions(&mut clear, &store),
+        acted,
+        "the average acts, not the trained weights"
+    );
+    clear.trainer.average = average;
 
     // What a killed writer can leave: the first generation renamed into place but no pointer
     // yet, a partial generation and a partial pointer. Loading takes the complete generation;

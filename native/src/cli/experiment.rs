@@ -111,6 +111,14 @@ pub struct CommonArgs {
     #[command(flatten)]
     pub gripper_shift: GripperShiftFlags,
 
+    /// CLEAR's policy acts with a running average of its weights (Polyak averaging), this its
+    /// long-run weight against each update (0.99 averages about the last hundred), so an
+    /// evaluation does not catch the weights wherever the last noisy updates left them. It
+    /// applies to CLEAR (Table 1 and 2's learner too), not to SANER or EWC. 0 turns it off.
+    /// Default: off, or what the profile sets (RESULTS.md measures it).
+    #[arg(long, value_name = "DECAY")]
+    pub weight_average: Option<f32>,
+
     /// The robot's URDF. Default: $SANER_STRETCH_URDF.
     #[arg(long, value_name = "FILE")]
     pub urdf: Option<PathBuf>,
@@ -243,6 +251,12 @@ impl CommonArgs {
         p.target_shift = self.target_shift.resolve(p.target_shift)?;
         p.colour_jitter = self.colour_jitter.resolve(p.colour_jitter)?;
         p.gripper_shift = self.gripper_shift.resolve(p.gripper_shift)?;
+        if let Some(v) = self.weight_average {
+            if !(v.is_finite() && (0.0..1.0).contains(&v)) {
+                bail!("--weight-average must be at least 0 and below 1, not {v}");
+            }
+            p.weight_average = (v > 0.0).then_some(v);
+        }
         if p.steps_per_task < 4 {
             bail!("--steps-per-task must be at least one batch (4)");
         }
@@ -299,6 +313,38 @@ pub fn run(command: &ExperimentCommand) -> anyhow::Result<()> {
                 lambdas: args.lambdas.clone(),
                 eval_every: args.eval_every,
             })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Wrapper {
+        #[command(flatten)]
+        common: CommonArgs,
+    }
+
+    fn profile(args: &[&str]) -> anyhow::Result<Profile> {
+        let parsed = Wrapper::try_parse_from(std::iter::once("experiment").chain(args.iter().copied()))?;
+        parsed.common.profile()
+    }
+
+    #[test]
+    fn the_weight_average_flag_sets_clears_and_checks_the_profiles() {
+        assert_eq!(profile(&[]).unwrap().weight_average, None);
+        assert_eq!(
+            profile(&["--weight-average", "0.99"]).unwrap().weight_average,
+            Some(0.99)
+        );
+        assert_eq!(profile(&["--weight-average", "0"]).unwrap().weight_average, None);
+        for bad in ["1", "-0.1", "NaN"] {
+            let flag = format!("--weight-average={bad}");
+            let err = profile(&[&flag]).unwrap_err().to_string();
+            assert!(err.contains("--weight-average must be"), "{bad}: {err}");
         }
     }
 }

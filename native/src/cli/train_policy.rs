@@ -20,6 +20,7 @@ use saner_shared::learn::{DemoStore, FrameRef};
 use saner_shared::model::batch::SamplingPlan;
 use saner_shared::model::{
     Abip, AbipConfig, AbipLossWeights, AbipVariant, LocalityRamp, PolicyTrainer, StepLosses, TrainingBatch,
+    WeightAverage,
 };
 use saner_shared::pipeline::PrismPose;
 use saner_shared::rng::Rng;
@@ -117,6 +118,14 @@ pub struct TrainArgs {
     /// A resumed run keeps the one it began with.
     #[arg(long, default_value = "current")]
     pub prism_pose: PrismPose,
+
+    /// Act with a running average of the weights (Polyak averaging), this its long-run weight
+    /// against each update: 0.99 averages about the last hundred updates. The average is what
+    /// the checkpoints' `--policy` loads, what the fit report measures and what a resumed run
+    /// keeps averaging; the trained weights are kept beside it. 0, the default, acts with the
+    /// trained weights (RESULTS.md measures both). A resumed run keeps the decay it began with.
+    #[arg(long, default_value_t = 0.0)]
+    pub weight_average: f32,
 
     /// Adam's ε. The default is PyTorch's, as the original prototype ran; burn's own default
     /// (1e-5) damps the small, clipped gradients of the attention networks.
@@ -268,6 +277,12 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             args.adam_epsilon
         );
     }
+    if !(args.weight_average.is_finite() && (0.0..1.0).contains(&args.weight_average)) {
+        bail!(
+            "--weight-average must be at least 0 and below 1, not {}",
+            args.weight_average
+        );
+    }
     let variant = resumed.as_ref().map_or(args.variant, |s| s.variant);
     if args.resume && variant != args.variant {
         tracing::warn!(saved = ?variant, asked = ?args.variant, "resuming the saved run's variant");
@@ -318,6 +333,12 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             trainer.model = load_module(trainer.model, &out.join(&state.policy))?;
             trainer.optimiser = load_optimiser(trainer.optimiser, &out.join(&state.optimiser))?;
             trainer.steps = state.step;
+            if let (Some(decay), Some(file)) = (state.weight_average, &state.average) {
+                let mut average = WeightAverage::new(&trainer.model, decay);
+                average.model = load_module(average.model, &out.join(file))?;
+                average.updates = state.step;
+                trainer.average = Some(average);
+            }
             tracing::info!(
                 step = state.step,
                 "resumed from {}",
@@ -339,6 +360,8 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             demos: source.clone(),
             policy: String::new(),
             optimiser: String::new(),
+            weight_average: (args.weight_average > 0.0).then_some(args.weight_average),
+            average: None,
             position_error: None,
             holdout_error: None,
             adam_epsilon: Some(adam_epsilon),
@@ -362,6 +385,11 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let weights = state.loss_weights.unwrap_or(AbipLossWeights::SINGLE_TASK);
     trainer.weights = abip_variant.weights(weights);
     trainer.mrp_locality_ramp = state.mrp_locality_ramp;
+    if trainer.average.is_none()
+        && let Some(decay) = state.weight_average
+    {
+        trainer = trainer.with_weight_average(decay);
+    }
     tracing::info!(?weights, ramp = ?state.mrp_locality_ramp, "loss weights");
     let pipeline = state.pipeline();
     // A resumed run draws fresh samples instead of replaying the ones it already saw.
@@ -454,7 +482,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         if let Some(file) = holdout_file.as_mut()
             && trainer.steps.is_multiple_of(args.holdout_every)
         {
-            let fit = measure_holdout(&trainer.model.valid(), trainer.steps)?;
+            let fit = measure_holdout(&trainer.acting().valid(), trainer.steps)?;
             file.write_all(fit.csv_line(trainer.steps).as_bytes())?;
             last_holdout = Some((trainer.steps, fit));
             bar.suspend(|| {
@@ -479,7 +507,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let trained = trainer.steps - first_step;
     let elapsed = started.elapsed().as_secs_f64();
     let fit = fit_report(
-        &trainer.model.valid(),
+        &trainer.acting().valid(),
         demos,
         &pipeline,
         FIT_DRAWS,
@@ -492,7 +520,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         // The loop's last measure was of this very model.
         (Some(_), Some((step, fit))) if step == trainer.steps => Some(fit),
         (Some(file), _) => {
-            let fit = measure_holdout(&trainer.model.valid(), trainer.steps)?;
+            let fit = measure_holdout(&trainer.acting().valid(), trainer.steps)?;
             // A resumed run that trained nothing at a measuring step has that row already.
             if !trainer.steps.is_multiple_of(args.holdout_every) {
                 file.write_all(fit.csv_line(trainer.steps).as_bytes())?;

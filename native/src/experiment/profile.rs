@@ -108,6 +108,11 @@ pub struct Profile {
     /// Absent in results written before it was a choice, which froze the anchor's.
     #[serde(default)]
     pub creation_reset: CreationReset,
+    /// CLEAR's policy acts with a running average of its weights, this its decay
+    /// (`ClearConfig::weight_average`). Absent in results written before it was a choice,
+    /// which acted with the trained weights.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight_average: Option<f32>,
 }
 
 impl Profile {
@@ -168,6 +173,8 @@ impl Profile {
                 // R_final over the main job's three seeds, 0.18 ± 0.02 against 0.26 ± 0.04
                 // (RESULTS.md, "The state a creation freezes").
                 creation_reset: CreationReset::Anchor,
+                // The trained weights act, as in the paper; `--weight-average` sets it.
+                weight_average: None,
             },
             ProfileName::Paper => Self {
                 name: ProfileName::Paper,
@@ -196,6 +203,7 @@ impl Profile {
                 inactive_critics: InactiveCritics::Idle,
                 // The paper's rule; at 2,400 timesteps a task the other was level with it.
                 creation_reset: CreationReset::Anchor,
+                weight_average: None,
             },
         }
     }
@@ -210,7 +218,10 @@ impl Profile {
         let gripper = self
             .gripper_shift
             .map(|half| format!(", the gripper's pose moved by up to {} m", half[0]));
-        [shift, jitter, gripper].into_iter().flatten().collect()
+        let average = self
+            .weight_average
+            .map(|decay| format!(", CLEAR acting with its weights averaged (decay {decay})"));
+        [shift, jitter, gripper, average].into_iter().flatten().collect()
     }
 
     /// This run's timesteps per task over the paper's.
@@ -289,6 +300,7 @@ impl Profile {
         ClearConfig {
             learning_rate: self.policy_learning_rate,
             weights: self.loss_weights(paper.weights),
+            weight_average: self.weight_average,
             ..paper
         }
     }
@@ -424,6 +436,33 @@ mod tests {
             |p| &mut p.frozen_drift,
             |c| c.frozen_drift,
         );
+    }
+
+    /// A weight average reaches CLEAR, which acts with it, and its results table names it;
+    /// both profiles act with the trained weights, as do results written before the setting.
+    #[test]
+    fn a_weight_average_reaches_clear_and_older_results_read_none() {
+        for name in [ProfileName::Quick, ProfileName::Paper] {
+            let profile = Profile::named(name);
+            assert_eq!(profile.clear_config().weight_average, None);
+            assert!(!profile.augmentation_described().contains("averaged"));
+        }
+        let set = Profile {
+            weight_average: Some(0.99),
+            ..Profile::named(ProfileName::Quick)
+        };
+        assert_eq!(set.clear_config().weight_average, Some(0.99));
+        let LearnerConfig::Clear(config) = set.learner_config(MethodChoice::Clear, 0.0) else {
+            panic!("CLEAR's config")
+        };
+        assert_eq!(config.weight_average, Some(0.99));
+        assert!(
+            set.augmentation_described()
+                .contains("CLEAR acting with its weights averaged (decay 0.99)"),
+            "{}",
+            set.augmentation_described()
+        );
+        assert_eq!(read_without(set, "weight_average").weight_average, None);
     }
 
     /// `--drift-checks` reaches SANER; the quick profile keeps the paper's one check, the

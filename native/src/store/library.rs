@@ -17,6 +17,7 @@
 //!               passed-policy.bpk, passed-critic.bpk  (SANER, the state at its last passed
 //!                                                      drift check, where one is kept)
 //!     policy.bpk, policy-optimiser.bpk                                 (CLEAR)
+//!     policy-average.bpk                  (CLEAR, the averaged weights, where it keeps them)
 //!   gen-000000000450/        the generation before, kept as a spare
 //! ```
 //!
@@ -45,7 +46,9 @@ use saner_shared::learn::{
     Reservoir, Saner, SanerConfig, SanerModule, SanerState, UncertaintyFactors,
 };
 use saner_shared::model::batch::SamplingPlan;
-use saner_shared::model::{AbipConfig, AbipVariant, CriticConfig, CriticTrainer, PolicyTrainer};
+use saner_shared::model::{
+    AbipConfig, AbipVariant, CriticConfig, CriticTrainer, PolicyTrainer, WeightAverage,
+};
 use saner_shared::pipeline::{Augmentation, CloudPipeline, ColourJitter, PrismPose, TargetShift};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -329,6 +332,10 @@ fn write_learner(
             save_module(c.trainer.model.clone(), &folder.join("policy.bpk"))?;
             save_optimiser(&c.trainer.optimiser, &folder.join("policy-optimiser.bpk"))?;
             written.extend(CLEAR_FILES.iter().map(|f| (*f).to_owned()));
+            if let Some(average) = &c.trainer.average {
+                save_module(average.model.clone(), &folder.join(CLEAR_AVERAGE_FILE))?;
+                written.push(CLEAR_AVERAGE_FILE.to_owned());
+            }
             Manifest {
                 format: FORMAT.to_owned(),
                 version: VERSION,
@@ -390,6 +397,8 @@ fn save_kept_state(state: &KeptState, folder: &Path, [policy, critic]: [&str; 2]
     Ok(())
 }
 const CLEAR_FILES: [&str; 2] = ["policy.bpk", "policy-optimiser.bpk"];
+/// The running average of CLEAR's policy, which acts, where its configuration keeps one.
+const CLEAR_AVERAGE_FILE: &str = "policy-average.bpk";
 
 impl FileSeal {
     fn of(bytes: &[u8]) -> Self {
@@ -755,6 +764,7 @@ fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibra
                         // The continual learners train at their configured weights.
                         mrp_locality_ramp: None,
                         steps: s.policy_steps,
+                        average: None,
                     },
                     critic: CriticTrainer {
                         model: critic,
@@ -781,6 +791,15 @@ fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibra
         }
         ("CLEAR", _, Some((config, steps, learning_rate, replay))) => {
             let policy = sealed_module(networks.policy(device), &file, "policy.bpk")?;
+            let average = match config.weight_average {
+                Some(decay) => {
+                    let mut average = WeightAverage::new(&policy, decay);
+                    average.model = sealed_module(average.model, &file, CLEAR_AVERAGE_FILE)?;
+                    average.updates = steps;
+                    Some(average)
+                }
+                None => None,
+            };
             let trainer = PolicyTrainer {
                 weights: variant.weights(config.weights),
                 model: policy,
@@ -788,6 +807,7 @@ fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibra
                 learning_rate,
                 mrp_locality_ramp: None,
                 steps,
+                average,
             };
             Box::new(Clear::from_parts(
                 config,

@@ -8,6 +8,8 @@
 //!   training.json               what was trained, how far, and which files hold it
 //!   policy-00000500.bpk         the policy's weights at step 500 (burnpack)
 //!   optimiser-00000500.bpk      Adam's state at step 500
+//!   average-00000500.bpk        the running average of the weights, which acts (with
+//!                               --weight-average only)
 //!   losses.csv                  every step's losses, appended
 //! ```
 //!
@@ -65,6 +67,13 @@ pub struct TrainingState {
     /// File names inside the output folder.
     pub policy: String,
     pub optimiser: String,
+    /// The running average's decay (see `--weight-average`); absent when the run acts with
+    /// its trained weights, as every run written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight_average: Option<f32>,
+    /// The averaged weights' file, which acts in place of `policy`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub average: Option<String>,
     /// Mean position error of a single prediction over every demonstrated transition, in
     /// metres, when last evaluated.
     pub position_error: Option<f32>,
@@ -165,7 +174,8 @@ impl PolicySource {
         if path.is_dir() {
             let state = TrainingState::read(path)?;
             Ok(Self {
-                file: path.join(&state.policy),
+                // The weights that act: the running average where the run keeps one.
+                file: path.join(state.average.as_ref().unwrap_or(&state.policy)),
                 variant: state.variant,
                 pipeline: state.pipeline(),
             })
@@ -182,19 +192,38 @@ impl PolicySource {
 /// Write the trainer's weights and optimiser as generation `step`, point `training.json` at
 /// them, then drop the previous generation.
 pub fn checkpoint(out: &Path, trainer: &PolicyTrainer, state: &mut TrainingState) -> anyhow::Result<()> {
-    let previous = (state.policy.clone(), state.optimiser.clone());
+    let previous = [
+        state.policy.clone(),
+        state.optimiser.clone(),
+        state.average.clone().unwrap_or_default(),
+    ];
     let policy = format!("policy-{:08}.bpk", trainer.steps);
     let optimiser = format!("optimiser-{:08}.bpk", trainer.steps);
     save_module(trainer.model.clone(), &out.join(&policy))?;
     save_optimiser(&trainer.optimiser, &out.join(&optimiser))?;
+    let average = match &trainer.average {
+        Some(a) => {
+            let file = format!("average-{:08}.bpk", trainer.steps);
+            save_module(a.model.clone(), &out.join(&file))?;
+            Some(file)
+        }
+        None => None,
+    };
     state.step = trainer.steps;
     state.policy = policy;
     state.optimiser = optimiser;
+    state.weight_average = trainer.average.as_ref().map(|a| a.decay);
+    state.average = average;
     let json = serde_json::to_vec_pretty(state)?;
     let path = out.join(STATE_FILE);
     write_atomically(&path, &json).with_context(|| format!("writing {}", path.display()))?;
-    for old in [previous.0, previous.1] {
-        if !old.is_empty() && old != state.policy && old != state.optimiser {
+    let current = [
+        state.policy.as_str(),
+        state.optimiser.as_str(),
+        state.average.as_deref().unwrap_or(""),
+    ];
+    for old in previous {
+        if !old.is_empty() && !current.contains(&old.as_str()) {
             // A leftover old generation wastes space but harms nothing.
             let _ = std::fs::remove_file(out.join(old));
         }

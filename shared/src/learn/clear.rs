@@ -4,7 +4,7 @@ use super::{
     StepReport, finite, single_network_decision, training_batch,
 };
 use crate::demo::Observation;
-use crate::model::{AbipLossWeights, PolicyTrainer};
+use crate::model::{AbipLossWeights, PolicyTrainer, WeightAverage};
 use crate::rng::Rng;
 use burn::prelude::*;
 
@@ -19,6 +19,11 @@ pub struct ClearConfig {
     pub replay_ratio: usize,
     /// The reservoir's size (the paper: 2,500).
     pub replay_frames: usize,
+    /// Act with a running average of the policy's weights, this its decay
+    /// ([`crate::model::WeightAverage`]); `None` (the paper's, and every library written
+    /// before it was a choice) acts with the trained weights.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight_average: Option<f32>,
 }
 
 impl Default for ClearConfig {
@@ -29,6 +34,7 @@ impl Default for ClearConfig {
             batch: 4,
             replay_ratio: 6,
             replay_frames: 2500,
+            weight_average: None,
         }
     }
 }
@@ -52,6 +58,9 @@ impl Clear {
     pub fn new(config: ClearConfig, settings: LearnerSettings, networks: Networks, device: &Device) -> Self {
         let policy = networks.policy(device);
         let weights = policy.variant().weights(config.weights);
+        let average = config
+            .weight_average
+            .map(|decay| WeightAverage::new(&policy, decay));
         Self {
             trainer: PolicyTrainer {
                 model: policy,
@@ -60,6 +69,7 @@ impl Clear {
                 weights,
                 mrp_locality_ramp: None,
                 steps: 0,
+                average,
             },
             replay: Reservoir::new(config.replay_frames),
             config,
@@ -152,7 +162,7 @@ impl ContinualLearner for Clear {
         rng: &mut Rng,
     ) -> Result<LearnerDecision, LearnError> {
         single_network_decision(
-            &self.trainer.model,
+            self.trainer.acting(),
             &self.settings,
             context,
             current,

@@ -158,6 +158,7 @@ impl Ewc {
                 weights,
                 mrp_locality_ramp: None,
                 steps: 0,
+                average: None,
             },
             tasks: Vec::new(),
             buffer: VecDeque::with_capacity(config.task_frames.min(1 << 16)),
@@ -318,7 +319,7 @@ impl ContinualLearner for Ewc {
         rng: &mut Rng,
     ) -> Result<LearnerDecision, LearnError> {
         single_network_decision(
-            &self.trainer.model,
+            self.trainer.acting(),
             &self.settings,
             context,
             current,

@@ -308,6 +308,7 @@ impl SanerModule {
                 weights,
                 mrp_locality_ramp: None,
                 steps: 0,
+                average: None,
             },
             critic: CriticTrainer {
                 model: critic,
@@ -348,6 +349,7 @@ impl SanerModule {
                 weights: self.policy.weights,
                 mrp_locality_ramp: self.policy.mrp_locality_ramp,
                 steps: self.policy.steps,
+                average: self.policy.average.clone(),
             },
             critic: CriticTrainer {
                 model: self.critic.model.clone(),

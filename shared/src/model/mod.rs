@@ -15,6 +15,7 @@ pub mod message_sum;
 mod set_abstraction;
 mod shared_mlp;
 mod training;
+mod weight_average;
 
 pub use a_pointnet::{APointNet, APointNetConfig, APointNetIndices, APointNetOutput};
 pub use abip::{
@@ -34,6 +35,7 @@ pub use training::{
     ADAM_EPSILON, BatchError, CriticStepLosses, CriticTrainer, PolicyTrainer, PreparedFrames, StepLosses,
     TrainingBatch, adam,
 };
+pub use weight_average::WeightAverage;
 
 /// `model` with every float parameter redrawn from a generator seeded with `seed`: uniform in
 /// ±1/√fan-in (fan-in = the first dimension, the input width of burn's `[in, out]` weights),

@@ -7,6 +7,7 @@ use super::abip::{Abip, AbipInput, AbipLossWeights, AbipTarget};
 use super::batch::{CloudBatch, SamplingPlan};
 use super::critic::{Critic, CriticLossWeights};
 use super::locality_ramp::LocalityRamp;
+use super::weight_average::WeightAverage;
 use crate::demo::{DemoAction, Transition};
 use crate::pipeline::{CloudPipeline, PipelineError, StreamClouds};
 use crate::rng::Rng;
@@ -212,6 +213,9 @@ pub struct PolicyTrainer {
     /// `None` trains with the weights as they are from the first update.
     pub mrp_locality_ramp: Option<LocalityRamp>,
     pub steps: u64,
+    /// A running average of the weights that acts in place of `model` ([`WeightAverage`]);
+    /// `None` acts with the trained weights.
+    pub average: Option<WeightAverage<Abip>>,
 }
 
 impl std::fmt::Debug for PolicyTrainer {
@@ -223,6 +227,7 @@ impl std::fmt::Debug for PolicyTrainer {
             .field("weights", &self.weights)
             .field("mrp_locality_ramp", &self.mrp_locality_ramp)
             .field("steps", &self.steps)
+            .field("average", &self.average.as_ref().map(|a| (a.decay, a.updates)))
             .finish_non_exhaustive()
     }
 }
@@ -239,7 +244,20 @@ impl PolicyTrainer {
             weights,
             mrp_locality_ramp: None,
             steps: 0,
+            average: None,
         }
+    }
+
+    /// This trainer acting with a running average of its weights from now on, `decay` its
+    /// long-run weight ([`WeightAverage`]).
+    pub fn with_weight_average(self, decay: f32) -> Self {
+        let average = Some(WeightAverage::new(&self.model, decay));
+        Self { average, ..self }
+    }
+
+    /// The weights that act: the running average where there is one, else the trained ones.
+    pub fn acting(&self) -> &Abip {
+        self.average.as_ref().map_or(&self.model, |a| &a.model)
     }
 
     /// The loss weights of the next update: `weights` with the MRP locality where its ramp
@@ -310,6 +328,9 @@ impl PolicyTrainer {
             GRADIENT_NORM_LIMIT,
         );
         self.model = self.optimiser.step(self.learning_rate, self.model.clone(), grads);
+        if let Some(average) = &mut self.average {
+            average.update(&self.model);
+        }
         self.steps += 1;
         report
     }
@@ -871,5 +892,52 @@ mod tests {
             TrainingBatch::new(&[], &pipeline, &SamplingPlan::default(), &mut rng, &device).unwrap_err(),
             BatchError::Empty
         );
+
+        // With a weight average the trained weights learn as before and the average, which
+        // acts, is the running blend of them after each update.
+        let flat = |m: &Abip| {
+            struct Flat(Vec<f32>);
+            impl ModuleVisitor for Flat {
+                fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                    self.0.extend(param.val().into_data().iter::<f32>());
+                }
+            }
+            let mut f = Flat(Vec::new());
+            m.visit(&mut f);
+            f.0
+        };
+        let plain = PolicyTrainer::single_task(trainer.model.clone());
+        let mut averaged = PolicyTrainer::single_task(trainer.model.clone()).with_weight_average(0.5);
+        let mut expected = flat(&averaged.model);
+        assert_eq!(
+            flat(averaged.acting()),
+            expected,
+            "the average starts at the weights"
+        );
+        let mut plain = plain;
+        for step in 0..3 {
+            plain.step(&batches[step % 2]);
+            averaged.step(&batches[step % 2]);
+            let trained = flat(&averaged.model);
+            let decay = (1.0 + step as f32) / (10.0 + step as f32);
+            for (e, t) in expected.iter_mut().zip(&trained) {
+                *e = *e * decay + t * (1.0 - decay);
+            }
+        }
+        assert_eq!(
+            flat(&averaged.model),
+            flat(&plain.model),
+            "averaging leaves training alone"
+        );
+        let acting = flat(averaged.acting());
+        assert!(
+            acting
+                .iter()
+                .zip(&expected)
+                .all(|(a, e)| (a - e).abs() <= 1e-5 * (1.0 + e.abs())),
+            "the acting weights are the running average"
+        );
+        assert_ne!(acting, flat(&averaged.model), "and not the trained weights");
+        assert_eq!(averaged.average.as_ref().map(|a| a.updates), Some(3));
     }
 }

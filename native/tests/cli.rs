@@ -376,6 +376,36 @@ fn train_policy_keeps_a_weight_average_through_a_resume() {
     std::fs::remove_dir_all(&dir).expect("clean up");
 }
 
+/// `--weight-average` is CLEAR's: asked of a run without CLEAR it is refused before anything
+/// runs, not silently ignored.
+#[test]
+fn a_weight_average_without_clear_is_refused() {
+    let dir = fresh_dir("average-without-clear");
+    let out_arg = dir.to_str().expect("utf-8");
+    for args in [
+        &[
+            "experiment",
+            "sequential",
+            "--method",
+            "saner",
+            "--weight-average",
+            "0.99",
+            "--out",
+            out_arg,
+        ][..],
+        &["experiment", "ewc", "--weight-average", "0.99", "--out", out_arg][..],
+    ] {
+        let out = saner(args);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(
+            stderr(&out).contains("--weight-average is CLEAR's"),
+            "{}",
+            stderr(&out)
+        );
+        assert!(!dir.exists(), "nothing was written");
+    }
+}
+
 #[test]
 fn sim_list_names_every_task_and_its_settings() {
     let out = saner(&["sim", "list"]);

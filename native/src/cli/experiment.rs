@@ -114,7 +114,8 @@ pub struct CommonArgs {
     /// CLEAR's policy acts with a running average of its weights (Polyak averaging), this its
     /// long-run weight against each update (0.99 averages about the last hundred), so an
     /// evaluation does not catch the weights wherever the last noisy updates left them. It
-    /// applies to CLEAR (Table 1 and 2's learner too), not to SANER or EWC. 0 turns it off.
+    /// applies to CLEAR (Table 1 and 2's learner too), not to SANER or EWC, and a run without
+    /// CLEAR refuses it. 0 turns it off.
     /// Default: off, or what the profile sets (RESULTS.md measures it).
     #[arg(long, value_name = "DECAY")]
     pub weight_average: Option<f32>,
@@ -288,14 +289,23 @@ impl CommonArgs {
 
 pub fn run(command: &ExperimentCommand) -> anyhow::Result<()> {
     match command {
-        ExperimentCommand::Sequential(args) => experiment::sequential::run(&SequentialSettings {
-            common: args.common.settings()?,
-            methods: args.methods.clone(),
-            lambda: args.lambda,
-            single: args.single.clone(),
-            save_library: args.save_library,
-            seeds: args.seeds,
-        }),
+        ExperimentCommand::Sequential(args) => {
+            if args.common.weight_average.is_some_and(|d| d > 0.0)
+                && !args.methods.contains(&MethodChoice::Clear)
+            {
+                bail!(
+                    "--weight-average is CLEAR's; SANER and EWC act with their trained weights, so it would change nothing here"
+                );
+            }
+            experiment::sequential::run(&SequentialSettings {
+                common: args.common.settings()?,
+                methods: args.methods.clone(),
+                lambda: args.lambda,
+                single: args.single.clone(),
+                save_library: args.save_library,
+                seeds: args.seeds,
+            })
+        }
         ExperimentCommand::Single(args) => experiment::single::run(&SingleSettings {
             common: args.common.settings()?,
             tasks: args.tasks.clone(),
@@ -303,6 +313,9 @@ pub fn run(command: &ExperimentCommand) -> anyhow::Result<()> {
         }),
         ExperimentCommand::Ablations(args) => experiment::ablations::run(&args.settings()?),
         ExperimentCommand::Ewc(args) => {
+            if args.common.weight_average.is_some_and(|d| d > 0.0) {
+                anyhow::bail!("--weight-average is CLEAR's; EWC acts with its trained weights");
+            }
             if args.common.record.is_some() {
                 anyhow::bail!(
                     "experiment ewc measures errors on the demonstrations and runs no episodes: --record has nothing to record"

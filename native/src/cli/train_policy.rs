@@ -124,7 +124,7 @@ pub struct TrainArgs {
     /// the checkpoints' `--policy` loads, what the fit report measures and what a resumed run
     /// keeps averaging; the trained weights are kept beside it. 0, the default, acts with the
     /// trained weights (RESULTS.md measures both). A resumed run keeps the decay it began with.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, value_name = "DECAY", default_value_t = 0.0)]
     pub weight_average: f32,
 
     /// Adam's ε. The default is PyTorch's, as the original prototype ran; burn's own default

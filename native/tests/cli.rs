@@ -168,8 +168,8 @@ fn two_synthetic_demos(name: &str) -> (std::path::PathBuf, String, std::path::Pa
     (dir, demos, run)
 }
 
-/// `saner train-policy` on `demos` into `out` for `steps` in all, a checkpoint every 2 steps;
-/// coarse voxels keep each step to a fraction of a second on a CPU.
+/// `saner train-policy` on `demos` into `out` for `steps` in all, with `extra`; coarse voxels
+/// keep each step to a fraction of a second on a CPU.
 fn train_policy(demos: &str, out: &str, steps: &str, extra: &[&str]) -> std::process::Output {
     let mut args = vec![
         "train-policy",
@@ -179,8 +179,6 @@ fn train_policy(demos: &str, out: &str, steps: &str, extra: &[&str]) -> std::pro
         out,
         "--steps",
         steps,
-        "--checkpoint-every",
-        "2",
         "--current-voxel",
         "0.05",
         "--context-voxel",
@@ -204,7 +202,10 @@ fn train_checkpoints_resumes_and_hands_its_policy_to_act() {
         "{listed}"
     );
 
-    let train = |steps: &str, extra: &[&str]| train_policy(demos_arg, out_arg, steps, extra);
+    let train = |steps: &str, extra: &[&str]| {
+        let every = ["--checkpoint-every", "2"];
+        train_policy(demos_arg, out_arg, steps, &[&every[..], extra].concat())
+    };
     let out = train("3", &["--target-shift", "0.9"]);
     assert!(!out.status.success());
     assert!(
@@ -519,10 +520,7 @@ fn unseen_settings_recorded_by_the_expert_measure_generalisation_during_training
     assert!(!dir.join("wrong").exists(), "a refused request writes nothing");
 
     let train = |holdout: &str, out: &str| {
-        saner(&[
-            "train-policy",
-            "--demos",
-            demos,
+        let extra = [
             "--holdout",
             holdout,
             "--holdout-every",
@@ -531,17 +529,8 @@ fn unseen_settings_recorded_by_the_expert_measure_generalisation_during_training
             "1200",
             "--prism-pose",
             "each-frame",
-            "--out",
-            out,
-            "--steps",
-            "3",
-            "--current-voxel",
-            "0.05",
-            "--context-voxel",
-            "0.08",
-            "--device",
-            "flex",
-        ])
+        ];
+        train_policy(demos, out, "3", &extra)
     };
     let negative = saner(&[
         "train-policy",

@@ -334,10 +334,11 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             trainer.optimiser = load_optimiser(trainer.optimiser, &out.join(&state.optimiser))?;
             trainer.steps = state.step;
             if let (Some(decay), Some(file)) = (state.weight_average, &state.average) {
-                let mut average = WeightAverage::new(&trainer.model, decay);
-                average.model = load_module(average.model, &out.join(file))?;
-                average.updates = state.step;
-                trainer.average = Some(average);
+                trainer.average = Some(WeightAverage {
+                    decay,
+                    model: load_module(trainer.model.clone(), &out.join(file))?,
+                    updates: state.step,
+                });
             }
             tracing::info!(
                 step = state.step,

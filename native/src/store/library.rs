@@ -792,12 +792,11 @@ fn load_generation(folder: &Path, device: &Device) -> anyhow::Result<LoadedLibra
         ("CLEAR", _, Some((config, steps, learning_rate, replay))) => {
             let policy = sealed_module(networks.policy(device), &file, "policy.bpk")?;
             let average = match config.weight_average {
-                Some(decay) => {
-                    let mut average = WeightAverage::new(&policy, decay);
-                    average.model = sealed_module(average.model, &file, CLEAR_AVERAGE_FILE)?;
-                    average.updates = steps;
-                    Some(average)
-                }
+                Some(decay) => Some(WeightAverage {
+                    decay,
+                    model: sealed_module(policy.clone(), &file, CLEAR_AVERAGE_FILE)?,
+                    updates: steps,
+                }),
                 None => None,
             };
             let trainer = PolicyTrainer {
